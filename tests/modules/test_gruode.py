@@ -1,0 +1,315 @@
+"""GRUODECell and GRUODEModule: math, fused scan, step-vs-sequence, TorchRL wiring, errors."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.envs import GymEnv, InitTracker, TransformedEnv, step_mdp
+from torchrl.modules import set_recurrent_mode
+
+from torchrl_gruode.modules import GRUODECell, GRUODEModule
+from torchrl_gruode.ode import odesolve
+
+
+def random_sequence(B=5, T=12, I=3, H=6, dtype=torch.float64, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(B, T, I, generator=g, dtype=dtype)
+    dt = torch.rand(B, T, 1, generator=g, dtype=dtype) * 0.2
+    is_init = torch.rand(B, T, 1, generator=g) < 0.25
+    valid = torch.rand(B, T, generator=g) < 0.8
+    h0 = torch.randn(B, H, generator=g, dtype=dtype)
+    return x, dt, is_init, valid, h0
+
+
+# --------------------------------------------------------------------- GRUODECell
+
+
+def test_cell_is_gru_step_then_ode_solve():
+    torch.manual_seed(0)
+    cell = GRUODECell(3, 5, method="heun", steps=2)
+    x, h = torch.randn(4, 3), torch.randn(4, 5)
+    h_tilde = cell.gru_cell(x, h)
+    expected = odesolve(cell.ode_func, h_tilde, 0.3, method="heun", steps=2)
+    torch.testing.assert_close(cell(x, h, 0.3), expected)
+    # the default vector field is Linear-Tanh-Linear
+    f = cell.ode_func
+    torch.testing.assert_close(f(h), f.lin2(torch.tanh(f.lin1(h))))
+
+
+def test_cell_euler_by_hand():
+    torch.manual_seed(0)
+    cell = GRUODECell(2, 4)
+    x, h = torch.randn(3, 2), torch.randn(3, 4)
+    w_ih, w_hh, b_ih, b_hh = (cell.gru_cell.weight_ih, cell.gru_cell.weight_hh,
+                              cell.gru_cell.bias_ih, cell.gru_cell.bias_hh)  # fmt: skip
+    gi, gh = x @ w_ih.T + b_ih, h @ w_hh.T + b_hh
+    r = torch.sigmoid(gi[:, :4] + gh[:, :4])
+    z = torch.sigmoid(gi[:, 4:8] + gh[:, 4:8])
+    n = torch.tanh(gi[:, 8:] + r * gh[:, 8:])
+    h_tilde = (1 - z) * n + z * h
+    expected = h_tilde + 0.1 * cell.ode_func(h_tilde)
+    torch.testing.assert_close(cell(x, h, 0.1), expected)
+
+
+def test_cell_any_leading_dims_and_per_sample_dt():
+    cell = GRUODECell(3, 4)
+    x, h = torch.randn(2, 5, 3), torch.randn(2, 5, 4)
+    dt = torch.rand(2, 5, 1)
+    out = cell(x, h, dt)
+    assert out.shape == (2, 5, 4)
+    torch.testing.assert_close(out[1, 3], cell(x[1, 3:4], h[1, 3:4], dt[1, 3].item())[0])
+
+
+def test_cell_wrong_sizes_name_expected_and_received():
+    cell = GRUODECell(3, 4)
+    with pytest.raises(ValueError, match=r"expected x with last dimension 3, got shape \(2, 7\)"):
+        cell(torch.randn(2, 7), torch.zeros(2, 4), 0.1)
+    with pytest.raises(ValueError, match=r"expected h with last dimension 4, got shape \(2, 5\)"):
+        cell(torch.randn(2, 3), torch.zeros(2, 5), 0.1)
+    with pytest.raises(ValueError, match="unknown ODE solver method='bogus'"):
+        GRUODECell(3, 4, method="bogus")
+    with pytest.raises(ValueError, match="steps must be an integer >= 1"):
+        GRUODECell(3, 4, steps=0)
+    with pytest.raises(ValueError, match="dt must be finite and >= 0"):
+        cell.forward_sequence(torch.randn(1, 2, 3), torch.tensor([[[0.1], [-1.0]]]))
+
+
+@pytest.mark.parametrize("steps", [1, 3])
+@pytest.mark.parametrize("per_step_dt", [False, True])
+@pytest.mark.parametrize("with_resets_and_padding", [False, True])
+def test_fused_scan_equals_autograd_loop(steps, per_step_dt, with_resets_and_padding):
+    """The fused Euler scan and its hand-written backward against the plain loop."""
+    torch.manual_seed(steps)
+    cell = GRUODECell(3, 6, steps=steps).double()
+    x, dt, is_init, valid, h0 = random_sequence()
+    x.requires_grad_(True)
+    h0.requires_grad_(True)
+    kwargs = dict(h0=h0)
+    if with_resets_and_padding:
+        kwargs.update(is_init=is_init, valid=valid)
+    dt = dt if per_step_dt else 0.1
+    weight = torch.randn(5, 12, 6, dtype=torch.float64)
+    results = []
+    for fused in (True, False):
+        cell.fused = fused
+        assert cell.uses_fused_scan is fused
+        out = cell.forward_sequence(x, dt, **kwargs)
+        grads = torch.autograd.grad((out * weight).sum(), [x, h0, *cell.parameters()])
+        results.append((out, grads))
+    (out_f, grads_f), (out_l, grads_l) = results
+    torch.testing.assert_close(out_f, out_l, atol=1e-12, rtol=1e-10)
+    for g_f, g_l in zip(grads_f, grads_l):
+        torch.testing.assert_close(g_f, g_l, atol=1e-12, rtol=1e-10)
+
+
+def test_replaced_ode_func_and_other_solvers_take_the_loop():
+    class Decay(nn.Module):
+        def forward(self, h):
+            return -h
+
+    cell = GRUODECell(3, 4, method="rk4")
+    assert not cell.uses_fused_scan
+    cell = GRUODECell(3, 4)
+    cell.ode_func = Decay()
+    assert not cell.uses_fused_scan
+    x = torch.randn(2, 3, 3)
+    out = cell.forward_sequence(x, 0.5)
+    h = torch.zeros(2, 4)
+    for t in range(3):
+        h = cell.gru_cell(x[:, t], h) * 0.5  # Euler step of dh/dt = -h over 0.5
+        torch.testing.assert_close(out[:, t], h)
+
+
+def test_gradient_reaches_every_parameter_through_fused_scan():
+    cell = GRUODECell(3, 5)
+    cell.forward_sequence(torch.randn(4, 6, 3), 0.1).pow(2).sum().backward()
+    for name, p in cell.named_parameters():
+        assert p.grad is not None and p.grad.abs().sum() > 0, name
+
+
+# ------------------------------------------------------------------- GRUODEModule
+
+
+def make_module(**kwargs):
+    kwargs.setdefault("dt_key", "dt")
+    return GRUODEModule(3, 6, in_key="x", out_key="h", **kwargs).double()
+
+
+def sequence_td(seed=0, B=5, T=12):
+    x, dt, is_init, valid, _ = random_sequence(B=B, T=T, seed=seed)
+    is_init[:, 0] = True
+    return TensorDict(
+        {"x": x, "dt": dt, "is_init": is_init, "collector": {"mask": valid}}, batch_size=[B, T]
+    )
+
+
+@pytest.mark.parametrize("with_padding", [False, True])
+def test_step_by_step_equals_recurrent_mode(with_padding):
+    """Sequential steps carried by step_mdp == one recurrent-mode pass, resets and dt random."""
+    torch.manual_seed(0)
+    module = make_module()
+    data = sequence_td()
+    if not with_padding:
+        del data["collector"]
+    with set_recurrent_mode(True):
+        seq = module(data.clone())
+    td = data[:, 0].clone()
+    td["recurrent_state"] = torch.zeros(5, 6, dtype=torch.float64)
+    outs = []
+    for t in range(data.shape[1]):
+        td.update(data[:, t])
+        module(td)
+        outs.append(td["h"].clone())
+        td = step_mdp(td, keep_other=True, exclude_action=False)
+    torch.testing.assert_close(torch.stack(outs, 1), seq["h"], atol=1e-12, rtol=1e-10)
+    torch.testing.assert_close(seq["next", "recurrent_state"], seq["h"])
+
+
+def test_resets_at_is_init_inside_a_sequence():
+    module = make_module()
+    data = sequence_td()
+    data["is_init"][:] = False
+    data["is_init"][:, 0] = True
+    data["is_init"][:, 7] = True
+    del data["collector"]
+    with set_recurrent_mode(True):
+        full = module(data.clone())["h"]
+        tail = module(data[:, 7:].clone())["h"]
+    torch.testing.assert_close(full[:, 7:], tail)
+
+
+def test_padded_steps_leave_the_state_unchanged():
+    module = make_module()
+    data = sequence_td()
+    mask = torch.ones(5, 12, dtype=torch.bool)
+    mask[:, 8:] = False
+    mask[2, 3] = False
+    data["collector", "mask"] = mask
+    with set_recurrent_mode(True):
+        h = module(data)["h"]
+    torch.testing.assert_close(h[:, 8:], h[:, 7:8].expand(5, 4, 6))
+    torch.testing.assert_close(h[2, 3], h[2, 2])
+    assert not torch.allclose(h[2, 4], h[2, 3])
+
+
+def test_zero_versus_stored_initial_state():
+    data = sequence_td()
+    del data["collector"]
+    stored = torch.randn(5, 12, 6, dtype=torch.float64)
+    data["recurrent_state"] = stored
+    zero_mod = make_module()
+    stored_mod = make_module(initial_state="stored")
+    stored_mod.load_state_dict(zero_mod.state_dict())
+    with set_recurrent_mode(True):
+        h_zero = zero_mod(data.clone())["h"]
+        h_stored = stored_mod(data.clone())["h"]
+    expected = stored_mod.cell.forward_sequence(
+        data["x"][:, :1], data["dt"][:, :1], h0=stored[:, 0]
+    )
+    torch.testing.assert_close(h_stored[:, :1], expected)
+    ref = zero_mod.cell.forward_sequence(data["x"][:, :1], data["dt"][:, :1])
+    torch.testing.assert_close(h_zero[:, :1], ref)
+    assert not torch.allclose(h_zero[:, 0], h_stored[:, 0])
+
+
+def test_constant_dt_when_no_dt_key():
+    module = GRUODEModule(3, 6, in_key="x", out_key="h", dt=0.25).double()
+    data = sequence_td()
+    del data["dt"], data["collector"]
+    data["is_init"][:] = False
+    with set_recurrent_mode(True):
+        h = module(data)["h"]
+    torch.testing.assert_close(h, module.cell.forward_sequence(data["x"], 0.25))
+
+
+def test_gradient_reaches_every_parameter_in_recurrent_mode():
+    module = GRUODEModule(3, 6, in_key="x", out_key="h", dt_key="dt")
+    data = sequence_td()
+    data["x"], data["dt"] = data["x"].float(), data["dt"].float()
+    with set_recurrent_mode(True):
+        module(data)["h"].sum().backward()
+    for name, p in module.named_parameters():
+        assert p.grad is not None and p.grad.abs().sum() > 0, name
+
+
+def test_missing_keys_fail_loudly_with_the_fix():
+    module = make_module()
+    step = sequence_td()[:, 0]
+    with pytest.raises(KeyError, match="make_tensordict_primer"):
+        module(step.clone())
+    step["recurrent_state"] = torch.zeros(5, 6, dtype=torch.float64)
+    no_dt = step.clone()
+    del no_dt["dt"]
+    with pytest.raises(KeyError, match="dt_key=None"):
+        module(no_dt)
+    no_init = step.clone()
+    del no_init["is_init"]
+    with pytest.raises(KeyError, match="InitTracker"):
+        module(no_init)
+    with pytest.raises(KeyError, match="initial_state='stored'"):
+        with set_recurrent_mode(True):
+            make_module(initial_state="stored")(sequence_td())
+    bad_dt = step.clone()
+    bad_dt["dt"][0] = -0.1
+    with pytest.raises(ValueError, match="dt must be finite and >= 0"):
+        module(bad_dt)
+
+
+def test_constructor_errors_repeat_what_was_passed():
+    with pytest.raises(ValueError, match="Either in_keys or in_key"):
+        GRUODEModule(3, 4, in_key="x", in_keys=["x", "s"], out_key="h")
+    with pytest.raises(ValueError, match="Either out_keys or out_key"):
+        GRUODEModule(3, 4, in_key="x")
+    with pytest.raises(ValueError, match=r"\('next', <state in_key>\)"):
+        GRUODEModule(3, 4, in_keys=["x", "s"], out_keys=["h", ("next", "other")])
+    with pytest.raises(ValueError, match="initial_state must be 'zero' or 'stored'"):
+        GRUODEModule(3, 4, in_key="x", out_key="h", initial_state="random")
+    with pytest.raises(ValueError, match="dt must be finite"):
+        GRUODEModule(3, 4, in_key="x", out_key="h", dt=-1.0)
+
+
+# ----------------------------------------------------------- inside TorchRL's loop
+
+
+def make_policy():
+    torch.manual_seed(0)
+    gruode = GRUODEModule(3, 8, in_key="observation", out_key="h")
+    head = TensorDictModule(nn.Sequential(nn.Linear(8, 1), nn.Tanh()), ["h"], ["action"])
+    return gruode, TensorDictSequential(gruode, head)
+
+
+def test_rollout_with_primer_carries_the_state():
+    gruode, policy = make_policy()
+    env = TransformedEnv(GymEnv("Pendulum-v1"), InitTracker())
+    env.append_transform(gruode.make_tensordict_primer())
+    env.set_seed(0)
+    traj = env.rollout(20, policy)
+    state = traj["recurrent_state"]
+    torch.testing.assert_close(state[0], torch.zeros(8))
+    torch.testing.assert_close(state[1:], traj["next", "recurrent_state"][:-1])
+    assert state[1:].abs().sum() > 0
+    # the same trajectory replayed in recurrent mode gives the same hidden states
+    with set_recurrent_mode(True):
+        replay = gruode(traj.exclude("h", ("next", "recurrent_state")))
+    torch.testing.assert_close(replay["h"], traj["h"], atol=1e-5, rtol=1e-5)
+
+
+def test_collector_runs_and_resets_the_state_at_episode_starts():
+    gruode, policy = make_policy()
+    env = TransformedEnv(GymEnv("Pendulum-v1", max_episode_steps=15), InitTracker())
+    env.append_transform(gruode.make_tensordict_primer())
+    collector = Collector(env, policy, frames_per_batch=40, total_frames=40)
+    data = next(iter(collector))
+    collector.shutdown()
+    assert data.numel() == 40
+    starts = data["is_init"].squeeze(-1)
+    assert starts.sum() >= 2  # episodes of 15 steps inside 40 frames
+    torch.testing.assert_close(data["recurrent_state"][starts], torch.zeros(int(starts.sum()), 8))
+    inner = ~starts[1:]
+    torch.testing.assert_close(
+        data["recurrent_state"][1:][inner], data["next", "recurrent_state"][:-1][inner]
+    )

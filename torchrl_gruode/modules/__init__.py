@@ -1,0 +1,19 @@
+"""Modules of the GRU-ODE context encoder."""
+
+from torchrl_gruode.modules.context import (
+    CONTEXT_FEATURES,
+    ContextModule,
+    GaussianContextHead,
+    context_features,
+)
+from torchrl_gruode.modules.gruode import GRUODECell, GRUODEModule, ODEFunc
+
+__all__ = [
+    "CONTEXT_FEATURES",
+    "ContextModule",
+    "GaussianContextHead",
+    "GRUODECell",
+    "GRUODEModule",
+    "ODEFunc",
+    "context_features",
+]

@@ -1,0 +1,191 @@
+"""A fused, hand-differentiated GRU-ODE scan (GRU cell + Euler ODE steps) over a sequence.
+
+Written by hand because neither torch nor TorchRL has it: ``torch.nn.GRU`` has no
+ODE between steps, and the autograd graph of a Python time loop (about 15 nodes per
+step, each recording and replaying its own weight-gradient matmul) costs twice the
+arithmetic. Here the forward loop keeps only the hidden-to-hidden matmuls, the
+backward loop only the matmuls that carry the gradient to the previous hidden
+state, and every weight gradient is one large matmul over all (time, batch) rows
+after the loop.
+
+The math is exactly :class:`~torchrl_gruode.modules.gruode.GRUODECell` with the default
+:class:`~torchrl_gruode.modules.gruode.ODEFunc` (Linear-Tanh-Linear) and ``method="euler"``;
+``tests/modules/test_gruode.py`` checks outputs and every gradient against the
+plain autograd loop. Only the sequence path uses it; single steps use
+``torch.nn.GRUCell``.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+class GRUODEEulerScan(torch.autograd.Function):
+    """Run ``T`` GRU-ODE steps; inputs time-major.
+
+    Args (to :meth:`apply`):
+        xw: input projections ``x @ W_ih^T + b_ih``, ``[T, B, 3H]``.
+        h0: the state before the first step, ``[B, H]``.
+        keep: ``[T, B, 1]`` float, 0 where the state is reset before the step
+            (``is_init``), else 1; or ``None`` for no resets.
+        valid: ``[T, B, 1]`` bool, False on padded steps (the state is carried
+            unchanged); or ``None``.
+        hs: the Euler step size ``dt / steps``: a float or ``[T, B, 1]``.
+        steps: number of Euler sub-steps per time step.
+        w_hh, b_hh, w1, b1, w2, b2: the GRU hidden weights and the ODE MLP.
+
+    Returns:
+        ``[T, B, H]``, the state after each step (after the ODE solve).
+    """
+
+    @staticmethod
+    def forward(ctx, xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
+        T, B, H3 = xw.shape
+        H = H3 // 3
+        Hh = w1.shape[0]
+        out = xw.new_empty(T, B, H)
+        gh_all = xw.new_empty(T, B, H3)
+        rz_all = xw.new_empty(T, B, 2 * H)
+        n_all = xw.new_empty(T, B, H)
+        ys = xw.new_empty(T, steps, B, H)  # the input of each Euler step
+        us = xw.new_empty(T, steps, B, Hh)  # tanh(W1 y + b1) of each Euler step
+        hp_all = xw.new_empty(T, B, H) if keep is not None else None
+        w_hh_t, w1_t, w2_t = w_hh.t(), w1.t(), w2.t()
+        scalar_h = not isinstance(hs, Tensor)
+        # Views unbound once: indexing inside the loop costs more than the small ops.
+        x_rz, x_n = xw[..., : 2 * H].unbind(0), xw[..., 2 * H :].unbind(0)
+        gh_l, gh_rz, gh_n = gh_all.unbind(0), gh_all[..., : 2 * H].unbind(0), gh_all[..., 2 * H :].unbind(0)
+        rz_l, r_l, z_l = rz_all.unbind(0), rz_all[..., :H].unbind(0), rz_all[..., H:].unbind(0)
+        n_l, out_l = n_all.unbind(0), out.unbind(0)
+        ys_l, us_l = ys.unbind(0), us.unbind(0)
+        hp_l = hp_all.unbind(0) if keep is not None else None
+        keep_l = keep.unbind(0) if keep is not None else None
+        valid_l = valid.unbind(0) if valid is not None else None
+        hs_l = None if scalar_h else hs.unbind(0)
+        tmp = xw.new_empty(B, H) if valid is not None else None
+        h = h0
+        for t in range(T):
+            hp = h if keep is None else torch.mul(h, keep_l[t], out=hp_l[t])
+            torch.addmm(b_hh, hp, w_hh_t, out=gh_l[t])
+            torch.add(x_rz[t], gh_rz[t], out=rz_l[t]).sigmoid_()
+            n = torch.addcmul(x_n[t], r_l[t], gh_n[t], out=n_l[t]).tanh_()
+            yt, ut = ys_l[t], us_l[t]
+            y = torch.lerp(n, hp, z_l[t], out=yt[0])
+            for k in range(steps):
+                u = torch.addmm(b1, y, w1_t, out=ut[k]).tanh_()
+                f = torch.addmm(b2, u, w2_t)
+                if k < steps - 1:
+                    dest = yt[k + 1]
+                else:  # the last sub-step writes the output, unless padding may overrule it
+                    dest = out_l[t] if valid is None else tmp
+                if scalar_h:
+                    y = torch.add(y, f, alpha=hs, out=dest)
+                else:
+                    y = torch.addcmul(y, hs_l[t], f, out=dest)
+            if valid is not None:
+                y = torch.where(valid_l[t], y, h, out=out_l[t])
+            h = y
+        ctx.steps = steps
+        ctx.hs = hs if scalar_h else None
+        ctx.save_for_backward(
+            h0, out, gh_all, rz_all, n_all, ys, us, hp_all, keep, valid,
+            None if scalar_h else hs, w_hh, w1, w2,
+        )  # fmt: skip
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        (h0, out, gh_all, rz_all, n_all, ys, us, hp_all, keep, valid, hs_t, w_hh, w1, w2) = (
+            ctx.saved_tensors
+        )
+        steps = ctx.steps
+        scalar_h = hs_t is None
+        T, B, H = out.shape
+        if hp_all is None:  # no resets: the previous state is the previous output
+            hp_all = torch.cat([h0.unsqueeze(0), out[:-1]], 0)
+        r_all, z_all = rz_all[..., :H], rz_all[..., H:]
+        # Local derivative factors, one batched pass each before the loop.
+        omz = 1 - z_all
+        c_n = omz * (1 - n_all * n_all)  # d h~ / d a_n
+        c_z = (hp_all - n_all).mul_(z_all).mul_(omz)  # d h~ / d a_z
+        c_r = (r_all * (1 - r_all)).mul_(gh_all[..., 2 * H :])  # d a_n / d a_r
+        c_u = (us * us).neg_().add_(1)  # d u / d pre
+        dgh = out.new_empty(T, B, 3 * H)
+        dn_all = out.new_empty(T, B, H)
+        da = out.new_empty(T, steps, B, H)  # hs * dL/dy after each Euler step
+        dpre = torch.empty_like(us)
+        go_l = grad_out.unbind(0) if grad_out is not None else None
+        c_n_l, c_z_l, c_r_l, c_u_l = c_n.unbind(0), c_z.unbind(0), c_r.unbind(0), c_u.unbind(0)
+        r_l, z_l = r_all.unbind(0), z_all.unbind(0)
+        dgh_l, dn_l, da_l, dpre_l = dgh.unbind(0), dn_all.unbind(0), da.unbind(0), dpre.unbind(0)
+        dgh_r, dgh_z, dgh_n = (dgh[..., i * H : (i + 1) * H].unbind(0) for i in range(3))
+        keep_l = keep.unbind(0) if keep is not None else None
+        valid_l = valid.unbind(0) if valid is not None else None
+        hs_l = None if scalar_h else hs_t.unbind(0)
+        g = torch.zeros_like(h0)
+        for t in range(T - 1, -1, -1):
+            if go_l is not None:
+                g = g + go_l[t]
+            if valid is not None:
+                gy = torch.where(valid_l[t], g, 0.0)
+                g_skip = g - gy
+            else:
+                gy = g
+            ht = ctx.hs if scalar_h else hs_l[t]
+            da_t, dpre_t, c_u_t = da_l[t], dpre_l[t], c_u_l[t]
+            for k in range(steps - 1, -1, -1):
+                a = torch.mul(gy, ht, out=da_t[k])
+                dp = torch.mul(torch.mm(a, w2), c_u_t[k], out=dpre_t[k])
+                gy = torch.addmm(gy, dp, w1)
+            dn = torch.mul(gy, c_n_l[t], out=dn_l[t])
+            torch.mul(dn, c_r_l[t], out=dgh_r[t])
+            torch.mul(gy, c_z_l[t], out=dgh_z[t])
+            torch.mul(dn, r_l[t], out=dgh_n[t])
+            g = torch.addmm(gy * z_l[t], dgh_l[t], w_hh)
+            if keep is not None:
+                g = g * keep_l[t]
+            if valid is not None:
+                g = g + g_skip
+        grad_h0 = g
+        dgh_flat = dgh.reshape(T * B, 3 * H)
+        grad_w_hh = dgh_flat.t().mm(hp_all.reshape(T * B, H))
+        grad_b_hh = dgh_flat.sum(0)
+        dpre_flat = dpre.reshape(-1, dpre.shape[-1])
+        grad_w1 = dpre_flat.t().mm(ys.reshape(-1, H))
+        grad_b1 = dpre_flat.sum(0)
+        da_flat = da.reshape(-1, H)
+        grad_w2 = da_flat.t().mm(us.reshape(-1, us.shape[-1]))
+        grad_b2 = da_flat.sum(0)
+        # the input projections' gradient is dgh with its candidate part replaced
+        dgh[..., 2 * H :] = dn_all
+        return (
+            dgh, grad_h0, None, None, None, None,
+            grad_w_hh, grad_b_hh, grad_w1, grad_b1, grad_w2, grad_b2,
+        )  # fmt: skip
+
+
+def gruode_euler_scan(
+    xw: Tensor,
+    h0: Tensor,
+    keep: Tensor | None,
+    valid: Tensor | None,
+    hs: float | Tensor,
+    steps: int,
+    gru_cell: torch.nn.GRUCell,
+    lin1: torch.nn.Linear,
+    lin2: torch.nn.Linear,
+) -> Tensor:
+    """Functional entry point of :class:`GRUODEEulerScan` taking the modules' weights.
+
+    Examples:
+        >>> import torch
+        >>> cell, l1, l2 = torch.nn.GRUCell(3, 4), torch.nn.Linear(4, 4), torch.nn.Linear(4, 4)
+        >>> xw = torch.nn.functional.linear(torch.randn(5, 2, 3), cell.weight_ih, cell.bias_ih)
+        >>> gruode_euler_scan(xw, torch.zeros(2, 4), None, None, 0.1, 1, cell, l1, l2).shape
+        torch.Size([5, 2, 4])
+    """
+    return GRUODEEulerScan.apply(
+        xw, h0, keep, valid, hs, steps,
+        gru_cell.weight_hh, gru_cell.bias_hh, lin1.weight, lin1.bias, lin2.weight, lin2.bias,
+    )  # fmt: skip
