@@ -1,0 +1,3 @@
+# Ant-V: mujoco task, observation 14, action 8, 1000 steps
+name: Ant-V
+options: {}

@@ -1,0 +1,3 @@
+# AntBLT-F: pybullet task, observation 28, action 8, 1000 steps
+name: AntBLT-F
+options: {}

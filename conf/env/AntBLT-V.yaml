@@ -1,0 +1,3 @@
+# AntBLT-V: pybullet task, observation 11, action 8, 1000 steps
+name: AntBLT-V
+options: {}

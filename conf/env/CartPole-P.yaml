@@ -1,0 +1,3 @@
+# CartPole-P: classic task, observation 2, action 1, 1000 steps
+name: CartPole-P
+options: {}

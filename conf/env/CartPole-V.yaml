@@ -1,0 +1,3 @@
+# CartPole-V: classic task, observation 2, action 1, 1000 steps
+name: CartPole-V
+options: {}

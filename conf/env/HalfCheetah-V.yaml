@@ -1,0 +1,3 @@
+# HalfCheetah-V: mujoco task, observation 9, action 6, 1000 steps
+name: HalfCheetah-V
+options: {}

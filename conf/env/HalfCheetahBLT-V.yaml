@@ -1,0 +1,3 @@
+# HalfCheetahBLT-V: pybullet task, observation 9, action 6, 1000 steps
+name: HalfCheetahBLT-V
+options: {}

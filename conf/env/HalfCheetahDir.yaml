@@ -1,0 +1,3 @@
+# HalfCheetahDir: meta task, observation 17, action 6, 400 steps
+name: HalfCheetahDir
+options: {}

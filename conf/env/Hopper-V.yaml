@@ -1,0 +1,3 @@
+# Hopper-V: mujoco task, observation 6, action 3, 1000 steps
+name: Hopper-V
+options: {}

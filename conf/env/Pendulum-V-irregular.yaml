@@ -1,0 +1,6 @@
+# Pendulum-V with irregular observation times: dt ~ U(0, 2 * 0.05] per step,
+# physics over exactly that interval, surrogate reward r * dt / delta.
+name: Pendulum-V
+options:
+  dt_sampling: uniform
+  delta: 0.05

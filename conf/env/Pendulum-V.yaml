@@ -1,0 +1,3 @@
+# Pendulum-V: classic task, observation 1, action 1, 200 steps
+name: Pendulum-V
+options: {}

@@ -1,0 +1,3 @@
+# Walker-F: mujoco task, observation 17, action 6, 1000 steps
+name: Walker-F
+options: {}

@@ -1,0 +1,3 @@
+# Walker-P: mujoco task, observation 8, action 6, 1000 steps
+name: Walker-P
+options: {}

@@ -1,0 +1,3 @@
+# Walker-V: mujoco task, observation 9, action 6, 1000 steps
+name: Walker-V
+options: {}

@@ -1,0 +1,189 @@
+"""Meta-RL tasks: task sets, one task per episode, rollouts, sparse rewards."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from torchrl_gruode.envs import (
+    HalfCheetahDirEnv,
+    SemiCircleEnv,
+    WindEnv,
+    half_cheetah_dir_task_set,
+    make_env,
+    semicircle_task_set,
+    wind_task_set,
+)
+
+TASK_SETS = {"SemiCircle": semicircle_task_set, "Wind": wind_task_set}
+
+
+@pytest.mark.parametrize(("name", "n_train", "n_eval"), [("SemiCircle", 80, 20), ("Wind", 40, 20)])
+def test_task_sets_are_fixed_disjoint_and_sized(name, n_train, n_eval):
+    make = TASK_SETS[name]
+    train, held_out = make("train"), make("eval")
+    assert train.shape == (n_train, 2) and held_out.shape == (n_eval, 2)
+    assert np.array_equal(train, make("train")) and np.array_equal(held_out, make("eval"))
+    distances = np.linalg.norm(train[:, None, :] - held_out[None, :, :], axis=-1)
+    assert distances.min() > 1e-6  # no held-out task is a training task
+    assert len(np.unique(train, axis=0)) == n_train
+
+
+def test_task_set_distributions():
+    goals = np.concatenate([semicircle_task_set("train"), semicircle_task_set("eval")])
+    np.testing.assert_allclose(np.linalg.norm(goals, axis=1), 1.0)
+    angles = np.arctan2(goals[:, 1], goals[:, 0])
+    assert angles.min() >= 0 and angles.max() <= np.pi
+    assert angles.min() < 0.3 and angles.max() > np.pi - 0.3  # spread over the half circle
+    winds = np.concatenate([wind_task_set("train"), wind_task_set("eval")])
+    assert np.abs(winds).max() <= 0.08 and np.abs(winds).max() > 0.06
+    assert half_cheetah_dir_task_set("train").ravel().tolist() == [-1.0, 1.0]
+
+
+def test_task_sets_do_not_depend_on_the_env_seed():
+    tasks = set()
+    for seed in range(3):
+        env = make_env("Wind-F", seed=seed, task_set="eval")
+        td = env.rollout(1)
+        tasks.add(tuple(td["observation"][0, 2:].tolist()))
+        env.close()
+    held_out = {tuple(np.float32(w).tolist()) for w in wind_task_set("eval")}
+    assert tasks <= held_out
+
+
+def episodes(td):
+    """Split a rollout into episodes (by is_init)."""
+    starts = torch.nonzero(td["is_init"].squeeze(-1)).squeeze(-1).tolist() + [td.shape[0]]
+    return [td[a:b] for a, b in zip(starts[:-1], starts[1:])]
+
+
+@pytest.mark.parametrize(
+    ("name", "episode_len", "task_slice"),
+    [
+        ("SemiCircle", 120, slice(2, 4)),
+        ("Wind", 75, slice(2, 4)),
+        ("HalfCheetahDir", 400, slice(17, 18)),
+    ],
+)
+def test_task_fixed_within_episode_and_redrawn_across(name, episode_len, task_slice):
+    env = make_env(name, seed=0, expose_state=True)
+    td = env.rollout(episode_len * 4, break_when_any_done=False)
+    env.close()
+    eps = episodes(td)
+    assert [len(e) for e in eps] == [episode_len] * 4
+    tasks = []
+    for ep in eps:
+        task = ep["state"][:, task_slice]
+        assert torch.equal(task, task[:1].expand_as(task))  # fixed within the episode
+        assert torch.equal(ep["next", "state"][:, task_slice], task)
+        assert ep["next", "truncated"][-1].item() and not ep["next", "done"][:-1].any()
+        tasks.append(tuple(task[0].tolist()))
+    assert len(set(tasks)) >= 2  # redrawn across episodes
+    assert td["observation"].shape[-1] == task_slice.start  # the agent does not see it
+
+
+def test_task_index_pins_the_task_for_evaluation_sweeps():
+    held_out = semicircle_task_set("eval")
+    for index in (0, 3, 19):
+        env = make_env("SemiCircle-F", seed=index, task_set="eval", task_index=index)
+        td = env.rollout(240, break_when_any_done=False)
+        np.testing.assert_allclose(
+            td["observation"][:, 2:].numpy(), np.broadcast_to(held_out[index], (240, 2)), atol=1e-6
+        )
+        env.close()
+
+
+def test_different_seeds_draw_different_task_sequences():
+    def first_tasks(seed):
+        env = make_env("SemiCircle-F", seed=seed)
+        td = env.rollout(120 * 3, break_when_any_done=False)
+        return [tuple(ep["observation"][0, 2:].tolist()) for ep in episodes(td)]
+
+    assert first_tasks(0) == first_tasks(0)
+    assert first_tasks(0) != first_tasks(1)
+
+
+def test_robot_is_put_back_between_rollouts():
+    env = make_env("SemiCircle", seed=0, expose_state=True)
+    actions = iter(torch.tensor([[1.0, 0.5]]).expand(120, 2))
+    td = env.rollout(120, lambda td: td.set("action", next(actions)))
+    env.close()
+    pos = td["observation"]
+    # a step moves by 0.1 * action: after k steps the robot is at k * (0.1, 0.05)
+    np.testing.assert_allclose(pos[59].numpy(), [5.9, 2.95], rtol=1e-5)
+    # the step that ends rollout 1 returns the start of rollout 2, the task is kept
+    np.testing.assert_array_equal(td["next", "observation"][59].numpy(), [0.0, 0.0])
+    np.testing.assert_array_equal(pos[60].numpy(), [0.0, 0.0])
+    np.testing.assert_allclose(pos[119].numpy(), [5.9, 2.95], rtol=1e-5)
+    assert torch.equal(td["state"][0, 2:], td["state"][-1, 2:])
+    assert not td["is_init"][1:].any()  # one episode
+
+
+def test_semicircle_sparse_reward_fires_exactly_inside_radius():
+    env = SemiCircleEnv(task_index=5)
+    env.reset(seed=0)
+    goal = env.goal()
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        u = rng.normal(size=2)
+        u /= np.linalg.norm(u)
+        for distance, expected in [(0.2 - 1e-6, 1.0), (0.0, 1.0), (0.2 + 1e-6, 0.0), (0.5, 0.0)]:
+            env.position = goal + distance * u
+            _, reward, *_ = env.step(np.zeros(2, np.float32))  # SemiCircle has no drift
+            assert reward == expected, (distance, reward)
+
+
+def test_wind_sparse_reward_and_drift():
+    env = WindEnv(task_set="eval", task_index=2)
+    env.reset(seed=0)
+    wind = wind_task_set("eval")[2]
+    goal = np.array([0.0, 1.0])
+    obs, *_ = env.step(np.array([1.0, -1.0], np.float32))
+    np.testing.assert_allclose(obs[:2], np.array([0.1, -0.1]) + wind, rtol=1e-6)
+    obs, *_ = env.step(np.array([5.0, 5.0], np.float32))  # clipped to 0.1 per axis
+    np.testing.assert_allclose(obs[:2], np.array([0.2, 0.0]) + 2 * wind, rtol=1e-6, atol=1e-7)
+    for distance, expected in [(0.03 - 1e-7, 1.0), (0.03 + 1e-7, 0.0), (0.1, 0.0)]:
+        env.position = goal + np.array([distance, 0.0]) - wind  # the wind blows it there
+        _, reward, *_ = env.step(np.zeros(2, np.float32))
+        assert reward == expected, (distance, reward)
+
+
+def test_sparse_rewards_through_make_env_are_binary_and_reachable():
+    goal = semicircle_task_set("train")[4]
+    env = make_env("SemiCircle", seed=0, task_index=4)
+    actions = iter(torch.as_tensor(goal, dtype=torch.float32).expand(120, 2))
+    td = env.rollout(120, lambda td: td.set("action", next(actions)))
+    env.close()
+    rewards = td["next", "reward"].squeeze(-1)
+    assert set(rewards.unique().tolist()) == {0.0, 1.0}
+    # heading for the goal at 0.1 per step: k steps leave 1 - 0.1 k to go (k = 8 is the
+    # boundary, left out), so steps 1-7 earn nothing and steps 9-11 are inside
+    assert rewards[:7].sum() == 0 and rewards[8:11].sum() == 3
+    assert td["next", "prev_reward"].equal(td["next", "reward"])
+
+
+def test_half_cheetah_dir_reward_and_rollouts():
+    for index, direction in [(0, -1.0), (1, 1.0)]:
+        env = HalfCheetahDirEnv(task_index=index)
+        obs, _ = env.reset(seed=0)
+        assert obs.shape == (18,) and obs[-1] == direction
+        action = np.full(6, 0.5, np.float32)
+        x_before = env.cheetah.data.qpos[0]
+        obs, reward, *_ = env.step(action)
+        velocity = (env.cheetah.data.qpos[0] - x_before) / env.cheetah.dt
+        assert reward == pytest.approx(direction * velocity - 0.05 * 6 * 0.25)
+        for _ in range(199):
+            obs, *_ = env.step(action)
+        # rollout 2 starts from the cheetah's reset pose (x back near 0)
+        assert abs(env.cheetah.data.qpos[0]) < 0.2
+        env.close()
+
+
+def test_meta_env_validation():
+    with pytest.raises(ValueError, match="task_set='val'"):
+        SemiCircleEnv(task_set="val")
+    with pytest.raises(ValueError, match=r"task_index=-1 is out of range"):
+        WindEnv(task_index=-1)
+    with pytest.raises(ValueError, match="task_set='all'"):
+        semicircle_task_set("all")

@@ -1,0 +1,314 @@
+"""Meta-RL tasks of Ni et al. (2022), which the paper follows: Semi-circle, Wind, Cheetah-Dir.
+
+Each episode draws one task from a fixed task set and keeps it for the whole
+episode, which is made of several rollouts: between two rollouts the robot is put
+back at its start, the task stays. The observation returned by the step that ends a
+rollout is the first observation of the next one.
+
+The task sets are drawn once from a fixed generator (seed :data:`TASK_SET_SEED`,
+independent of the env seed) and split into train and eval tasks; an episode's task
+is drawn from the chosen set with the env's own seeded generator, or pinned with
+``task_index`` so an evaluation can sweep every held-out task.
+
+The envs here always append the task parameters to the robot's observation (so the
+last entries are the task); the registry hides them with
+:class:`~.observation.PartialObservation` except in the ``-F`` (Oracle) variant.
+
+* **SemiCircle**: 2-D point robot starting at ``(0, 0)``; the goal lies on the upper
+  half of the unit circle, at an angle ``U(0, pi)``; a step moves by the action
+  (in ``[-1, 1]``) times 0.1, i.e. by at most 0.1 per axis; reward 1 when the
+  distance to the goal is ``<= 0.2``, else 0; 2 rollouts of 60 steps; 100 tasks,
+  80 train and 20 eval. Task parameters: the goal ``(x, y)``.
+* **Wind**: same robot, goal fixed at ``(0, 1)``, success radius 0.03; a wind
+  ``U(-0.08, 0.08)^2`` drawn per task is added to every step; 1 rollout of 75 steps;
+  60 tasks, 40 train and 20 eval. Task parameters: the wind ``(wx, wy)``.
+* **HalfCheetahDir**: gymnasium's ``HalfCheetah-v5`` with a direction ``d in {-1, +1}``;
+  reward ``d * forward velocity - 0.05 * |a|^2``; 2 rollouts of 200 steps. There are
+  only two tasks, so the train and eval sets are the same ``(-1, +1)``.
+  Task parameter: ``d``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+
+__all__ = [
+    "TASK_SET_SEED",
+    "HalfCheetahDirEnv",
+    "MetaTaskEnv",
+    "SemiCircleEnv",
+    "WindEnv",
+    "half_cheetah_dir_task_set",
+    "semicircle_task_set",
+    "wind_task_set",
+]
+
+TaskSet = Literal["train", "eval"]
+TASK_SETS: tuple[str, ...] = ("train", "eval")
+#: Seed of the generator the task sets are drawn from (fixed, never the env seed).
+TASK_SET_SEED = 1337
+
+
+def _check_split(task_set: str) -> None:
+    if task_set not in TASK_SETS:
+        raise ValueError(f"task_set={task_set!r} is not supported; expected one of {TASK_SETS}.")
+
+
+def semicircle_task_set(task_set: TaskSet = "train") -> np.ndarray:
+    """Goals of the Semi-circle tasks, ``[80, 2]`` (train) or ``[20, 2]`` (eval).
+
+    Examples:
+        >>> train, held_out = semicircle_task_set("train"), semicircle_task_set("eval")
+        >>> train.shape, held_out.shape
+        ((80, 2), (20, 2))
+        >>> bool(np.allclose(np.linalg.norm(train, axis=1), 1.0) and (train[:, 1] >= 0).all())
+        True
+    """
+    _check_split(task_set)
+    angles = np.random.default_rng(TASK_SET_SEED).uniform(0.0, np.pi, size=100)
+    goals = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    return goals[:80] if task_set == "train" else goals[80:]
+
+
+def wind_task_set(task_set: TaskSet = "train") -> np.ndarray:
+    """Wind drifts of the Wind tasks, ``[40, 2]`` (train) or ``[20, 2]`` (eval).
+
+    Examples:
+        >>> winds = wind_task_set("eval")
+        >>> winds.shape, bool((np.abs(winds) <= 0.08).all())
+        ((20, 2), True)
+    """
+    _check_split(task_set)
+    winds = np.random.default_rng(TASK_SET_SEED + 1).uniform(-0.08, 0.08, size=(60, 2))
+    return winds[:40] if task_set == "train" else winds[40:]
+
+
+def half_cheetah_dir_task_set(task_set: TaskSet = "train") -> np.ndarray:
+    """Directions of the Cheetah-Dir tasks: ``[[-1], [1]]`` for both sets.
+
+    Examples:
+        >>> half_cheetah_dir_task_set("eval").ravel().tolist()
+        [-1.0, 1.0]
+    """
+    _check_split(task_set)
+    return np.array([[-1.0], [1.0]])
+
+
+class MetaTaskEnv(gym.Env):
+    """A task per episode, ``num_rollouts`` rollouts of ``rollout_len`` steps per episode.
+
+    Subclasses implement ``_reset_robot() -> obs`` and ``_robot_step(action) ->
+    (obs, reward)``, with the current task in ``self.task``. The observation is the
+    robot's, followed by the task parameters.
+
+    Args:
+        tasks: ``[num_tasks, task_dim]`` task parameters.
+        task_index: pin the task to ``tasks[task_index]``; ``None`` draws one per episode.
+        robot_obs_dim: size of the robot's own observation.
+
+    Examples:
+        >>> env = SemiCircleEnv()  # a MetaTaskEnv with 80 goals, 2 rollouts of 60 steps
+        >>> isinstance(env, MetaTaskEnv), env.max_steps, len(env.tasks)
+        (True, 120, 80)
+        >>> _ = env.reset(seed=0)
+        >>> first = env.task_id
+        >>> _ = env.reset()
+        >>> env.task_id != first  # a new episode draws a new task (here, not always)
+        True
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}
+    rollout_len: int = 1
+    num_rollouts: int = 1
+
+    def __init__(self, tasks: np.ndarray, *, task_index: int | None, robot_obs_dim: int) -> None:
+        self.tasks = np.asarray(tasks, dtype=np.float64)
+        n = len(self.tasks)
+        if task_index is not None and not (
+            isinstance(task_index, int | np.integer) and 0 <= task_index < n
+        ):
+            raise ValueError(
+                f"task_index={task_index!r} is out of range; expected an int in [0, {n})."
+            )
+        self.task_index = None if task_index is None else int(task_index)
+        self.task_id = 0 if task_index is None else self.task_index
+        self.task = self.tasks[self.task_id]
+        self._t = 0
+        dim = robot_obs_dim + self.tasks.shape[1]
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
+
+    @property
+    def max_steps(self) -> int:
+        """Steps per episode: ``num_rollouts * rollout_len``."""
+        return self.num_rollouts * self.rollout_len
+
+    def _observe(self, robot_obs: np.ndarray) -> np.ndarray:
+        return np.concatenate([robot_obs, self.task]).astype(np.float32)
+
+    def _reset_robot(self, seed: int | None = None) -> np.ndarray:
+        raise NotImplementedError
+
+    def _robot_step(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+        raise NotImplementedError
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        if self.task_index is None:
+            self.task_id = int(self.np_random.integers(len(self.tasks)))
+        self.task = self.tasks[self.task_id]
+        self._t = 0
+        return self._observe(self._reset_robot(seed)), {"task_id": self.task_id}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        obs, reward = self._robot_step(np.asarray(action, dtype=np.float64))
+        self._t += 1
+        if self._t % self.rollout_len == 0 and self._t < self.max_steps:
+            obs = self._reset_robot()  # next rollout of the same task
+        return self._observe(obs), reward, False, False, {"task_id": self.task_id}
+
+
+class _PointRobotEnv(MetaTaskEnv):
+    """2-D point robot at ``(0, 0)``; a step moves by ``0.1 * clip(action, -1, 1)`` (+ drift)."""
+
+    max_move = 0.1
+    radius = 0.2
+
+    def __init__(self, tasks: np.ndarray, *, task_index: int | None) -> None:
+        super().__init__(tasks, task_index=task_index, robot_obs_dim=2)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.position = np.zeros(2)
+
+    def goal(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def drift(self) -> np.ndarray:
+        return np.zeros(2)
+
+    def sparse_reward(self, position: np.ndarray) -> float:
+        """1 if ``position`` is within ``radius`` (inclusive) of the goal, else 0."""
+        return float(np.linalg.norm(position - self.goal()) <= self.radius)
+
+    def _reset_robot(self, seed: int | None = None) -> np.ndarray:
+        self.position = np.zeros(2)
+        return self.position.copy()
+
+    def _robot_step(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+        move = self.max_move * np.clip(action.reshape(2), -1.0, 1.0)
+        self.position = self.position + move + self.drift()
+        return self.position.copy(), self.sparse_reward(self.position)
+
+
+class SemiCircleEnv(_PointRobotEnv):
+    """Semi-circle: reach a goal on the upper unit half circle, sparse reward within 0.2.
+
+    Observation ``(x, y, goal_x, goal_y)``; action in ``[-1, 1]^2`` (times 0.1 per step).
+
+    Args:
+        task_set: ``"train"`` (80 goals) or ``"eval"`` (20 held-out goals).
+        task_index: pin the goal to ``semicircle_task_set(task_set)[task_index]``.
+
+    Examples:
+        >>> env = SemiCircleEnv(task_set="eval", task_index=0)
+        >>> obs, info = env.reset(seed=0)
+        >>> obs[:2].tolist(), bool(np.allclose(obs[2:], semicircle_task_set("eval")[0]))
+        ([0.0, 0.0], True)
+        >>> env.sparse_reward(env.goal() * 0.81), env.sparse_reward(env.goal() * 0.79)
+        (1.0, 0.0)
+    """
+
+    rollout_len = 60
+    num_rollouts = 2
+    radius = 0.2
+
+    def __init__(self, task_set: TaskSet = "train", task_index: int | None = None) -> None:
+        super().__init__(semicircle_task_set(task_set), task_index=task_index)
+
+    def goal(self) -> np.ndarray:
+        return self.task
+
+
+class WindEnv(_PointRobotEnv):
+    """Wind: reach ``(0, 1)`` against a per-task wind drift, sparse reward within 0.03.
+
+    Observation ``(x, y, wind_x, wind_y)``; action in ``[-1, 1]^2`` (times 0.1 per step),
+    plus the wind at every step.
+
+    Args:
+        task_set: ``"train"`` (40 winds) or ``"eval"`` (20 held-out winds).
+        task_index: pin the wind to ``wind_task_set(task_set)[task_index]``.
+
+    Examples:
+        >>> env = WindEnv(task_index=0)
+        >>> obs, info = env.reset(seed=0)
+        >>> obs, reward, *_ = env.step(np.zeros(2, np.float32))
+        >>> bool(np.allclose(obs[:2], wind_task_set("train")[0])), reward
+        (True, 0.0)
+    """
+
+    rollout_len = 75
+    num_rollouts = 1
+    radius = 0.03
+    _goal = np.array([0.0, 1.0])
+
+    def __init__(self, task_set: TaskSet = "train", task_index: int | None = None) -> None:
+        super().__init__(wind_task_set(task_set), task_index=task_index)
+
+    def goal(self) -> np.ndarray:
+        return self._goal
+
+    def drift(self) -> np.ndarray:
+        return self.task
+
+
+class HalfCheetahDirEnv(MetaTaskEnv):
+    """Cheetah-Dir: run forward (``d = +1``) or backward (``d = -1``).
+
+    Observation: the 17 entries of ``HalfCheetah-v5`` followed by ``d``; reward
+    ``d * x_velocity - 0.05 * |a|^2``; 2 rollouts of 200 steps; the cheetah is reset
+    (with the env's seeded noise) between rollouts.
+
+    Args:
+        task_set: ``"train"`` or ``"eval"`` (both ``(-1, +1)``).
+        task_index: pin the direction (0: backward, 1: forward).
+
+    Examples:
+        >>> env = HalfCheetahDirEnv(task_index=1)
+        >>> obs, info = env.reset(seed=0)
+        >>> obs.shape, float(obs[-1])
+        ((18,), 1.0)
+    """
+
+    rollout_len = 200
+    num_rollouts = 2
+    ctrl_cost_weight = 0.05
+
+    def __init__(self, task_set: TaskSet = "train", task_index: int | None = None) -> None:
+        from gymnasium.envs.mujoco.half_cheetah_v5 import HalfCheetahEnv
+
+        self.cheetah = HalfCheetahEnv()
+        super().__init__(
+            half_cheetah_dir_task_set(task_set),
+            task_index=task_index,
+            robot_obs_dim=self.cheetah.observation_space.shape[0],
+        )
+        self.action_space = self.cheetah.action_space
+        self.dt = self.cheetah.dt
+
+    def _reset_robot(self, seed: int | None = None) -> np.ndarray:
+        obs, _ = self.cheetah.reset(seed=seed)
+        return obs
+
+    def _robot_step(self, action: np.ndarray) -> tuple[np.ndarray, float]:
+        obs, _, _, _, info = self.cheetah.step(action)
+        reward = self.task[0] * info["x_velocity"] - self.ctrl_cost_weight * float(
+            np.sum(action**2)
+        )
+        return obs, float(reward)
+
+    def close(self) -> None:
+        self.cheetah.close()

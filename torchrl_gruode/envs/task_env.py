@@ -1,0 +1,185 @@
+"""The TorchRL side of a task: a lean ``EnvBase`` around one of our gymnasium envs.
+
+The context encoder reads ``x_t = (o_t, a_{t-1}, r_t)`` and the interval ``dt`` since
+the previous observation. TorchRL has no transform that carries the *previous*
+action and reward forward (``InitTracker``, ``StepCounter`` and ``RewardSum`` cover
+the rest of the bookkeeping and are used as they are, see :func:`~.registry.make_env`),
+so :class:`TaskEnv` writes them itself, together with ``dt`` and, on request, the
+full observation ``"state"``.
+
+Why not ``GymWrapper`` plus a transform: the training loop steps these envs
+thousands of times, and TorchRL's per-step cost (spec encoding, info readers, a
+device copy, one more transform) is several times gymnasium's own for the classic
+tasks. Doing the whole read in one ``_step`` that builds one TensorDict roughly
+halves that overhead (see ``benchmarks/env_speed.py``); the gymnasium env does the
+observation slicing and the float32 cast.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+__all__ = ["TaskEnv"]
+
+_EMPTY = torch.Size([])
+
+
+class TaskEnv(EnvBase):
+    """A gymnasium env as a TorchRL env with ``prev_action``, ``prev_reward`` and ``dt``.
+
+    Keys written at reset and after every step (batch size ``[]``, float32):
+
+    * ``"observation"``: the gymnasium observation;
+    * ``"prev_action"``: the action just taken (zeros after a reset);
+    * ``"prev_reward"``: the reward just received, equal to ``"reward"`` (zeros after
+      a reset);
+    * ``"dt"`` (``[1]``): the interval since the previous observation: ``info["dt"]``
+      when ``dt_from_info`` (irregular tasks), else the constant ``delta``;
+    * ``"state"`` (with ``expose_state``): ``info["state"]``, the full observation.
+
+    After ``step_mdp`` the root ``prev_action`` / ``prev_reward`` are therefore
+    ``a_{t-1}`` and ``r_t`` next to ``o_t``. ``set_seed(s)`` makes the next reset
+    ``gym_env.reset(seed=s)``.
+
+    Args:
+        gym_env: a gymnasium env with 1-D float32 ``Box`` observation and action spaces.
+        delta: the nominal interval between observations (``"dt"`` of regular tasks and
+            of the first observation of an episode).
+        dt_from_info: read ``"dt"`` from ``info["dt"]`` at every step.
+        expose_state: add ``"state"`` from ``info["state"]`` (see
+            :class:`~.observation.PartialObservation`).
+        device: the device of the returned tensors.
+
+    Examples:
+        >>> import gymnasium as gym
+        >>> env = TaskEnv(gym.make("Pendulum-v1"), delta=0.05)
+        >>> _ = env.set_seed(0)
+        >>> td = env.rollout(3)
+        >>> td["next", "prev_action"].equal(td["action"]), td["prev_reward"][0].item()
+        (True, 0.0)
+        >>> td["next", "prev_reward"].equal(td["next", "reward"]), td["dt"][0].item()
+        (True, 0.05000000074505806)
+    """
+
+    def __init__(
+        self,
+        gym_env: gym.Env,
+        *,
+        delta: float,
+        dt_from_info: bool = False,
+        expose_state: bool = False,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        super().__init__(device=device, batch_size=_EMPTY)
+        obs_space, act_space = gym_env.observation_space, gym_env.action_space
+        for what, space in (("observation", obs_space), ("action", act_space)):
+            if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+                raise ValueError(f"TaskEnv needs a 1-D Box {what} space, got {space}.")
+        if not delta > 0:
+            raise ValueError(f"delta must be > 0, got {delta!r}.")
+        self._env = gym_env
+        self.delta = float(delta)
+        self.dt_from_info = dt_from_info
+        self.expose_state = expose_state
+        self._on_cpu = self.device is None or self.device.type == "cpu"
+        self._pending_seed: int | None = None
+
+        device = self.device
+        action_spec = Bounded(
+            low=torch.as_tensor(act_space.low, dtype=torch.float32),
+            high=torch.as_tensor(act_space.high, dtype=torch.float32),
+            shape=act_space.shape,
+            dtype=torch.float32,
+            device=device,
+        )
+        observation = {
+            "observation": Unbounded(shape=obs_space.shape, dtype=torch.float32, device=device),
+            "prev_action": action_spec.clone(),
+            "prev_reward": Unbounded(shape=(1,), dtype=torch.float32, device=device),
+            "dt": Unbounded(shape=(1,), dtype=torch.float32, device=device),
+        }
+        if expose_state:
+            state_space = getattr(gym_env, "state_space", obs_space)
+            observation["state"] = Unbounded(
+                shape=state_space.shape, dtype=torch.float32, device=device
+            )
+        self.observation_spec = Composite(observation, shape=_EMPTY)
+        self.action_spec = action_spec
+        self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32, device=device)
+        flag = Categorical(2, shape=(1,), dtype=torch.bool, device=device)
+        self.done_spec = Composite(
+            done=flag.clone(), terminated=flag.clone(), truncated=flag.clone(), shape=_EMPTY
+        )
+        self._dt = torch.tensor([self.delta], dtype=torch.float32)
+        self._zero_action = torch.zeros(act_space.shape, dtype=torch.float32)
+        self._false = torch.zeros(1, dtype=torch.bool)
+
+    @property
+    def gym_env(self) -> gym.Env:
+        """The wrapped gymnasium env."""
+        return self._env
+
+    def _finish(self, data: dict[str, torch.Tensor]) -> TensorDictBase:
+        if self._on_cpu:
+            return TensorDict._new_unsafe(data, batch_size=_EMPTY, device=self.device)
+        return TensorDict(data, batch_size=_EMPTY).to(self.device, non_blocking=True)
+
+    def _extras(self, data: dict[str, torch.Tensor], info: dict[str, Any]) -> None:
+        data["dt"] = torch.from_numpy(info["dt"]) if self.dt_from_info else self._dt.clone()
+        if self.expose_state:
+            data["state"] = torch.from_numpy(info["state"])
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        cpu_action = action.detach() if self._on_cpu else action.detach().cpu()
+        obs, reward, terminated, truncated, info = self._env.step(cpu_action.numpy())
+        reward = torch.tensor([reward], dtype=torch.float32)
+        terminated = torch.tensor([bool(terminated)])
+        truncated = torch.tensor([bool(truncated)])
+        data = {
+            "observation": torch.from_numpy(obs),
+            "reward": reward,
+            "prev_action": cpu_action.to(torch.float32, copy=True),
+            "prev_reward": reward.clone(),
+            "terminated": terminated,
+            "truncated": truncated,
+            "done": terminated | truncated,
+        }
+        self._extras(data, info)
+        return self._finish(data)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        seed, self._pending_seed = self._pending_seed, None
+        obs, info = self._env.reset(seed=seed)
+        data = {
+            "observation": torch.from_numpy(obs),
+            "prev_action": self._zero_action.clone(),
+            "prev_reward": torch.zeros(1),
+            "terminated": self._false.clone(),
+            "truncated": self._false.clone(),
+            "done": self._false.clone(),
+        }
+        self._extras(data, info)
+        return self._finish(data)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._pending_seed = None if seed is None else int(seed)
+
+    @classmethod
+    def _complete_done(cls, done_spec: Composite, data: TensorDictBase) -> TensorDictBase:
+        # _step and _reset always write done, terminated and truncated with their
+        # final shapes, so TorchRL's generic filling-in of missing done keys (run on
+        # the base env at every step of a TransformedEnv) has nothing to do.
+        return data
+
+    def close(self, *, raise_if_closed: bool = True) -> None:
+        env = self.__dict__.get("_env")
+        if env is not None:
+            env.close()
+        super().close(raise_if_closed=raise_if_closed)
