@@ -1,5 +1,7 @@
-"""Losses: the context KL regulariser (and, on top of TorchRL's, the recurrent SAC/TD3)."""
+"""Losses: the context KL regulariser and recurrent SAC/TD3 on top of TorchRL's."""
 
 from torchrl_gruode.objectives.context_kl import ContextKLLoss, gaussian_kl
+from torchrl_gruode.objectives.sac import RecurrentSACLoss
+from torchrl_gruode.objectives.td3 import RecurrentTD3Loss
 
-__all__ = ["ContextKLLoss", "gaussian_kl"]
+__all__ = ["ContextKLLoss", "RecurrentSACLoss", "RecurrentTD3Loss", "gaussian_kl"]

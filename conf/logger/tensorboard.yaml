@@ -1,0 +1,1 @@
+backend: tensorboard   # needs the `log` extra: pip install -e ".[log]"

@@ -1,0 +1,60 @@
+# Root config of recipes/train.py. Groups mirror the builders:
+#   env      -> torchrl_gruode.envs.make_env(name, **options)
+#   algo     -> the algorithm arguments of torchrl_gruode.agents.make_agent (+ policy_delay)
+#   encoder  -> the encoder arguments of make_agent (+ env modifiers: frame_stack, full_observation)
+#   logger   -> torchrl_gruode.training.make_logger
+#   experiment -> presets of budgets per task family (REFERENCE.md section 1)
+defaults:
+  - env: Pendulum-V
+  - algo: sac
+  - encoder: gruode
+  - logger: csv
+  - experiment: null
+  - _self_
+
+seed: 0
+device: cpu
+resume: false          # continue from <run dir>/checkpoints if one is there
+compile: false         # torch.compile the loss computation
+progress: true         # progress bar
+
+frames:
+  total: 50000         # environment frames
+  init_random: 5000    # uniformly random actions first
+  per_batch: 200       # frames collected between two update phases
+updates_per_frame: 1.0 # gradient updates per collected frame (after init_random)
+
+buffer:
+  size: 1000000        # transitions
+  num_slices: 64       # slices per batch
+  slice_len: 64        # training steps per slice (the sampler draws one more for the targets)
+
+optim:
+  lr: 3.0e-4
+  encoder_lr: null     # null: same as lr
+  alpha_lr: 3.0e-4
+  tau: 0.005
+  gamma: 0.99
+  grad_clip: null      # max gradient norm per parameter group; null: no clipping (norms still logged)
+  num_cells: [256, 256]
+
+eval:
+  every_frames: 5000
+  episodes: 5
+
+checkpoint:
+  every_frames: 10000  # also at the end; a multiple of the episode length cuts no episode
+  keep: 1
+
+log_every_updates: 100
+
+hydra:
+  run:
+    dir: outputs/${env.name}/${encoder.name}-${algo.name}/seed${seed}_${now:%Y%m%d-%H%M%S}
+  sweep:
+    dir: multirun/${now:%Y%m%d-%H%M%S}
+    subdir: ${hydra.job.override_dirname}
+  job:
+    config:
+      override_dirname:
+        exclude_keys: [hydra.launcher.n_jobs]

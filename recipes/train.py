@@ -1,0 +1,190 @@
+"""Train a context-encoder agent (GRU-ODE by default) with SAC or TD3.
+
+    python recipes/train.py env=WalkerBLT-P experiment=pybullet
+    python recipes/train.py -m seed=0,1,2 encoder=gruode,gru env=Pendulum-V
+    python recipes/train.py resume=true hydra.run.dir=<an earlier run folder>
+
+Reads top to bottom: env, agent (encoders, heads, loss), collector, buffer,
+optimiser, then the loop: collect, store, update, evaluate, checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from torchrl.collectors import Collector
+from tqdm import tqdm
+
+from torchrl_gruode.agents import make_agent
+from torchrl_gruode.envs import env_info
+from torchrl_gruode.training import (
+    Updater,
+    evaluate,
+    latest_checkpoint,
+    load_checkpoint,
+    make_logger,
+    make_optimizer,
+    make_replay_buffer,
+    make_task_env,
+    save_checkpoint,
+    stored_keys,
+)
+from torchrl_gruode.training.checkpoint import rng_state, set_rng_state
+from torchrl_gruode.training.config import agent_kwargs, env_spec
+from torchrl_gruode.training.run_info import write_run_info
+
+
+def train(cfg: DictConfig, run_dir: str | Path) -> dict:
+    """Run one training run described by ``cfg`` in ``run_dir``; returns a summary."""
+    run_dir = Path(run_dir)
+    torch.manual_seed(cfg.seed)
+
+    # --- env and agent (bad names and values fail here, before any training)
+    env_name, env_options = env_spec(cfg)
+    env = make_task_env(env_name, seed=cfg.seed, **env_options)
+    obs_size = env.observation_spec["observation"].shape[-1]
+    act_size = env.action_spec.shape[-1]
+    agent = make_agent(obs_size, act_size, action_spec=env.action_spec, **agent_kwargs(cfg))
+    for primer in agent.primers:
+        env.append_transform(primer.clone())
+    eval_name, eval_options = env_spec(cfg, evaluation=True)
+    eval_env = make_task_env(eval_name, seed=cfg.seed + 10_000, agent=agent, **eval_options)
+    max_steps = env_info(eval_name)["max_steps"]
+    write_run_info(run_dir, cfg, env_ids={"train": env_name, "eval": eval_name}, options=env_options)
+
+    # --- buffer, optimiser, update step, logger
+    buffer = make_replay_buffer(
+        size=cfg.buffer.size, num_slices=cfg.buffer.num_slices,
+        slice_len=cfg.buffer.slice_len, burn_in=cfg.encoder.burn_in,
+    )  # fmt: skip
+    keys = stored_keys(agent)
+    optimizer = make_optimizer(
+        agent, lr=cfg.optim.lr, encoder_lr=cfg.optim.encoder_lr, alpha_lr=cfg.optim.alpha_lr
+    )
+    updater = Updater(
+        agent, optimizer, tau=cfg.optim.tau, grad_clip=cfg.optim.grad_clip,
+        policy_delay=cfg.algo.policy_delay, compile=cfg.compile,
+    )  # fmt: skip
+    logger = make_logger(cfg.logger.backend, run_dir, "logs", **logger_options(cfg))
+
+    # --- resume
+    ckpt_dir = run_dir / "checkpoints"
+    frames, last_eval, last_ckpt = 0, 0, 0
+    if cfg.resume and latest_checkpoint(ckpt_dir) is not None:
+        state, path = load_checkpoint(ckpt_dir, buffer)
+        agent.loss.load_state_dict(state["loss"])
+        optimizer.load_state_dict(state["optimizer"])
+        frames, last_eval, last_ckpt = state["frames"], state["last_eval"], state["last_ckpt"]
+        updater.num_updates = state["updates"]
+        set_rng_state(state["rng"])
+        print(f"resumed from {path} at {frames} frames, {updater.num_updates} updates")
+    env.set_seed(cfg.seed + frames)
+
+    # --- collector: random actions first, then the policy
+    remaining = int(cfg.frames.total) - frames
+    history = {"eval": [], "losses": []}
+    if remaining > 0:
+        collector = Collector(
+            env, agent.exploration_policy,
+            frames_per_batch=cfg.frames.per_batch, total_frames=remaining,
+            init_random_frames=max(int(cfg.frames.init_random) - frames, 0), compact_obs=True,
+        )  # fmt: skip
+        bar = tqdm(total=int(cfg.frames.total), initial=frames, disable=not cfg.progress, file=sys.stdout)
+        start, start_frames, start_updates = time.perf_counter(), frames, updater.num_updates
+        last_return = float("nan")
+        for data in collector:
+            frames += data.numel()
+            buffer.extend(data.select(*keys, strict=False))
+            done = data.get(("next", "done")).squeeze(-1)
+            if done.any():
+                # compact_obs drops ("next", "episode_reward"): add the last reward back
+                episode_returns = (data.get("episode_reward") + data.get(("next", "reward")))[done]
+                last_return = float(episode_returns[-1])
+                log(logger, {"train/episode_return": episode_returns.mean()}, frames)
+
+            if frames >= cfg.frames.init_random:
+                n_updates = round(data.numel() * cfg.updates_per_frame)
+                for _ in range(n_updates):
+                    metrics = updater.step(buffer.sample())
+                    if updater.num_updates % cfg.log_every_updates == 0:
+                        log(logger, {f"train/{k}": v for k, v in metrics.items()}, frames)
+                        history["losses"].append({k: float(v) for k, v in metrics.items()})
+
+            if frames - last_eval >= cfg.eval.every_frames:
+                last_eval = frames
+                history["eval"].append(run_eval(agent, eval_env, cfg, max_steps, logger, frames))
+            if frames - last_ckpt >= cfg.checkpoint.every_frames or frames >= cfg.frames.total:
+                last_ckpt = frames
+                checkpoint(ckpt_dir, agent, optimizer, updater, buffer, cfg, frames, last_eval, last_ckpt)
+                # A fresh, seeded episode after each checkpoint, so that a resumed
+                # run (which cannot restore the env's runtime state) replays exactly.
+                env.set_seed(cfg.seed + frames)
+                collector.reset()
+
+            elapsed = time.perf_counter() - start
+            bar.update(data.numel())
+            bar.set_postfix(
+                fps=f"{(frames - start_frames) / elapsed:.0f}",
+                ups=f"{(updater.num_updates - start_updates) / elapsed:.1f}",
+                ret=f"{last_return:.1f}",
+                eval=f"{history['eval'][-1]['mean']:.1f}" if history["eval"] else "-",
+            )
+        collector.shutdown()
+        bar.close()
+    if not history["eval"] or last_eval != frames:
+        history["eval"].append(run_eval(agent, eval_env, cfg, max_steps, logger, frames))
+    summary = {"frames": frames, "updates": updater.num_updates, "final_eval": history["eval"][-1]}
+    (run_dir / "summary.json").write_text(json.dumps(summary | {"history": history}, indent=1))
+    return summary | {"history": history}
+
+
+def logger_options(cfg) -> dict:
+    if cfg.logger.backend == "wandb":
+        return {"offline": cfg.logger.offline, "project": cfg.logger.project}
+    return {}
+
+
+def log(logger, values: dict, step: int) -> None:
+    if logger is None:
+        return
+    for key, value in values.items():
+        logger.log_scalar(key, float(value), step=step)
+
+
+def run_eval(agent, eval_env, cfg, max_steps: int, logger, frames: int) -> dict:
+    eval_env.set_seed(cfg.seed + 10_000 + frames)  # the same episodes in a resumed run
+    returns = torch.tensor(evaluate(agent.policy, eval_env, episodes=cfg.eval.episodes, max_steps=max_steps))
+    result = {"frames": frames, "mean": returns.mean().item(), "std": returns.std(unbiased=False).item()}
+    log(logger, {"eval/return": result["mean"], "eval/return_std": result["std"]}, frames)
+    return result
+
+
+def checkpoint(ckpt_dir, agent, optimizer, updater, buffer, cfg, frames, last_eval, last_ckpt) -> None:
+    state = {
+        "loss": agent.loss.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "frames": frames,
+        "updates": updater.num_updates,
+        "last_eval": last_eval,
+        "last_ckpt": last_ckpt,
+        "rng": rng_state(),
+        "config": OmegaConf.to_container(cfg, resolve=True),
+    }
+    save_checkpoint(ckpt_dir, f"step_{frames:010d}", state, buffer, keep=cfg.checkpoint.keep)
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="train")
+def main(cfg: DictConfig) -> float:
+    summary = train(cfg, HydraConfig.get().runtime.output_dir)
+    return summary["final_eval"]["mean"]
+
+
+if __name__ == "__main__":
+    main()

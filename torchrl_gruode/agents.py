@@ -1,0 +1,302 @@
+"""Agent builders: encoders, actor and critic heads, policies and the loss, from plain arguments.
+
+:func:`make_agent` is what the recipes call (and what tests call directly). The
+actor reads ``(observation, actor context)``, the critic ``(observation, action,
+critic context)``, each through an MLP [256, 256]; each has its own
+:class:`~torchrl_gruode.modules.ContextEncoder` unless ``shared_encoder=True``
+(the paper's Table 7 ablation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import torch
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.data import Bounded, TensorSpec
+from torchrl.envs import Transform
+from torchrl.modules import (
+    MLP,
+    AdditiveGaussianModule,
+    ProbabilisticActor,
+    TanhNormal,
+    ValueOperator,
+)
+
+from torchrl_gruode.modules.encoders import CORES, ContextEncoder
+from torchrl_gruode.objectives import RecurrentSACLoss, RecurrentTD3Loss
+
+__all__ = ["ALGOS", "Agent", "make_agent", "make_actor_head", "make_critic_head"]
+
+ALGOS = ("sac", "td3")
+
+
+@dataclass
+class Agent:
+    """Everything a training recipe needs about the agent.
+
+    Attributes:
+        actor_encoder, critic_encoder: the context encoders (the same object when shared).
+        actor_head, critic_head: the MLP heads.
+        policy: encoder + actor head, for evaluation (deterministic under
+            ``set_exploration_type(DETERMINISTIC)``).
+        exploration_policy: the policy used for collection (SAC samples; TD3 adds
+            Gaussian noise 0.1).
+        loss: :class:`~torchrl_gruode.objectives.RecurrentSACLoss` or
+            :class:`~torchrl_gruode.objectives.RecurrentTD3Loss`.
+        algo: ``"sac"`` or ``"td3"``.
+    """
+
+    actor_encoder: ContextEncoder
+    critic_encoder: ContextEncoder
+    actor_head: TensorDictModule
+    critic_head: TensorDictModule
+    policy: TensorDictSequential
+    exploration_policy: TensorDictSequential
+    loss: RecurrentSACLoss | RecurrentTD3Loss
+    algo: str
+    primers: list[Transform] = field(default_factory=list)
+
+    @property
+    def encoders(self) -> list[ContextEncoder]:
+        """The distinct encoders (one when shared)."""
+        if self.actor_encoder is self.critic_encoder:
+            return [self.actor_encoder]
+        return [self.actor_encoder, self.critic_encoder]
+
+    def parameter_groups(self) -> dict[str, list[nn.Parameter]]:
+        """Trainable parameters by role: ``actor``, ``critic``, ``encoders``, ``alpha``.
+
+        Examples:
+            >>> agent = make_agent(3, 1, hidden_size=8)
+            >>> sorted(agent.parameter_groups())
+            ['actor', 'alpha', 'critic', 'encoders']
+        """
+        groups = {
+            "actor": list(self.loss.actor_network_params.values(True, True)),
+            "critic": list(self.loss.qvalue_network_params.values(True, True)),
+            "encoders": [p for enc in self.encoders for p in enc.parameters()],
+        }
+        groups["alpha"] = [self.loss.log_alpha] if self.algo == "sac" else []
+        return groups
+
+
+class _Head(nn.Module):
+    """An MLP over the concatenated inputs, then an output map (TorchRL's MLP concatenates)."""
+
+    def __init__(self, in_features: int, out_features: int, num_cells, out_map: nn.Module):
+        super().__init__()
+        self.mlp = MLP(in_features=in_features, out_features=out_features, num_cells=list(num_cells))
+        self.out_map = out_map
+
+    def forward(self, *inputs):
+        return self.out_map(self.mlp(*inputs))
+
+
+def _bounded(action_spec: TensorSpec | None, action_size: int) -> Bounded:
+    if action_spec is None:
+        return Bounded(-1.0, 1.0, shape=(action_size,))
+    return action_spec
+
+
+def make_actor_head(
+    observation_size: int,
+    action_size: int,
+    context_size: int,
+    *,
+    algo: Literal["sac", "td3"],
+    action_spec: TensorSpec | None = None,
+    num_cells: tuple[int, ...] = (256, 256),
+    observation_key: str = "observation",
+    context_key: str = "actor_context",
+) -> TensorDictModule:
+    """The actor MLP on ``(observation, context)``: tanh-Gaussian (SAC) or tanh (TD3).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> head = make_actor_head(3, 2, 8, algo="td3")
+        >>> td = TensorDict({"observation": torch.zeros(3), "actor_context": torch.zeros(8)}, [])
+        >>> head(td)["action"].shape
+        torch.Size([2])
+    """
+    spec = _bounded(action_spec, action_size)
+    in_features = observation_size + context_size
+    if algo == "sac":
+        net = _Head(in_features, 2 * action_size, num_cells, NormalParamExtractor())
+        module = TensorDictModule(net, in_keys=[observation_key, context_key], out_keys=["loc", "scale"])
+        return ProbabilisticActor(
+            module,
+            in_keys=["loc", "scale"],
+            spec=spec,
+            distribution_class=TanhNormal,
+            distribution_kwargs={"low": spec.space.low, "high": spec.space.high},
+            return_log_prob=False,
+        )
+    if algo == "td3":
+        net = _Head(in_features, action_size, num_cells, nn.Tanh())
+        return TensorDictModule(net, in_keys=[observation_key, context_key], out_keys=["action"])
+    raise ValueError(f"unknown algo={algo!r}; choose one of {ALGOS}")
+
+
+def make_critic_head(
+    observation_size: int,
+    action_size: int,
+    context_size: int,
+    *,
+    num_cells: tuple[int, ...] = (256, 256),
+    observation_key: str = "observation",
+    context_key: str = "critic_context",
+) -> ValueOperator:
+    """The Q MLP on ``(observation, action, context)``, writing ``"state_action_value"``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> q = make_critic_head(3, 2, 8)
+        >>> td = TensorDict({"observation": torch.zeros(5, 3), "action": torch.zeros(5, 2),
+        ...                  "critic_context": torch.zeros(5, 8)}, [5])
+        >>> q(td)["state_action_value"].shape
+        torch.Size([5, 1])
+    """
+    net = MLP(
+        in_features=observation_size + action_size + context_size,
+        out_features=1,
+        num_cells=list(num_cells),
+    )
+    return ValueOperator(net, in_keys=[observation_key, "action", context_key])
+
+
+def make_agent(
+    observation_size: int,
+    action_size: int,
+    *,
+    algo: Literal["sac", "td3"] = "sac",
+    encoder: str = "gruode",
+    shared_encoder: bool = False,
+    inputs: str = "oar",
+    hidden_size: int = 128,
+    context_size: int = 64,
+    features: Literal["params", "mean", "sample"] = "params",
+    method: str = "euler",
+    steps: int = 1,
+    dt: float = 0.1,
+    dt_key: str | None = None,
+    initial_state: Literal["zero", "stored"] = "zero",
+    burn_in: int = 0,
+    observation_embedding: int = 32,
+    action_embedding: int = 16,
+    reward_embedding: int = 16,
+    num_cells: tuple[int, ...] = (256, 256),
+    gamma: float = 0.99,
+    kl_weight: float = 0.5,
+    kl_prior: str = "previous",
+    kl_reduction: str = "sum",
+    target_encoders: bool = True,
+    alpha_init: float = 0.2,
+    exploration_noise: float = 0.1,
+    policy_noise: float = 0.2,
+    noise_clip: float = 0.5,
+    action_spec: TensorSpec | None = None,
+    device: torch.device | str = "cpu",
+) -> Agent:
+    """Build encoders, heads, policies and the loss of one agent.
+
+    Args:
+        observation_size: features of the (partial) observation.
+        action_size: features of the action (actions live in [-1, 1]).
+
+    Keyword Args:
+        algo: ``"sac"`` or ``"td3"``.
+        encoder: the core, one of ``gruode``, ``gru``, ``lstm``, ``mlp``.
+        shared_encoder: one encoder for actor and critic (ablation).
+        inputs: what the encoders read (``"oar"``: observation, previous action,
+            previous reward; see :func:`~torchrl_gruode.modules.encoders.check_inputs`).
+        hidden_size, context_size, features: encoder sizes and how the context is read.
+        method, steps, dt, dt_key: the GRU-ODE solver and interval (``dt_key="dt"``
+            reads the env's interval per step).
+        initial_state, burn_in: the encoder state at a slice start.
+        observation_embedding, action_embedding, reward_embedding: embedding sizes.
+        num_cells: hidden layers of actor and critic MLPs.
+        gamma, kl_weight, kl_prior, kl_reduction, target_encoders: loss options.
+        alpha_init: SAC's initial entropy coefficient.
+        exploration_noise, policy_noise, noise_clip: TD3's noises.
+        action_spec: the env's action spec (default: a box [-1, 1]^action_size).
+        device: where the modules live.
+
+    Examples:
+        >>> agent = make_agent(3, 1, algo="td3", encoder="lstm", hidden_size=16)
+        >>> [enc.core_name for enc in agent.encoders]
+        ['lstm', 'lstm']
+        >>> make_agent(3, 1, encoder="transformer")
+        Traceback (most recent call last):
+        ...
+        ValueError: unknown encoder='transformer'; choose one of ('gruode', 'gru', 'lstm', 'mlp')
+    """
+    if algo not in ALGOS:
+        raise ValueError(f"unknown algo={algo!r}; choose one of {ALGOS}")
+    if encoder not in CORES:
+        raise ValueError(f"unknown encoder={encoder!r}; choose one of {CORES}")
+    spec = _bounded(action_spec, action_size)
+    enc_kwargs = dict(
+        core=encoder, inputs=inputs, hidden_size=hidden_size, context_size=context_size,
+        features=features, method=method, steps=steps, dt=dt, dt_key=dt_key,
+        initial_state=initial_state, observation_embedding=observation_embedding,
+        action_embedding=action_embedding, reward_embedding=reward_embedding,
+    )  # fmt: skip
+    actor_encoder = ContextEncoder(observation_size, action_size, name="actor", **enc_kwargs)
+    critic_encoder = (
+        actor_encoder
+        if shared_encoder
+        else ContextEncoder(observation_size, action_size, name="critic", **enc_kwargs)
+    )
+    actor_head = make_actor_head(
+        observation_size, action_size, actor_encoder.out_features,
+        algo=algo, action_spec=spec, num_cells=num_cells, context_key=actor_encoder.context_key,
+    )  # fmt: skip
+    critic_head = make_critic_head(
+        observation_size, action_size, critic_encoder.out_features,
+        num_cells=num_cells, context_key="critic_context",
+    )  # fmt: skip
+    # Collection runs the actor encoder; with initial_state="stored" the critic
+    # encoder runs too, so that its state is recorded for the training slices.
+    collect_encoders = [actor_encoder]
+    if initial_state == "stored" and not shared_encoder:
+        collect_encoders.append(critic_encoder)
+    policy = TensorDictSequential(*collect_encoders, actor_head)
+    loss_kwargs = dict(
+        action_spec=spec, gamma=gamma, kl_weight=kl_weight, kl_prior=kl_prior,
+        kl_reduction=kl_reduction, target_encoders=target_encoders, burn_in=burn_in,
+    )  # fmt: skip
+    critic_for_loss = None if shared_encoder else critic_encoder
+    if algo == "sac":
+        loss = RecurrentSACLoss(
+            actor_head, critic_head, actor_encoder, critic_for_loss, alpha_init=alpha_init, **loss_kwargs
+        )
+        exploration_policy = policy
+    else:
+        loss = RecurrentTD3Loss(
+            actor_head, critic_head, actor_encoder, critic_for_loss,
+            policy_noise=policy_noise, noise_clip=noise_clip, **loss_kwargs,
+        )  # fmt: skip
+        noise = AdditiveGaussianModule(
+            spec=spec, sigma_init=exploration_noise, sigma_end=exploration_noise,
+            annealing_num_steps=1, device=device,
+        )  # fmt: skip
+        exploration_policy = TensorDictSequential(policy, noise)
+    primers = [p for p in (enc.make_tensordict_primer() for enc in collect_encoders) if p is not None]
+    agent = Agent(
+        actor_encoder=actor_encoder,
+        critic_encoder=critic_encoder,
+        actor_head=actor_head,
+        critic_head=critic_head,
+        policy=policy,
+        exploration_policy=exploration_policy,
+        loss=loss,
+        algo=algo,
+        primers=primers,
+    )
+    loss.to(device)
+    return agent

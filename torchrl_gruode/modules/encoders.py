@@ -1,0 +1,439 @@
+"""Context encoders: embeddings of ``(o_t, a_{t-1}, r_t)``, a core, and a Gaussian context.
+
+``ContextEncoder`` is what actor and critic each own (paper section 3.2): it embeds
+the chosen inputs (observation 32, previous action 16, previous reward 16, each
+Linear+ReLU, as the paper's Table 2), runs a core over time and maps the core's
+output to a Gaussian context (:class:`~torchrl_gruode.modules.ContextModule`).
+
+Cores, all behind the same interface so that comparisons differ only in memory:
+
+* ``"gruode"``: :class:`~torchrl_gruode.modules.GRUODEModule` (the paper's method);
+* ``"gru"`` / ``"lstm"``: TorchRL's :class:`~torchrl.modules.GRUModule` /
+  :class:`~torchrl.modules.LSTMModule` (the recurrent model-free baseline);
+* ``"mlp"``: no memory, a Linear+ReLU of the current inputs (the Markovian
+  baseline; with the env's frame stacking it is TD3-FPOW, on the ``-F`` task the
+  Oracle).
+
+Two ways to run an encoder:
+
+* as a TensorDict module (``encoder(td)``), in sequential mode during collection
+  and in recurrent mode on whole sequences, exactly like TorchRL's RNN modules;
+* :meth:`ContextEncoder.encode`, the training fast path: plain tensors of a
+  ``[B, T]`` batch of slices in, context tensors out, with no TensorDict work
+  inside the time loop. Tests check it against the TensorDict path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torch import Tensor, nn
+from torchrl.modules import GRUModule, LSTMModule, set_recurrent_mode
+
+from torchrl_gruode.modules.context import ContextModule, context_features
+from torchrl_gruode.modules.gruode import GRUODEModule, MissingKeyError
+
+__all__ = ["CORES", "ContextEncoder", "EncoderOutput", "InputEmbedding"]
+
+CORES = ("gruode", "gru", "lstm", "mlp")
+"""Names of the encoder cores."""
+
+Core = Literal["gruode", "gru", "lstm", "mlp"]
+_INPUT_LETTERS = {"o": "observation", "a": "previous action", "r": "previous reward", "d": "interval dt"}
+
+
+def check_inputs(inputs: str) -> str:
+    """Validate an input selection: letters of ``"oard"``, ``o`` first (Table 8: o, oa, or, oar).
+
+    ``o`` observation, ``a`` previous action, ``r`` previous reward, ``d`` the
+    interval since the previous observation (raw, for the baselines that get
+    ``dt`` as an extra input on irregular tasks).
+
+    Examples:
+        >>> check_inputs("oar")
+        'oar'
+        >>> check_inputs("ax")
+        Traceback (most recent call last):
+        ...
+        ValueError: inputs='ax' must be 'o' followed by any of 'a', 'r', 'd' (o: observation, a: previous action, r: previous reward, d: interval dt)
+    """
+    letters = set(inputs[1:]) if isinstance(inputs, str) else {None}
+    if (
+        not isinstance(inputs, str)
+        or not inputs.startswith("o")
+        or not letters <= set("ard")
+        or len(letters) != len(inputs) - 1
+    ):
+        legend = ", ".join(f"{k}: {v}" for k, v in _INPUT_LETTERS.items())
+        raise ValueError(
+            f"inputs={inputs!r} must be 'o' followed by any of 'a', 'r', 'd' ({legend})"
+        )
+    return inputs
+
+
+class InputEmbedding(nn.Module):
+    """Embeds the selected inputs, each with its own Linear+ReLU, and concatenates them.
+
+    Args:
+        observation_size: features of the observation.
+        action_size: features of the action.
+
+    Keyword Args:
+        inputs: which inputs, see :func:`check_inputs`.
+        observation_embedding, action_embedding, reward_embedding: embedding sizes.
+
+    Examples:
+        >>> import torch
+        >>> embed = InputEmbedding(3, 1, inputs="oar")
+        >>> embed(torch.zeros(5, 3), torch.zeros(5, 1), torch.zeros(5, 1), None).shape
+        torch.Size([5, 64])
+    """
+
+    def __init__(
+        self,
+        observation_size: int,
+        action_size: int,
+        *,
+        inputs: str = "oar",
+        observation_embedding: int = 32,
+        action_embedding: int = 16,
+        reward_embedding: int = 16,
+    ):
+        super().__init__()
+        self.inputs = check_inputs(inputs)
+        self.observation = nn.Sequential(nn.Linear(observation_size, observation_embedding), nn.ReLU())
+        self.action = (
+            nn.Sequential(nn.Linear(action_size, action_embedding), nn.ReLU()) if "a" in inputs else None
+        )
+        self.reward = nn.Sequential(nn.Linear(1, reward_embedding), nn.ReLU()) if "r" in inputs else None
+        self.out_features = (
+            observation_embedding
+            + (action_embedding if "a" in inputs else 0)
+            + (reward_embedding if "r" in inputs else 0)
+            + (1 if "d" in inputs else 0)
+        )
+
+    def forward(self, observation: Tensor, prev_action, prev_reward, dt) -> Tensor:
+        parts = [self.observation(observation)]
+        if self.action is not None:
+            parts.append(self.action(prev_action))
+        if self.reward is not None:
+            parts.append(self.reward(prev_reward))
+        if "d" in self.inputs:
+            parts.append(dt)
+        return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
+
+
+@dataclass
+class EncoderOutput:
+    """What :meth:`ContextEncoder.encode` returns for a ``[B, T]`` batch.
+
+    Attributes:
+        loc, scale: the Gaussian context, ``[B, T, context_size]``.
+        features: what actor or critic reads, ``[B, T, out_features]``.
+        final_state: the core's state after the last step (a tuple of tensors;
+            empty for the memoryless core), to continue from after a burn-in.
+    """
+
+    loc: Tensor
+    scale: Tensor
+    features: Tensor
+    final_state: tuple[Tensor, ...]
+
+
+class ContextEncoder(TensorDictModuleBase):
+    """One context encoder (actor's or critic's): embeddings, a core, a Gaussian context.
+
+    Args:
+        observation_size: features of ``observation_key``.
+        action_size: features of the action.
+
+    Keyword Args:
+        core: ``"gruode"`` (default), ``"gru"``, ``"lstm"`` or ``"mlp"``.
+        name: prefix of every key this encoder writes (``"actor"`` gives
+            ``actor_context``, ``actor_context_loc``, ``actor_context_scale`` and
+            the state ``actor_state``), so that two encoders live side by side.
+        inputs: which of ``(o, a, r, dt)`` go in, see :func:`check_inputs`.
+        hidden_size: the core's state size (128 in the paper).
+        context_size: dimensions of the Gaussian context.
+        features: how actor/critic read the context: ``"params"``, ``"mean"`` or
+            ``"sample"``.
+        method, steps: ODE solver of the ``gruode`` core.
+        dt: the constant interval the ``gruode`` core integrates over when
+            ``dt_key`` is None (0.1 in the paper).
+        dt_key: read the interval per step from this key (irregular tasks), or
+            ``None`` for the constant ``dt``. Also where ``"d"`` inputs come from.
+        initial_state: the state at the start of a training sequence, ``"zero"``
+            (the paper) or ``"stored"`` (the state saved at collection time).
+        observation_key, prev_action_key, prev_reward_key: input keys.
+        observation_embedding, action_embedding, reward_embedding: embedding sizes.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> enc = ContextEncoder(3, 1, core="gruode", name="actor")
+        >>> step = TensorDict({
+        ...     "observation": torch.zeros(3), "prev_action": torch.zeros(1),
+        ...     "prev_reward": torch.zeros(1), "is_init": torch.ones(1, dtype=torch.bool),
+        ...     "actor_state": torch.zeros(128),
+        ... }, batch_size=[])
+        >>> out = enc(step)
+        >>> out["actor_context"].shape, out["next", "actor_state"].shape
+        (torch.Size([128]), torch.Size([128]))
+    """
+
+    def __init__(
+        self,
+        observation_size: int,
+        action_size: int,
+        *,
+        core: Core = "gruode",
+        name: str = "actor",
+        inputs: str = "oar",
+        hidden_size: int = 128,
+        context_size: int = 64,
+        features: Literal["params", "mean", "sample"] = "params",
+        method: str = "euler",
+        steps: int = 1,
+        dt: float = 0.1,
+        dt_key: NestedKey | None = None,
+        initial_state: Literal["zero", "stored"] = "zero",
+        observation_key: NestedKey = "observation",
+        prev_action_key: NestedKey = "prev_action",
+        prev_reward_key: NestedKey = "prev_reward",
+        observation_embedding: int = 32,
+        action_embedding: int = 16,
+        reward_embedding: int = 16,
+    ):
+        super().__init__()
+        if core not in CORES:
+            raise ValueError(f"unknown encoder core={core!r}; choose one of {CORES}")
+        if initial_state not in ("zero", "stored"):
+            raise ValueError(
+                f"initial_state must be 'zero' or 'stored', got initial_state={initial_state!r}"
+            )
+        inputs = check_inputs(inputs)
+        if "d" in inputs and dt_key is None:
+            raise ValueError(
+                f"inputs={inputs!r} feed the interval to the encoder: pass dt_key (e.g. 'dt')"
+            )
+        self.core_name = core
+        self.name = name
+        self.initial_state = initial_state
+        self.observation_key = observation_key
+        self.prev_action_key = prev_action_key
+        self.prev_reward_key = prev_reward_key
+        self.dt_key = dt_key
+        self.embed = InputEmbedding(
+            observation_size,
+            action_size,
+            inputs=inputs,
+            observation_embedding=observation_embedding,
+            action_embedding=action_embedding,
+            reward_embedding=reward_embedding,
+        )
+        self.x_key = f"{name}_x"
+        self.h_key = f"{name}_h"
+        E = self.embed.out_features
+        if core == "gruode":
+            self.core = GRUODEModule(
+                E, hidden_size, method=method, steps=steps, dt=dt, dt_key=dt_key,
+                in_keys=[self.x_key, f"{name}_state"],
+                out_keys=[self.h_key, ("next", f"{name}_state")],
+            )  # fmt: skip
+        elif core == "gru":
+            self.core = GRUModule(
+                E, hidden_size, in_keys=[self.x_key, f"{name}_state", "is_init"],
+                out_keys=[self.h_key, ("next", f"{name}_state")],
+            )  # fmt: skip
+        elif core == "lstm":
+            self.core = LSTMModule(
+                E, hidden_size,
+                in_keys=[self.x_key, f"{name}_state_h", f"{name}_state_c", "is_init"],
+                out_keys=[self.h_key, ("next", f"{name}_state_h"), ("next", f"{name}_state_c")],
+            )  # fmt: skip
+        else:
+            self.core = nn.Sequential(nn.Linear(E, hidden_size), nn.ReLU())
+        self.context = ContextModule(
+            hidden_size, context_size, in_key=self.h_key,
+            loc_key=f"{name}_context_loc", scale_key=f"{name}_context_scale",
+            out_key=f"{name}_context", features=features,
+        )  # fmt: skip
+        in_keys = [observation_key]
+        if "a" in inputs:
+            in_keys.append(prev_action_key)
+        if "r" in inputs:
+            in_keys.append(prev_reward_key)
+        if dt_key is not None:
+            in_keys.append(dt_key)
+        in_keys.append("is_init")
+        in_keys += self.state_keys
+        self.in_keys = in_keys
+        self.out_keys = list(self.context.out_keys) + [("next", k) for k in self.state_keys]
+
+    # ------------------------------------------------------------------ keys
+    @property
+    def state_keys(self) -> list[str]:
+        """Keys of the recurrent state (empty for the memoryless core)."""
+        if self.core_name in ("gruode", "gru"):
+            return [f"{self.name}_state"]
+        if self.core_name == "lstm":
+            return [f"{self.name}_state_h", f"{self.name}_state_c"]
+        return []
+
+    @property
+    def context_key(self) -> NestedKey:
+        return self.context.out_keys[2]
+
+    @property
+    def loc_key(self) -> NestedKey:
+        return self.context.out_keys[0]
+
+    @property
+    def scale_key(self) -> NestedKey:
+        return self.context.out_keys[1]
+
+    @property
+    def out_features(self) -> int:
+        """Width of the context features actor or critic reads."""
+        return self.context.out_features
+
+    @property
+    def is_recurrent(self) -> bool:
+        return self.core_name != "mlp"
+
+    def make_tensordict_primer(self):
+        """The env primer for this encoder's state (``None`` for the memoryless core).
+
+        Examples:
+            >>> ContextEncoder(3, 1, name="critic").make_tensordict_primer()  # doctest: +ELLIPSIS
+            TensorDictPrimer(primers=Composite(
+                critic_state: ...
+        """
+        if not self.is_recurrent:
+            return None
+        return self.core.make_tensordict_primer()
+
+    # ------------------------------------------------------ TensorDict path
+    def _embed(self, td: TensorDictBase) -> Tensor:
+        dt = td.get(self.dt_key) if "d" in self.embed.inputs else None
+        return self.embed(
+            td.get(self.observation_key),
+            td.get(self.prev_action_key, None),
+            td.get(self.prev_reward_key, None),
+            dt,
+        )
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict.set(self.x_key, self._embed(tensordict))
+        if self.is_recurrent:
+            self.core(tensordict)
+        else:
+            tensordict.set(self.h_key, self.core(tensordict.get(self.x_key)))
+        return self.context(tensordict)
+
+    # ------------------------------------------------------ training fast path
+    def encode(
+        self,
+        tensordict: TensorDictBase,
+        *,
+        initial_state: tuple[Tensor, ...] | None = None,
+        valid: Tensor | None = None,
+    ) -> EncoderOutput:
+        """Contexts of every step of a ``[B, T]`` batch of sequences (time last).
+
+        The state before the first step is ``initial_state`` when given (e.g. the
+        end of a burn-in), else zero (``self.initial_state == "zero"``) or the
+        stored state of the first step (``"stored"``); it is reset at every
+        ``is_init`` after the first step; steps where ``valid`` is False carry the
+        state unchanged (gruode; the TorchRL cores run through them, which only
+        matters for padding that is not at the end of a sequence).
+
+        Args:
+            tensordict: a ``[B, T]`` tensordict with the encoder's input keys.
+            initial_state: the core's state, as :attr:`EncoderOutput.final_state`.
+            valid: ``[B, T]`` bool mask of real (not padded) steps.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> from torchrl.modules import set_recurrent_mode
+            >>> enc = ContextEncoder(3, 1, core="gru", hidden_size=8, context_size=2)
+            >>> td = TensorDict({
+            ...     "observation": torch.randn(4, 6, 3), "prev_action": torch.randn(4, 6, 1),
+            ...     "prev_reward": torch.randn(4, 6, 1),
+            ...     "is_init": torch.zeros(4, 6, 1, dtype=torch.bool),
+            ... }, batch_size=[4, 6])
+            >>> out = enc.encode(td)
+            >>> with set_recurrent_mode(True):
+            ...     ref = enc(td.clone())
+            >>> torch.allclose(out.features, ref["actor_context"], atol=1e-6)
+            True
+        """
+        if tensordict.ndim != 2:
+            raise ValueError(
+                f"encode expects a [B, T] tensordict (time last), got batch_size={list(tensordict.shape)}"
+            )
+        x = self._embed(tensordict)
+        is_init = tensordict.get("is_init")
+        if initial_state is None and self.is_recurrent and self.initial_state == "stored":
+            initial_state = tuple(self._stored_state(tensordict, k) for k in self.state_keys)
+        if self.core_name == "gruode":
+            h, final = self._encode_gruode(tensordict, x, is_init, initial_state, valid)
+        elif self.is_recurrent:
+            h, final = self._encode_torchrl_rnn(tensordict, x, is_init, initial_state)
+        else:
+            h, final = self.core(x), ()
+        loc, scale = self.context.head(h)
+        return EncoderOutput(loc, scale, context_features(loc, scale, self.context.features), final)
+
+    def _stored_state(self, td: TensorDictBase, key: str) -> Tensor:
+        value = td.get(key, None)
+        if value is None:
+            raise MissingKeyError(
+                f"initial_state='stored' needs {key!r} in the sampled batch: keep the "
+                "encoder states in the replay buffer, or use initial_state='zero'"
+            )
+        return value[:, 0]
+
+    def _encode_gruode(self, td, x, is_init, initial_state, valid):
+        cell = self.core.cell
+        dt = td.get(self.dt_key) if self.dt_key is not None else self.core.dt
+        h0 = None
+        if initial_state is not None:
+            (h0,) = initial_state
+            is_init = is_init.clone()
+            is_init[:, 0] = False  # the given state is the state at the start
+        h = cell.forward_sequence(x, dt, h0=h0, is_init=is_init, valid=valid)
+        return h, (h[:, -1],)
+
+    def _encode_torchrl_rnn(self, td, x, is_init, initial_state):
+        rnn = self.core.gru if self.core_name == "gru" else self.core.lstm
+        if bool(is_init[:, 1:].any()):
+            # resets inside a sequence: TorchRL's module splits and pads them
+            return self._encode_through_module(td, x, initial_state)
+        if initial_state is None:
+            hx = None
+        else:  # [B, layers, H] as the primer stores it -> torch's [layers, B, H]
+            hx = tuple(s.transpose(0, 1).contiguous() for s in initial_state)
+            hx = hx[0] if self.core_name == "gru" else hx
+        out, hT = rnn(x, hx)
+        hT = (hT,) if self.core_name == "gru" else hT
+        return out, tuple(s.transpose(0, 1) for s in hT)
+
+    def _encode_through_module(self, td, x, initial_state):
+        sub = td.select("is_init").set(self.x_key, x)
+        for key, value in zip(self.state_keys, initial_state or ()):
+            stored = torch.zeros(*td.shape, *value.shape[1:], dtype=value.dtype, device=value.device)
+            stored[:, 0] = value
+            sub.set(key, stored)
+        with set_recurrent_mode(True):
+            sub = self.core(sub)
+        h = sub.get(self.h_key)
+        final = tuple(sub.get(("next", k))[:, -1] for k in self.state_keys)
+        return h, final

@@ -1,0 +1,145 @@
+"""Recurrent SAC: TorchRL's ``SACLoss`` with context encoders and the context KL."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModule
+from torchrl.data import TensorSpec
+from torchrl.modules import ProbabilisticActor
+from torchrl.objectives import SACLoss, ValueEstimators
+
+from torchrl_gruode.modules.encoders import ContextEncoder
+from torchrl_gruode.objectives.recurrent import RecurrentLossMixin
+
+__all__ = ["RecurrentSACLoss"]
+
+
+def masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of ``x`` over the positions where ``mask`` (broadcast from the left) is True.
+
+    Examples:
+        >>> import torch
+        >>> masked_mean(torch.tensor([1.0, 2.0, 9.0]), torch.tensor([True, True, False]))
+        tensor(1.5000)
+    """
+    mask = mask.expand_as(x) if mask.shape != x.shape else mask
+    return torch.where(mask, x, torch.zeros_like(x)).sum() / mask.sum().clamp_min(1)
+
+
+class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
+    """SAC on ``[slices, time]`` batches with separate (or shared) context encoders.
+
+    The actor and Q networks are plain heads (TorchRL modules reading
+    ``[observation, "actor_context"]`` and ``[observation, action,
+    "critic_context"]``); this loss fills the context keys from one pass of each
+    encoder (see :mod:`torchrl_gruode.objectives.recurrent`), then calls
+    ``SACLoss.qvalue_v2_loss``, ``SACLoss.actor_loss`` and the entropy loss, and
+    adds ``loss_kl_actor`` / ``loss_kl_critic`` (:class:`~torchrl_gruode.objectives.ContextKLLoss`
+    with weight ``kl_weight``) on each encoder's contexts.
+
+    Args:
+        actor_network: the SAC actor head (a ``ProbabilisticActor``).
+        qvalue_network: the Q head (one; TorchRL makes ``num_qvalue_nets`` copies).
+        actor_encoder: the actor's :class:`~torchrl_gruode.modules.ContextEncoder`.
+        critic_encoder: the critic's, or ``None`` to share the actor's (ablation).
+
+    Keyword Args:
+        action_spec: the env's action spec (sets the target entropy).
+        gamma: discount.
+        alpha_init: initial entropy coefficient (0.2 in the paper; tuned automatically).
+        num_qvalue_nets: Q heads (2).
+        loss_function: TD loss, ``"l2"`` as the paper.
+        kl_weight, kl_prior, kl_reduction: the context KL (lambda 0.5, previous-posterior prior).
+        target_encoders: the target critic uses a Polyak copy of the critic encoder
+            (the paper's code); ``False`` reuses the online pass (cheaper).
+        burn_in: steps at the start of each slice that only warm the encoders'
+            state (no gradient, no loss).
+        observation_key: the observation key the heads read.
+
+    The loss's output holds ``loss_actor``, ``loss_qvalue``, ``loss_alpha``,
+    ``loss_kl_critic`` (and ``loss_kl_actor`` with separate encoders); sum the
+    ``loss_*`` entries and backpropagate once. Also logged: ``alpha``,
+    ``entropy``, ``q_value``, ``kl_actor``, ``kl_critic``.
+
+    Examples:
+        >>> from torchrl_gruode.agents import make_agent
+        >>> agent = make_agent(3, 1, algo="sac", encoder="gruode", hidden_size=16)
+        >>> type(agent.loss).__name__
+        'RecurrentSACLoss'
+    """
+
+    actor_encoder: ContextEncoder
+    actor_encoder_params: TensorDictParams
+    target_actor_encoder_params: TensorDictParams
+    critic_encoder: ContextEncoder
+    critic_encoder_params: TensorDictParams
+    target_critic_encoder_params: TensorDictParams
+
+    def __init__(
+        self,
+        actor_network: ProbabilisticActor,
+        qvalue_network: TensorDictModule,
+        actor_encoder: ContextEncoder,
+        critic_encoder: ContextEncoder | None = None,
+        *,
+        action_spec: TensorSpec,
+        gamma: float = 0.99,
+        alpha_init: float = 0.2,
+        num_qvalue_nets: int = 2,
+        loss_function: str = "l2",
+        kl_weight: float = 0.5,
+        kl_prior: str = "previous",
+        kl_reduction: str = "sum",
+        target_encoders: bool = True,
+        burn_in: int = 0,
+        observation_key: str = "observation",
+    ):
+        super().__init__(
+            actor_network,
+            qvalue_network,
+            num_qvalue_nets=num_qvalue_nets,
+            loss_function=loss_function,
+            alpha_init=alpha_init,
+            action_spec=action_spec,
+            delay_qvalue=True,
+        )
+        self.observation_key = observation_key
+        self._register_encoders(
+            actor_encoder,
+            critic_encoder,
+            target_actor_encoder=False,  # SAC's target uses the online actor
+            target_encoders=target_encoders,
+            kl_weight=kl_weight,
+            kl_prior=kl_prior,
+            kl_reduction=kl_reduction,
+            burn_in=burn_in,
+        )
+        self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self.losses(tensordict)
+
+    def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
+        """All SAC terms for a ``[slices, time]`` batch (``actor`` is accepted for symmetry with TD3)."""
+        td_value, td_actor, outputs = self._prepare(batch, actor=True)
+        loss_qvalue, _ = self.qvalue_v2_loss(td_value)
+        loss_actor, meta = self.actor_loss(td_actor)
+        log_prob = meta["log_prob"]
+        loss_alpha = self._reduce_loss(self._alpha_loss(log_prob), tensordict=td_actor)
+        mask = outputs["mask"]
+        with torch.no_grad():
+            q = self._vmap_qnetworkN0(
+                td_value.select(*self.qvalue_network.in_keys, strict=False),
+                self._cached_detached_qvalue_params,
+            ).get(self.tensor_keys.state_action_value)
+        out = {
+            "loss_actor": loss_actor,
+            "loss_qvalue": loss_qvalue,
+            "loss_alpha": loss_alpha,
+            "alpha": self._alpha,
+            "entropy": -masked_mean(log_prob, mask),
+            "q_value": masked_mean(q.squeeze(-1), td_value.get(("collector", "mask"))),
+        }
+        out.update(self._kl_terms(outputs, actor=True))
+        return TensorDict(out, batch_size=[])

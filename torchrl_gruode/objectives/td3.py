@@ -1,0 +1,116 @@
+"""Recurrent TD3: TorchRL's ``TD3Loss`` with context encoders and the context KL."""
+
+from __future__ import annotations
+
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.data import TensorSpec
+from torchrl.objectives import TD3Loss, ValueEstimators
+
+from torchrl_gruode.modules.encoders import ContextEncoder
+from torchrl_gruode.objectives.recurrent import RecurrentLossMixin
+from torchrl_gruode.objectives.sac import masked_mean
+
+__all__ = ["RecurrentTD3Loss"]
+
+
+class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
+    """TD3 on ``[slices, time]`` batches with separate (or shared) context encoders.
+
+    As :class:`~torchrl_gruode.objectives.RecurrentSACLoss`, on TorchRL's
+    ``TD3Loss``: target policy noise 0.2 clipped at 0.5, a target actor (and a
+    target actor encoder when ``target_encoders``), the actor loss on Q1. Call
+    :meth:`losses` with ``actor=False`` on the steps between delayed actor
+    updates: the actor encoder then runs without gradients (only the target's
+    next actions need it) and ``loss_actor`` / ``loss_kl_actor`` are absent.
+
+    Args:
+        actor_network: the deterministic actor head (reads observation and
+            ``"actor_context"``, writes ``"action"``).
+        qvalue_network: the Q head.
+        actor_encoder, critic_encoder: the context encoders (``critic_encoder=None``
+            shares the actor's).
+
+    Keyword Args:
+        action_spec: the env's (bounded) action spec.
+        gamma, policy_noise, noise_clip, num_qvalue_nets, loss_function: TD3's.
+        kl_weight, kl_prior, kl_reduction, target_encoders, burn_in, observation_key:
+            as in :class:`~torchrl_gruode.objectives.RecurrentSACLoss`.
+
+    Examples:
+        >>> from torchrl_gruode.agents import make_agent
+        >>> agent = make_agent(3, 1, algo="td3", encoder="gru", hidden_size=16)
+        >>> sorted(n for n, _ in agent.loss.named_children() if n.startswith("target_"))
+        ['target_actor_encoder_params', 'target_actor_network_params', 'target_critic_encoder_params', 'target_qvalue_network_params']
+    """
+
+    actor_encoder: ContextEncoder
+    actor_encoder_params: TensorDictParams
+    target_actor_encoder_params: TensorDictParams
+    critic_encoder: ContextEncoder
+    critic_encoder_params: TensorDictParams
+    target_critic_encoder_params: TensorDictParams
+
+    def __init__(
+        self,
+        actor_network: TensorDictModule,
+        qvalue_network: TensorDictModule,
+        actor_encoder: ContextEncoder,
+        critic_encoder: ContextEncoder | None = None,
+        *,
+        action_spec: TensorSpec,
+        gamma: float = 0.99,
+        policy_noise: float = 0.2,
+        noise_clip: float = 0.5,
+        num_qvalue_nets: int = 2,
+        loss_function: str = "l2",
+        kl_weight: float = 0.5,
+        kl_prior: str = "previous",
+        kl_reduction: str = "sum",
+        target_encoders: bool = True,
+        burn_in: int = 0,
+        observation_key: str = "observation",
+    ):
+        # TD3Loss.value_loss feeds the target Q with what it selected for the
+        # target actor (its in_keys only): the critic context must ride along.
+        passthrough = TensorDictModule(
+            nn.Identity(), in_keys=[self.critic_context_key], out_keys=[self.critic_context_key]
+        )
+        super().__init__(
+            TensorDictSequential(actor_network, passthrough),
+            qvalue_network,
+            action_spec=action_spec,
+            num_qvalue_nets=num_qvalue_nets,
+            policy_noise=policy_noise,
+            noise_clip=noise_clip,
+            loss_function=loss_function,
+        )
+        self.observation_key = observation_key
+        self._register_encoders(
+            actor_encoder,
+            critic_encoder,
+            target_actor_encoder=True,
+            target_encoders=target_encoders,
+            kl_weight=kl_weight,
+            kl_prior=kl_prior,
+            kl_reduction=kl_reduction,
+            burn_in=burn_in,
+        )
+        self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return self.losses(tensordict)
+
+    def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
+        """The value loss (and, when ``actor``, the actor loss) for a ``[slices, time]`` batch."""
+        td_value, td_actor, outputs = self._prepare(batch, actor=actor)
+        loss_qvalue, meta = self.value_loss(td_value)
+        out = {
+            "loss_qvalue": loss_qvalue,
+            "q_value": masked_mean(meta["pred_value"], td_value.get(("collector", "mask"))),
+        }
+        if actor:
+            out["loss_actor"], _ = self.actor_loss(td_actor)
+        out.update(self._kl_terms(outputs, actor=actor))
+        return TensorDict(out, batch_size=[])
