@@ -53,8 +53,4 @@ hydra:
     dir: outputs/${env.name}/${encoder.name}-${algo.name}/seed${seed}_${now:%Y%m%d-%H%M%S}
   sweep:
     dir: multirun/${now:%Y%m%d-%H%M%S}
-    subdir: ${hydra.job.override_dirname}
-  job:
-    config:
-      override_dirname:
-        exclude_keys: [hydra.launcher.n_jobs]
+    subdir: ${hydra.job.num}_${env.name}_${encoder.name}-${algo.name}_seed${seed}

@@ -76,7 +76,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
 
     # --- resume
     ckpt_dir = run_dir / "checkpoints"
-    frames, last_eval, last_ckpt = 0, 0, 0
+    frames, last_eval, last_ckpt, state = 0, 0, 0, None
     if cfg.resume and latest_checkpoint(ckpt_dir) is not None:
         state, path = load_checkpoint(ckpt_dir, buffer)
         agent.loss.load_state_dict(state["loss"])
@@ -88,14 +88,15 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
     env.set_seed(cfg.seed + frames)
 
     # --- collector: random actions first, then the policy
-    remaining = int(cfg.frames.total) - frames
     history = {"eval": [], "losses": []}
-    if remaining > 0:
+    if frames < cfg.frames.total:
         collector = Collector(
             env, agent.exploration_policy,
-            frames_per_batch=cfg.frames.per_batch, total_frames=remaining,
-            init_random_frames=max(int(cfg.frames.init_random) - frames, 0), compact_obs=True,
+            frames_per_batch=cfg.frames.per_batch, total_frames=cfg.frames.total,
+            init_random_frames=cfg.frames.init_random, compact_obs=True,
         )  # fmt: skip
+        if state is not None:  # its frame count and trajectory ids (new ones for new episodes)
+            collector.load_state_dict(state["collector"])
         bar = tqdm(total=int(cfg.frames.total), initial=frames, disable=not cfg.progress, file=sys.stdout)
         start, start_frames, start_updates = time.perf_counter(), frames, updater.num_updates
         last_return = float("nan")
@@ -122,11 +123,12 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
                 history["eval"].append(run_eval(agent, eval_env, cfg, max_steps, logger, frames))
             if frames - last_ckpt >= cfg.checkpoint.every_frames or frames >= cfg.frames.total:
                 last_ckpt = frames
-                checkpoint(ckpt_dir, agent, optimizer, updater, buffer, cfg, frames, last_eval, last_ckpt)
-                # A fresh, seeded episode after each checkpoint, so that a resumed
-                # run (which cannot restore the env's runtime state) replays exactly.
-                env.set_seed(cfg.seed + frames)
-                collector.reset()
+                checkpoint(ckpt_dir, agent, optimizer, updater, buffer, collector, cfg, frames, last_eval, last_ckpt)
+                if frames < cfg.frames.total:
+                    # A fresh, seeded episode after each checkpoint, so that a resumed run
+                    # (which cannot restore the env's runtime state) replays exactly.
+                    env.set_seed(cfg.seed + frames)
+                    collector.reset()
 
             elapsed = time.perf_counter() - start
             bar.update(data.numel())
@@ -166,9 +168,10 @@ def run_eval(agent, eval_env, cfg, max_steps: int, logger, frames: int) -> dict:
     return result
 
 
-def checkpoint(ckpt_dir, agent, optimizer, updater, buffer, cfg, frames, last_eval, last_ckpt) -> None:
+def checkpoint(ckpt_dir, agent, optimizer, updater, buffer, collector, cfg, frames, last_eval, last_ckpt) -> None:
     state = {
         "loss": agent.loss.state_dict(),
+        "collector": collector.state_dict(),
         "optimizer": optimizer.state_dict(),
         "frames": frames,
         "updates": updater.num_updates,

@@ -1,0 +1,13 @@
+# recipes/evaluate.py: evaluate a checkpoint.
+ckpt_path: ???       # a run folder (its checkpoints/latest is used) or a checkpoint folder
+episodes: 10
+seed: 123
+task_set: eval       # meta-RL tasks: eval (held-out) or train
+all_tasks: false     # meta-RL: one episode per task of task_set instead of random draws
+deterministic: true
+out: null            # where to write evaluation.json (default: next to the checkpoint)
+
+hydra:
+  run:
+    dir: .
+  output_subdir: null

@@ -1,0 +1,157 @@
+"""The training and evaluation recipes, run for real with tiny budgets through Hydra's compose API."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException, MissingConfigException
+from omegaconf import OmegaConf
+
+ROOT = Path(__file__).resolve().parents[2]
+CONF = str(ROOT / "conf")
+
+TINY = [
+    "frames.total=300", "frames.init_random=100", "frames.per_batch=100", "updates_per_frame=0.03",
+    "buffer.num_slices=4", "buffer.slice_len=8", "buffer.size=10000", "eval.every_frames=1000",
+    "eval.episodes=1", "checkpoint.every_frames=300", "progress=false", "log_every_updates=1",
+    "encoder.hidden_size=16", "encoder.context_size=4", "optim.num_cells=[32,32]",
+]  # fmt: skip
+
+
+def load_recipe(name: str):
+    spec = importlib.util.spec_from_file_location(f"recipe_{name}", ROOT / "recipes" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+train_recipe = load_recipe("train")
+evaluate_recipe = load_recipe("evaluate")
+
+
+def config(overrides, name="train"):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        return compose(name, overrides=list(overrides))
+
+
+def run(tmp_path, *overrides):
+    cfg = config([*TINY, *overrides])
+    return train_recipe.train(cfg, tmp_path), cfg
+
+
+ENCODERS = ["gruode", "gru", "lstm", "mlp", "framestack", "oracle"]
+
+
+@pytest.mark.parametrize("env", ["Pendulum-V", "CartPole-V"])
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+@pytest.mark.parametrize("encoder", ENCODERS)
+def test_every_algo_and_encoder_trains(tmp_path, env, algo, encoder):
+    summary, _ = run(tmp_path, f"env={env}", f"algo={algo}", f"encoder={encoder}")
+    assert summary["frames"] == 300 and summary["updates"] == 9  # 3 batches x 3 updates
+    losses = summary["history"]["losses"]
+    assert len(losses) == 9 and all(torch.isfinite(torch.tensor(v["loss_qvalue"])) for v in losses)
+    assert summary["final_eval"]["frames"] == 300
+    info = json.loads((tmp_path / "run_info.json").read_text())
+    expected_env = env[:-2] + "-F" if encoder == "oracle" else env
+    assert info["env_ids"]["train"] == expected_env
+    assert info["versions"]["torchrl"].startswith("0.15")
+    assert (tmp_path / "logs" / "scalars" / "eval" / "return.csv").read_text().strip()
+
+
+@pytest.mark.parametrize("env,algo", [("HopperBLT-P", "sac"), ("SemiCircle", "td3")])
+def test_pybullet_and_meta_tasks_train(tmp_path, env, algo):
+    summary, _ = run(
+        tmp_path, f"env={env}", f"algo={algo}", "frames.total=250", "checkpoint.every_frames=250"
+    )
+    assert summary["updates"] > 0
+    info = json.loads((tmp_path / "run_info.json").read_text())
+    if env == "SemiCircle":
+        assert info["env_ids"]["eval"] == "SemiCircle"
+        assert info["config"]["env"]["name"] == "SemiCircle"
+
+
+def test_irregular_task_with_the_env_interval(tmp_path):
+    summary, cfg = run(tmp_path, "env=Pendulum-V-irregular", "experiment=irregular", *TINY[:1])
+    assert cfg.encoder.use_env_dt and summary["updates"] > 0
+
+
+def test_resumed_run_reproduces_the_uninterrupted_one(tmp_path):
+    """Kill after the first checkpoint, resume: the later losses match the uninterrupted run."""
+    common = ["frames.total=600", "checkpoint.every_frames=200", "frames.per_batch=100", "algo=sac"]
+    full, _ = run(tmp_path / "full", *common)
+    first, _ = run(tmp_path / "resumed", *common[1:], "frames.total=200")
+    assert first["frames"] == 200
+    resumed, _ = run(tmp_path / "resumed", *common, "resume=true")
+    assert resumed["frames"] == 600
+    after = [step for step in full["history"]["losses"]][-len(resumed["history"]["losses"]) :]
+    assert len(resumed["history"]["losses"]) == 12
+    for a, b in zip(after, resumed["history"]["losses"]):
+        for key in ("loss_qvalue", "loss_actor", "loss_kl_critic", "alpha"):
+            assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key
+
+
+def test_checkpoint_is_complete_and_atomic(tmp_path):
+    run(tmp_path, "algo=td3")
+    ckpt = tmp_path / "checkpoints"
+    name = (ckpt / "latest").read_text()
+    assert not [p for p in ckpt.iterdir() if p.name.startswith(".") and p.name != ".latest.tmp"]
+    state = torch.load(ckpt / name / "state.pt", weights_only=False)
+    assert {"loss", "optimizer", "frames", "updates", "rng", "config"} <= set(state)
+    assert any(k.startswith("target_critic_encoder_params") for k in state["loss"])
+    assert any(k.startswith("target_actor_encoder_params") for k in state["loss"])
+    assert (ckpt / name / "buffer").is_dir()
+
+
+def test_evaluate_recipe_on_an_untrained_agent(tmp_path):
+    """The evaluation path works before any update (init_random covers the whole run)."""
+    run(tmp_path, "frames.init_random=300")
+    cfg = config(
+        [f"ckpt_path={tmp_path}", "episodes=2", f"out={tmp_path / 'eval.json'}"], "evaluate"
+    )
+    result = evaluate_recipe.run(cfg)
+    assert result["episodes"] == 2 and result["env_id"] == "Pendulum-V"
+    assert json.loads((tmp_path / "eval.json").read_text())["mean"] == pytest.approx(result["mean"])
+
+
+def test_evaluate_recipe_sweeps_held_out_meta_tasks(tmp_path):
+    run(tmp_path, "env=Wind", "frames.init_random=300")
+    cfg = config(
+        [f"ckpt_path={tmp_path}", "all_tasks=true", f"out={tmp_path / 'e.json'}"], "evaluate"
+    )
+    assert evaluate_recipe.run(cfg)["episodes"] == 20  # Wind holds out 20 tasks
+
+
+def test_bad_configs_fail_before_training(tmp_path):
+    with pytest.raises(MissingConfigException, match="env"):
+        config(["env=Pendulum-X"])
+    with pytest.raises(ConfigCompositionException, match="not_a_key"):
+        config(["not_a_key=1"])
+    with pytest.raises(ValueError, match="unknown ODE solver method='rk5'"):
+        run(tmp_path, "encoder.method=rk5")
+    with pytest.raises(ValueError, match="Unknown env name 'Pendulum-Q'"):
+        run(tmp_path, "env.name=Pendulum-Q")
+    with pytest.raises(ValueError, match="unknown encoder.core='rnn'"):
+        run(tmp_path, "encoder.core=rnn")
+    assert not (tmp_path / "checkpoints").exists()
+    with pytest.raises(FileNotFoundError, match="no checkpoint at ckpt_path"):
+        evaluate_recipe.run(config([f"ckpt_path={tmp_path / 'nowhere'}"], "evaluate"))
+
+
+def test_hydra_multirun_writes_one_folder_per_run(tmp_path):
+    cmd = [
+        sys.executable, str(ROOT / "recipes" / "train.py"), "-m", "seed=0,1",
+        f"hydra.sweep.dir={tmp_path}", *TINY, "frames.total=200", "checkpoint.every_frames=200",
+    ]  # fmt: skip
+    subprocess.run(cmd, check=True, cwd=tmp_path, capture_output=True, timeout=300)
+    runs = sorted(p.parent for p in tmp_path.rglob("summary.json"))
+    assert len(runs) == 2
+    seeds = {json.loads((r / "run_info.json").read_text())["config"]["seed"] for r in runs}
+    assert seeds == {0, 1}
+    assert OmegaConf.load(runs[0] / ".hydra" / "config.yaml").encoder.name == "gruode"
