@@ -77,18 +77,19 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
     # --- resume
     ckpt_dir = run_dir / "checkpoints"
     frames, last_eval, last_ckpt, state = 0, 0, 0, None
+    history = {"eval": [], "losses": []}
     if cfg.resume and latest_checkpoint(ckpt_dir) is not None:
         state, path = load_checkpoint(ckpt_dir, buffer)
         agent.loss.load_state_dict(state["loss"])
         optimizer.load_state_dict(state["optimizer"])
         frames, last_eval, last_ckpt = state["frames"], state["last_eval"], state["last_ckpt"]
         updater.num_updates = state["updates"]
+        history = state["history"]
         set_rng_state(state["rng"])
         print(f"resumed from {path} at {frames} frames, {updater.num_updates} updates")
     env.set_seed(cfg.seed + frames)
 
     # --- collector: random actions first, then the policy
-    history = {"eval": [], "losses": []}
     if frames < cfg.frames.total:
         collector = Collector(
             env, agent.exploration_policy,
@@ -123,7 +124,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
                 history["eval"].append(run_eval(agent, eval_env, cfg, max_steps, logger, frames))
             if frames - last_ckpt >= cfg.checkpoint.every_frames or frames >= cfg.frames.total:
                 last_ckpt = frames
-                checkpoint(ckpt_dir, agent, optimizer, updater, buffer, collector, cfg, frames, last_eval, last_ckpt)
+                checkpoint(ckpt_dir, agent, optimizer, updater, buffer, collector, cfg, history, frames, last_eval, last_ckpt)
                 if frames < cfg.frames.total:
                     # A fresh, seeded episode after each checkpoint, so that a resumed run
                     # (which cannot restore the env's runtime state) replays exactly.
@@ -168,7 +169,7 @@ def run_eval(agent, eval_env, cfg, max_steps: int, logger, frames: int) -> dict:
     return result
 
 
-def checkpoint(ckpt_dir, agent, optimizer, updater, buffer, collector, cfg, frames, last_eval, last_ckpt) -> None:
+def checkpoint(ckpt_dir, agent, optimizer, updater, buffer, collector, cfg, history, frames, last_eval, last_ckpt) -> None:
     state = {
         "loss": agent.loss.state_dict(),
         "collector": collector.state_dict(),
@@ -178,6 +179,7 @@ def checkpoint(ckpt_dir, agent, optimizer, updater, buffer, collector, cfg, fram
         "last_eval": last_eval,
         "last_ckpt": last_ckpt,
         "rng": rng_state(),
+        "history": history,
         "config": OmegaConf.to_container(cfg, resolve=True),
     }
     save_checkpoint(ckpt_dir, f"step_{frames:010d}", state, buffer, keep=cfg.checkpoint.keep)

@@ -89,12 +89,14 @@ def test_resumed_run_reproduces_the_uninterrupted_one(tmp_path):
     first, _ = run(tmp_path / "resumed", *common[1:], "frames.total=200")
     assert first["frames"] == 200
     resumed, _ = run(tmp_path / "resumed", *common, "resume=true")
-    assert resumed["frames"] == 600
-    after = [step for step in full["history"]["losses"]][-len(resumed["history"]["losses"]) :]
-    assert len(resumed["history"]["losses"]) == 12
-    for a, b in zip(after, resumed["history"]["losses"]):
+    assert resumed["frames"] == 600 and resumed["updates"] == full["updates"]
+    assert len(resumed["history"]["losses"]) == len(full["history"]["losses"]) == 18
+    for a, b in zip(full["history"]["losses"], resumed["history"]["losses"]):
         for key in ("loss_qvalue", "loss_actor", "loss_kl_critic", "alpha"):
             assert a[key] == pytest.approx(b[key], rel=1e-4, abs=1e-6), key
+    assert [e["mean"] for e in resumed["history"]["eval"]] == pytest.approx(
+        [e["mean"] for e in full["history"]["eval"]], rel=1e-4
+    )
 
 
 def test_checkpoint_is_complete_and_atomic(tmp_path):

@@ -105,62 +105,79 @@ class GRUODEEulerScan(torch.autograd.Function):
         if hp_all is None:  # no resets: the previous state is the previous output
             hp_all = torch.cat([h0.unsqueeze(0), out[:-1]], 0)
         r_all, z_all = rz_all[..., :H], rz_all[..., H:]
-        # Local derivative factors, one batched pass each before the loop.
+        # Local derivative factors, one batched pass each before the loop, laid out so
+        # that two products per step give [dL/dhp (direct) | dL/da_z] and
+        # [dL/da_r | dL/dgh_n]: with the gates reordered (z, r, n) these sit side by
+        # side in one row, and the step's matmul reads dgh = work[:, H:] directly.
+        f1 = out.new_empty(T, B, 2, H)  # [z | (hp - n) z (1 - z)]
+        f2 = out.new_empty(T, B, 2, H)  # [gh_n r (1 - r) | r]
         omz = 1 - z_all
-        c_n = omz * (1 - n_all * n_all)  # d h~ / d a_n
-        c_z = (hp_all - n_all).mul_(z_all).mul_(omz)  # d h~ / d a_z
-        c_r = (r_all * (1 - r_all)).mul_(gh_all[..., 2 * H :])  # d a_n / d a_r
-        c_u = (us * us).neg_().add_(1)  # d u / d pre
-        dgh = out.new_empty(T, B, 3 * H)
+        f1[:, :, 0] = z_all
+        torch.mul(torch.sub(hp_all, n_all), z_all, out=f1[:, :, 1]).mul_(omz)
+        torch.mul(r_all, 1 - r_all, out=f2[:, :, 0]).mul_(gh_all[..., 2 * H :])
+        f2[:, :, 1] = r_all
+        c_n = torch.addcmul(omz, omz, n_all * n_all, value=-1)  # (1 - z)(1 - n^2)
+        c_u = torch.addcmul(torch.ones((), dtype=us.dtype, device=us.device), us, us, value=-1)
+        work = out.new_empty(T, B, 4 * H)  # [dhp direct | dgh_z | dgh_r | dgh_n] per step
         dn_all = out.new_empty(T, B, H)
-        da = out.new_empty(T, steps, B, H)  # hs * dL/dy after each Euler step
+        dys = out.new_empty(T, steps, B, H)  # dL/dy after each Euler step
         dpre = torch.empty_like(us)
+        w_hh_zrn = torch.cat([w_hh[H : 2 * H], w_hh[:H], w_hh[2 * H :]], 0)
+        w2s = w2 * ctx.hs if scalar_h else None  # fold a scalar step size into W2
         go_l = grad_out.unbind(0) if grad_out is not None else None
-        c_n_l, c_z_l, c_r_l, c_u_l = c_n.unbind(0), c_z.unbind(0), c_r.unbind(0), c_u.unbind(0)
-        r_l, z_l = r_all.unbind(0), z_all.unbind(0)
-        dgh_l, dn_l, da_l, dpre_l = dgh.unbind(0), dn_all.unbind(0), da.unbind(0), dpre.unbind(0)
-        dgh_r, dgh_z, dgh_n = (dgh[..., i * H : (i + 1) * H].unbind(0) for i in range(3))
+        f1_l, f2_l, c_n_l, c_u_l = f1.unbind(0), f2.unbind(0), c_n.unbind(0), c_u.unbind(0)
+        work_l, dn_l, dys_l, dpre_l = work.unbind(0), dn_all.unbind(0), dys.unbind(0), dpre.unbind(0)
         keep_l = keep.unbind(0) if keep is not None else None
         valid_l = valid.unbind(0) if valid is not None else None
         hs_l = None if scalar_h else hs_t.unbind(0)
         g = torch.zeros_like(h0)
         for t in range(T - 1, -1, -1):
+            dy_t, dpre_t, c_u_t = dys_l[t], dpre_l[t], c_u_l[t]
+            last = dy_t[steps - 1]
             if go_l is not None:
-                g = g + go_l[t]
+                g = torch.add(g, go_l[t], out=last if valid is None else None)
             if valid is not None:
-                gy = torch.where(valid_l[t], g, 0.0)
+                gy = torch.mul(g, valid_l[t], out=last)
                 g_skip = g - gy
             else:
-                gy = g
-            ht = ctx.hs if scalar_h else hs_l[t]
-            da_t, dpre_t, c_u_t = da_l[t], dpre_l[t], c_u_l[t]
+                gy = g if go_l is not None else last.copy_(g)
             for k in range(steps - 1, -1, -1):
-                a = torch.mul(gy, ht, out=da_t[k])
-                dp = torch.mul(torch.mm(a, w2), c_u_t[k], out=dpre_t[k])
-                gy = torch.addmm(gy, dp, w1)
+                if scalar_h:
+                    du = torch.mm(gy, w2s)
+                else:
+                    du = torch.mm(torch.mul(gy, hs_l[t]), w2)
+                dp = torch.mul(du, c_u_t[k], out=dpre_t[k])
+                gy = torch.addmm(gy, dp, w1, out=dy_t[k - 1] if k > 0 else None)
+            w_t = work_l[t]
             dn = torch.mul(gy, c_n_l[t], out=dn_l[t])
-            torch.mul(dn, c_r_l[t], out=dgh_r[t])
-            torch.mul(gy, c_z_l[t], out=dgh_z[t])
-            torch.mul(dn, r_l[t], out=dgh_n[t])
-            g = torch.addmm(gy * z_l[t], dgh_l[t], w_hh)
+            torch.mul(gy.unsqueeze(1), f1_l[t], out=w_t[:, : 2 * H].view(B, 2, H))
+            torch.mul(dn.unsqueeze(1), f2_l[t], out=w_t[:, 2 * H :].view(B, 2, H))
+            g = torch.addmm(w_t[:, :H], w_t[:, H:], w_hh_zrn)
             if keep is not None:
                 g = g * keep_l[t]
             if valid is not None:
                 g = g + g_skip
         grad_h0 = g
-        dgh_flat = dgh.reshape(T * B, 3 * H)
-        grad_w_hh = dgh_flat.t().mm(hp_all.reshape(T * B, H))
-        grad_b_hh = dgh_flat.sum(0)
+        dgh_zrn = work.view(T * B, 4 * H)[:, H:]
+        gw = dgh_zrn.t().mm(hp_all.reshape(T * B, H))
+        gb = dgh_zrn.sum(0)
+        grad_w_hh = torch.cat([gw[H : 2 * H], gw[:H], gw[2 * H :]], 0)
+        grad_b_hh = torch.cat([gb[H : 2 * H], gb[:H], gb[2 * H :]], 0)
         dpre_flat = dpre.reshape(-1, dpre.shape[-1])
         grad_w1 = dpre_flat.t().mm(ys.reshape(-1, H))
         grad_b1 = dpre_flat.sum(0)
-        da_flat = da.reshape(-1, H)
-        grad_w2 = da_flat.t().mm(us.reshape(-1, us.shape[-1]))
-        grad_b2 = da_flat.sum(0)
-        # the input projections' gradient is dgh with its candidate part replaced
-        dgh[..., 2 * H :] = dn_all
+        if scalar_h:
+            da_flat = dys.reshape(-1, H)
+            grad_w2 = da_flat.t().mm(us.reshape(-1, us.shape[-1])).mul_(ctx.hs)
+            grad_b2 = da_flat.sum(0).mul_(ctx.hs)
+        else:
+            da_flat = (dys * hs_t.unsqueeze(1)).reshape(-1, H)
+            grad_w2 = da_flat.t().mm(us.reshape(-1, us.shape[-1]))
+            grad_b2 = da_flat.sum(0)
+        # the input projections' gradient: [dL/da_r | dL/da_z | dL/da_n] in GRU order
+        grad_xw = torch.cat([work[..., 2 * H : 3 * H], work[..., H : 2 * H], dn_all], -1)
         return (
-            dgh, grad_h0, None, None, None, None,
+            grad_xw, grad_h0, None, None, None, None,
             grad_w_hh, grad_b_hh, grad_w1, grad_b1, grad_w2, grad_b2,
         )  # fmt: skip
 

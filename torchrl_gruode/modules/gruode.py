@@ -205,7 +205,17 @@ class GRUODECell(nn.Module):
     def _fused_sequence(self, x, dt, h0, is_init, valid) -> Tensor:
         cell = self.gru_cell
         xw = nn.functional.linear(x.transpose(0, 1), cell.weight_ih, cell.bias_ih).contiguous()
-        keep = None if is_init is None else (~is_init).transpose(0, 1).to(x.dtype).contiguous()
+        if is_init is not None:
+            if bool(is_init[:, 0].any()):
+                h0 = torch.where(is_init[:, 0], 0.0, h0)
+            # resets after the first step cost work in every step: skip them when absent
+            is_init = is_init[:, 1:] if bool(is_init[:, 1:].any()) else None
+        keep = None
+        if is_init is not None:
+            keep = torch.cat([torch.ones_like(is_init[:, :1]), ~is_init], 1)
+            keep = keep.transpose(0, 1).to(x.dtype).contiguous()
+        if valid is not None and bool(valid.all()):
+            valid = None
         valid_tm = None if valid is None else valid.transpose(0, 1).contiguous()
         if isinstance(dt, Tensor):
             hs = (dt.transpose(0, 1) / self.steps).to(x.dtype).contiguous()

@@ -1,0 +1,57 @@
+"""Learning check: GRU-ODE SAC on Pendulum-V through the real training recipe.
+
+Prints the evaluation-return curve (deterministic policy, mean over episodes)
+and the wall-clock time. The code the paper follows reaches about -180 to -200
+mean eval return on Pendulum-V within about 30k-50k frames; on a 2-core CPU the
+default budget below (30k frames, 0.5 updates per frame) is what fits in a
+session; every argument after the options is a Hydra override of conf/train.yaml.
+
+    python benchmarks/learn.py                       # the default budget
+    python benchmarks/learn.py frames.total=50000 updates_per_frame=1.0
+    python benchmarks/learn.py --run-dir runs/learn encoder=gru
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import time
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULTS = [
+    "env=Pendulum-V", "encoder=gruode", "algo=sac", "frames.total=30000", "frames.init_random=2000",
+    "updates_per_frame=0.5", "eval.every_frames=2000", "eval.episodes=5", "checkpoint.every_frames=10000",
+]  # fmt: skip
+
+
+def load_train():
+    spec = importlib.util.spec_from_file_location("train_recipe", ROOT / "recipes" / "train.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.train
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--run-dir", default="runs/learn_pendulum_v")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides of conf/train.yaml")
+    args = parser.parse_args()
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=DEFAULTS + args.overrides)
+    start = time.perf_counter()
+    summary = load_train()(cfg, args.run_dir)
+    minutes = (time.perf_counter() - start) / 60
+    print(f"\n{cfg.env.name} {cfg.encoder.name}-{cfg.algo.name}: {summary['frames']} frames, "
+          f"{summary['updates']} updates, {minutes:.1f} min wall-clock")  # fmt: skip
+    print("frames   eval return (mean +- std)")
+    for point in summary["history"]["eval"]:
+        print(f"{point['frames']:>6d}   {point['mean']:9.1f} +- {point['std']:.1f}")
+    best = max(p["mean"] for p in summary["history"]["eval"])
+    print(f"final={summary['final_eval']['mean']:.1f} best={best:.1f} minutes={minutes:.1f}")
+
+
+if __name__ == "__main__":
+    main()
