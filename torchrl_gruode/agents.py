@@ -25,6 +25,7 @@ from torchrl.modules import (
     ValueOperator,
 )
 
+from torchrl_gruode.modules.acting import ActingPolicy
 from torchrl_gruode.modules.encoders import CORES, ContextEncoder
 from torchrl_gruode.objectives import RecurrentSACLoss, RecurrentTD3Loss
 
@@ -43,7 +44,8 @@ class Agent:
         policy: encoder + actor head, for evaluation (deterministic under
             ``set_exploration_type(DETERMINISTIC)``).
         exploration_policy: the policy used for collection (SAC samples; TD3 adds
-            Gaussian noise 0.1).
+            Gaussian noise 0.1): an :class:`~torchrl_gruode.modules.acting.ActingPolicy`,
+            the same math as ``policy`` without the TensorDict plumbing.
         loss: :class:`~torchrl_gruode.objectives.RecurrentSACLoss` or
             :class:`~torchrl_gruode.objectives.RecurrentTD3Loss`.
         algo: ``"sac"`` or ``"td3"``.
@@ -88,7 +90,11 @@ class _Head(nn.Module):
 
     def __init__(self, in_features: int, out_features: int, num_cells, out_map: nn.Module):
         super().__init__()
-        self.mlp = MLP(in_features=in_features, out_features=out_features, num_cells=list(num_cells))
+        # ReLU hidden layers, as the networks of the code the paper builds on
+        self.mlp = MLP(
+            in_features=in_features, out_features=out_features, num_cells=list(num_cells),
+            activation_class=nn.ReLU,
+        )  # fmt: skip
         self.out_map = out_map
 
     def forward(self, *inputs):
@@ -165,6 +171,7 @@ def make_critic_head(
         in_features=observation_size + action_size + context_size,
         out_features=1,
         num_cells=list(num_cells),
+        activation_class=nn.ReLU,
     )
     return ValueOperator(net, in_keys=[observation_key, "action", context_key])
 
@@ -275,7 +282,9 @@ def make_agent(
         loss = RecurrentSACLoss(
             actor_head, critic_head, actor_encoder, critic_for_loss, alpha_init=alpha_init, **loss_kwargs
         )
-        exploration_policy = policy
+        exploration_policy = ActingPolicy(
+            collect_encoders, actor_head.module[0].module, policy, kind="tanh_normal"
+        )
     else:
         loss = RecurrentTD3Loss(
             actor_head, critic_head, actor_encoder, critic_for_loss,
@@ -285,7 +294,10 @@ def make_agent(
             spec=spec, sigma_init=exploration_noise, sigma_end=exploration_noise,
             annealing_num_steps=1, device=device,
         )  # fmt: skip
-        exploration_policy = TensorDictSequential(policy, noise)
+        exploration_policy = ActingPolicy(
+            collect_encoders, actor_head.module, TensorDictSequential(policy, noise),
+            kind="deterministic", noise=noise,
+        )  # fmt: skip
     primers = [p for p in (enc.make_tensordict_primer() for enc in collect_encoders) if p is not None]
     agent = Agent(
         actor_encoder=actor_encoder,

@@ -37,6 +37,7 @@ from torchrl.modules import GRUModule, LSTMModule, set_recurrent_mode
 
 from torchrl_gruode.modules.context import ContextModule, context_features
 from torchrl_gruode.modules.gruode import GRUODEModule, MissingKeyError
+from torchrl_gruode.ode import check_dt
 
 __all__ = ["CORES", "ContextEncoder", "EncoderOutput", "InputEmbedding"]
 
@@ -127,6 +128,13 @@ class InputEmbedding(nn.Module):
         if "d" in self.inputs:
             parts.append(dt)
         return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
+
+
+def _require(td: TensorDictBase, key, fix: str) -> Tensor:
+    value = td.get(key, None)
+    if value is None:
+        raise MissingKeyError(f"the encoder needs {key!r}, which the tensordict lacks. {fix}")
+    return value
 
 
 @dataclass
@@ -336,6 +344,55 @@ class ContextEncoder(TensorDictModuleBase):
         else:
             tensordict.set(self.h_key, self.core(tensordict.get(self.x_key)))
         return self.context(tensordict)
+
+    # ------------------------------------------------------ acting fast path
+    def step(self, tensordict: TensorDictBase) -> tuple[Tensor, list[Tensor]]:
+        """One step on tensors (collection): ``(features, next states)``, same math as :meth:`forward`.
+
+        Resets the state where ``is_init``; any batch shape. Writes nothing, so a
+        policy can call it without the TensorDict plumbing of the modules.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> enc = ContextEncoder(3, 1, core="lstm", hidden_size=8, context_size=2)
+            >>> td = TensorDict({"observation": torch.randn(3), "prev_action": torch.zeros(1),
+            ...     "prev_reward": torch.zeros(1), "is_init": torch.ones(1, dtype=torch.bool),
+            ...     "actor_state_h": torch.zeros(1, 8), "actor_state_c": torch.zeros(1, 8)}, [])
+            >>> feats, states = enc.step(td)
+            >>> torch.allclose(feats, enc(td.clone())["actor_context"])
+            True
+        """
+        x = self._embed(tensordict)
+        if not self.is_recurrent:
+            h, states = self.core(x), []
+        else:
+            is_init = tensordict.get("is_init")
+            fix = (
+                "Append agent.primers (encoder.make_tensordict_primer()) to the env: the "
+                "previous state must be in the tensordict."
+            )
+            prev = [_require(tensordict, k, fix) for k in self.state_keys]
+            if self.core_name == "gruode":
+                dt = self.core._dt(tensordict)
+                check_dt(dt)
+                h = self.core.cell(x, torch.where(is_init, 0.0, prev[0]), dt)
+                states = [h]
+            else:
+                h, states = self._torchrl_rnn_step(x, is_init, prev)
+        loc, scale = self.context.head(h)
+        return context_features(loc, scale, self.context.features), states
+
+    def _torchrl_rnn_step(self, x, is_init, prev):
+        rnn = self.core.gru if self.core_name == "gru" else self.core.lstm
+        batch = x.shape[:-1]
+        reset = is_init.reshape(-1, 1, 1)
+        # the primer stores [..., layers, H]; torch wants [layers, N, H]
+        hx = [torch.where(reset, 0.0, p.reshape(-1, *p.shape[-2:])).transpose(0, 1) for p in prev]
+        out, hT = rnn(x.reshape(-1, 1, x.shape[-1]), hx[0] if self.core_name == "gru" else tuple(hx))
+        hT = (hT,) if self.core_name == "gru" else hT
+        states = [s.transpose(0, 1).reshape(p.shape) for s, p in zip(hT, prev)]
+        return out.reshape(*batch, out.shape[-1]), states
 
     # ------------------------------------------------------ training fast path
     def encode(

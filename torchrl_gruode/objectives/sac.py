@@ -60,7 +60,7 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
     The loss's output holds ``loss_actor``, ``loss_qvalue``, ``loss_alpha``,
     ``loss_kl_critic`` (and ``loss_kl_actor`` with separate encoders); sum the
     ``loss_*`` entries and backpropagate once. Also logged: ``alpha``,
-    ``entropy``, ``q_value``, ``kl_actor``, ``kl_critic``.
+    ``entropy``, ``q_value`` (Q at the policy's action), ``kl_actor``, ``kl_critic``.
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
@@ -121,25 +121,25 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
         return self.losses(tensordict)
 
     def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
-        """All SAC terms for a ``[slices, time]`` batch (``actor`` is accepted for symmetry with TD3)."""
-        td_value, td_actor, outputs = self._prepare(batch, actor=True)
+        """The SAC terms for a ``[slices, time]`` batch; ``actor=False`` keeps the value loss only.
+
+        ``q_value`` is the mean over valid steps of ``min_j Q_j(o, a~)`` at the policy's
+        action, read off the actor loss (no extra pass of the Q heads).
+        """
+        td_value, td_actor, outputs = self._prepare(batch, actor=actor)
         loss_qvalue, _ = self.qvalue_v2_loss(td_value)
-        loss_actor, meta = self.actor_loss(td_actor)
-        log_prob = meta["log_prob"]
-        loss_alpha = self._reduce_loss(self._alpha_loss(log_prob), tensordict=td_actor)
-        mask = outputs["mask"]
-        with torch.no_grad():
-            q = self._vmap_qnetworkN0(
-                td_value.select(*self.qvalue_network.in_keys, strict=False),
-                self._cached_detached_qvalue_params,
-            ).get(self.tensor_keys.state_action_value)
-        out = {
-            "loss_actor": loss_actor,
-            "loss_qvalue": loss_qvalue,
-            "loss_alpha": loss_alpha,
-            "alpha": self._alpha,
-            "entropy": -masked_mean(log_prob, mask),
-            "q_value": masked_mean(q.squeeze(-1), td_value.get(("collector", "mask"))),
-        }
-        out.update(self._kl_terms(outputs, actor=True))
+        out = {"loss_qvalue": loss_qvalue, "alpha": self._alpha}
+        if actor:
+            loss_actor, meta = self.actor_loss(td_actor)
+            log_prob = meta["log_prob"]
+            mask = outputs["mask"]
+            mean_log_prob = masked_mean(log_prob, mask)
+            out.update(
+                loss_actor=loss_actor,
+                loss_alpha=self._reduce_loss(self._alpha_loss(log_prob), tensordict=td_actor),
+                entropy=-mean_log_prob,
+                # loss_actor = mean(alpha log_prob - min_j Q_j) over the same steps
+                q_value=(self._alpha * mean_log_prob - loss_actor).detach(),
+            )
+        out.update(self._kl_terms(outputs, actor=actor))
         return TensorDict(out, batch_size=[])

@@ -146,9 +146,11 @@ def make_optimizer(
 
 
 def _grad_norm(params: Iterable[nn.Parameter], max_norm: float | None) -> torch.Tensor:
-    params = [p for p in params if p.grad is not None]
-    if not params:
-        return torch.zeros(())
+    params = list(params)
+    with_grad = [p for p in params if p.grad is not None]
+    if not with_grad:
+        return torch.zeros((), device=params[0].device if params else None)
+    params = with_grad
     return nn.utils.clip_grad_norm_(params, math.inf if max_norm is None else max_norm)
 
 

@@ -1,0 +1,315 @@
+"""Update speed: one full training update per encoder core, plus acting latency and collection rate.
+
+What it measures, all in one run and one process:
+
+* **update time**: one full ``Updater.step`` (the losses -- critic, actor,
+  entropy coefficient, context KL --, one backward, the gradient norms, the Adam
+  step and the Polyak target update) of the library's real agents at the
+  paper's settings: WalkerBLT-P sizes (observation 13, action 6), embeddings
+  32/16/16, hidden 128, context 64, MLPs [256, 256], GRU-ODE with Euler 1 step,
+  on one fixed batch of 64 slices x 64 steps (the sampler draws 65 so the last
+  step has its next step), cloned before each update. ``--data synthetic`` (the
+  default) builds that batch with exactly the keys and shapes a sampled batch
+  has and every step valid, as in training once episodes are long;
+  ``--data collect`` samples it from a replay buffer filled with 3000
+  random-action WalkerBLT-P frames (collector with ``compact_obs=True``, as in
+  ``recipes/train.py``), where random episodes last ~10-20 steps, so most of
+  each slice is padding (masked out; the dense work is the same). Encoders
+  ``gruode``, ``gru``, ``lstm`` and ``mlp`` share the heads and the samples; they
+  run round-robin within each repeat, so drifts in machine load hit all alike.
+  TD3 updates its actor and targets every second update, so one TD3 repeat
+  times two consecutive updates and reports half.
+* **acting latency**: one ``agent.exploration_policy`` call in sequential mode at
+  batch 1 on a Pendulum-V reset tensordict (the GRU-ODE SAC agent at Pendulum-V
+  sizes, observation 1, action 1), median microseconds.
+* **collection rate**: frames/s of a TorchRL ``Collector`` (``compact_obs=True``,
+  1000 frames per batch) on Pendulum-V with that policy, after one warm-up batch.
+
+Targets (CPU, paper settings, SAC): gruode/mlp <= 1.5 (stretch 1.25),
+gruode/gru <= 1.1, acting <= 150 us, collection >= 1000 frames/s. The last line
+printed is ``gruode_over_mlp=<ratio>`` (SAC medians).
+
+On a 2-core machine, run it with nothing else busy: with torch's default two
+intra-op threads, one competing process makes updates several times slower and
+the batch-1 acting latency's tail jump to milliseconds (``--threads 1`` is far
+less sensitive, at about 1.6x the idle update time).
+
+    python benchmarks/update_speed.py [--device cpu|cuda] [--repeats 30] [--warmup 5]
+        [--encoders gruode,gru,lstm,mlp] [--algos sac,td3] [--data synthetic|collect]
+        [--threads N] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections.abc import Callable
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from torchrl_gruode.agents import make_agent
+from torchrl_gruode.envs import make_env
+from torchrl_gruode.training import Updater, make_optimizer, make_replay_buffer, stored_keys
+
+#: The paper's agent sizes (Table 2/3), shared by every encoder core.
+PAPER = dict(
+    hidden_size=128,
+    context_size=64,
+    observation_embedding=32,
+    action_embedding=16,
+    reward_embedding=16,
+    num_cells=(256, 256),
+    method="euler",
+    steps=1,
+)
+WALKER_SIZES = (13, 6)  # WalkerBLT-P: observation, action
+POLICY_DELAY = {"sac": 1, "td3": 2}
+NUM_SLICES, SLICE_LEN = 64, 64
+FILL_FRAMES = 3000
+
+
+# ---------------------------------------------------------------- timing
+def sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def timed(fn: Callable[[], object], device: torch.device) -> float:
+    """Seconds ``fn()`` takes, with the device synchronised on both ends."""
+    sync(device)
+    start = time.perf_counter()
+    fn()
+    sync(device)
+    return time.perf_counter() - start
+
+
+def summary(times: list[float], scale: float) -> tuple[float, float, float]:
+    """``(median, min, max)`` of ``times`` multiplied by ``scale``."""
+    return statistics.median(times) * scale, min(times) * scale, max(times) * scale
+
+
+# ---------------------------------------------------------------- the batch
+def sample_batch(keys: list, *, seed: int, frames: int = FILL_FRAMES) -> TensorDictBase:
+    """One ``[64, 65]`` batch sampled from a buffer of random-action WalkerBLT-P frames."""
+    env = make_env("WalkerBLT-P", seed=seed)
+    collector = Collector(
+        env, None, frames_per_batch=1000, total_frames=frames, compact_obs=True
+    )  # policy None: uniform random actions
+    buffer = make_replay_buffer(size=frames, num_slices=NUM_SLICES, slice_len=SLICE_LEN)
+    for data in collector:
+        buffer.extend(data.select(*keys, strict=False))
+    collector.shutdown()
+    return buffer.sample()
+
+
+def synthetic_batch(observation_size: int, action_size: int, *, seed: int) -> TensorDictBase:
+    """A ``[64, 65]`` batch with the keys and shapes the sampler returns, every step valid.
+
+    One episode per slice, started at the slice's first step (``is_init``), no
+    terminal step; previous action and reward are the shifted action and reward.
+    """
+    gen = torch.Generator().manual_seed(seed)
+    B, T = NUM_SLICES, SLICE_LEN + 1
+    action = torch.rand(B, T, action_size, generator=gen) * 2 - 1
+    reward = torch.randn(B, T, 1, generator=gen)
+    is_init = torch.zeros(B, T, 1, dtype=torch.bool)
+    is_init[:, 0] = True
+    false = torch.zeros(B, T, 1, dtype=torch.bool)
+    return TensorDict(
+        {
+            "observation": torch.randn(B, T, observation_size, generator=gen),
+            "action": action,
+            "prev_action": torch.cat([torch.zeros_like(action[:, :1]), action[:, :-1]], 1),
+            "prev_reward": torch.cat([torch.zeros_like(reward[:, :1]), reward[:, :-1]], 1),
+            "dt": torch.full((B, T, 1), 0.1),
+            "is_init": is_init,
+            "next": {
+                "reward": reward,
+                "done": false,
+                "terminated": false.clone(),
+                "truncated": false.clone(),
+            },
+            ("collector", "mask"): torch.ones(B, T, dtype=torch.bool),
+        },
+        batch_size=[B, T],
+    )
+
+
+# ---------------------------------------------------------------- updates
+def build_updater(algo: str, encoder: str, device: torch.device, seed: int) -> Updater:
+    torch.manual_seed(seed)
+    agent = make_agent(*WALKER_SIZES, algo=algo, encoder=encoder, device=device, **PAPER)
+    optimizer = make_optimizer(agent, lr=3e-4)
+    return Updater(agent, optimizer, tau=0.005, policy_delay=POLICY_DELAY[algo])
+
+
+def time_unit(updater: Updater, batch: TensorDictBase, device: torch.device) -> float:
+    """Seconds per update over one ``policy_delay`` cycle (SAC: 1 update; TD3: 2, halved)."""
+    n = updater.policy_delay
+    batches = [batch.clone() for _ in range(n)]  # the losses may write into the batch
+    it = iter(batches)
+    return timed(lambda: [updater.step(next(it)) for _ in range(n)], device) / n
+
+
+def time_updates(
+    algo: str, encoders: list[str], batch, device, *, warmup: int, repeats: int, seed: int
+) -> dict[str, list[float]]:
+    """Per-update seconds of each encoder, round-robin over the repeats."""
+    updaters = {enc: build_updater(algo, enc, device, seed) for enc in encoders}
+    times: dict[str, list[float]] = {enc: [] for enc in encoders}
+    for i in range(warmup + repeats):
+        for enc, updater in updaters.items():
+            t = time_unit(updater, batch, device)
+            if i >= warmup:
+                times[enc].append(t)
+    return times
+
+
+def print_updates(algo: str, times: dict[str, list[float]]) -> dict[str, float]:
+    print(f"{algo.upper()} update (ms)   median      min      max")
+    medians = {}
+    for enc, ts in times.items():
+        med, lo, hi = summary(ts, 1e3)
+        medians[enc] = med
+        print(f"  {enc:<10} {med:10.1f} {lo:8.1f} {hi:8.1f}")
+    return medians
+
+
+def print_ratios(algo: str, medians: dict[str, float]) -> None:
+    pairs = [
+        ("gruode", "mlp", "<= 1.5, stretch 1.25"),
+        ("gruode", "gru", "<= 1.1"),
+        ("lstm", "gru", ""),
+    ]
+    for num, den, target in pairs:
+        if num in medians and den in medians:
+            note = f"  (target {target})" if target and algo == "sac" else ""
+            print(f"  {algo} {num}/{den} = {medians[num] / medians[den]:.3f}{note}")
+
+
+# ---------------------------------------------------------------- acting
+def make_pendulum_agent(device: torch.device, seed: int):
+    """The GRU-ODE SAC agent at Pendulum-V sizes and a Pendulum-V env with its primers."""
+    env = make_env("Pendulum-V", seed=seed)
+    torch.manual_seed(seed)
+    agent = make_agent(
+        env.observation_spec["observation"].shape[-1],
+        env.action_spec.shape[-1],
+        algo="sac",
+        encoder="gruode",
+        action_spec=env.action_spec,
+        device=device,
+        **PAPER,
+    )
+    for primer in agent.primers:
+        env.append_transform(primer.clone())
+    return agent, env
+
+
+def acting_latency(device: torch.device, seed: int, calls: int = 1000, warmup: int = 100) -> float:
+    """Median microseconds of one exploration-policy step at batch 1 (sequential mode)."""
+    agent, env = make_pendulum_agent(device, seed)
+    policy = agent.exploration_policy
+    td = env.reset().to(device)
+    times = []
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        for i in range(warmup + calls):
+            t = timed(lambda: policy(td), device)
+            if i >= warmup:
+                times.append(t)
+    return statistics.median(times) * 1e6
+
+
+def collection_rate(device: torch.device, seed: int, batches: int = 4) -> float:
+    """Frames/s of a Collector on Pendulum-V with the GRU-ODE policy, after one warm-up batch."""
+    agent, env = make_pendulum_agent(device, seed)
+    per_batch = 1000
+    collector = Collector(
+        env, agent.exploration_policy, frames_per_batch=per_batch,
+        total_frames=per_batch * (batches + 1), compact_obs=True,
+        policy_device=device, env_device="cpu",
+    )  # fmt: skip
+    frames, start = 0, None
+    for data in collector:
+        if start is None:  # the first batch is the warm-up
+            start = time.perf_counter()
+            continue
+        frames += data.numel()
+    elapsed = time.perf_counter() - start
+    collector.shutdown()
+    return frames / elapsed
+
+
+# ---------------------------------------------------------------- main
+def parse_args() -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
+    parser.add_argument("--repeats", type=int, default=30)
+    parser.add_argument("--warmup", type=int, default=5)
+    parser.add_argument("--encoders", default="gruode,gru,lstm,mlp")
+    parser.add_argument("--algos", default="sac,td3")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)"
+    )
+    parser.add_argument(
+        "--data", default="synthetic", choices=["synthetic", "collect"],
+        help="the fixed batch: synthesised (all steps valid) or sampled from WalkerBLT-P frames",
+    )  # fmt: skip
+    parser.add_argument("--quick", action="store_true", help="few repeats: a smoke check")
+    args = parser.parse_args()
+    if args.quick:
+        args.repeats, args.warmup = min(args.repeats, 3), min(args.warmup, 1)
+    args.encoders = [e for e in args.encoders.split(",") if e]
+    args.algos = [a for a in args.algos.split(",") if a]
+    return args
+
+
+def main() -> None:
+    args = parse_args()
+    device = torch.device(args.device)
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    print(
+        f"device={device} torch={torch.__version__} threads={torch.get_num_threads()} "
+        f"batch=[{NUM_SLICES} slices, {SLICE_LEN}+1 steps] WalkerBLT-P sizes {WALKER_SIZES} "
+        f"hidden {PAPER['hidden_size']} context {PAPER['context_size']} "
+        f"MLP {list(PAPER['num_cells'])} "
+        f"euler x{PAPER['steps']}; warmup {args.warmup}, repeats {args.repeats}"
+    )
+    if args.data == "collect":
+        probe = make_agent(*WALKER_SIZES, encoder=args.encoders[0], **PAPER)
+        batch = sample_batch(stored_keys(probe), seed=args.seed)
+    else:
+        batch = synthetic_batch(*WALKER_SIZES, seed=args.seed)
+    batch = batch.to(device)
+    valid = int(batch.get(("collector", "mask")).sum())
+    print(f"batch ({args.data}): {list(batch.shape)}, valid steps {valid} of {batch.numel()}")
+
+    sac_medians = {}
+    for algo in args.algos:
+        times = time_updates(
+            algo, args.encoders, batch, device,
+            warmup=args.warmup, repeats=args.repeats, seed=args.seed,
+        )  # fmt: skip
+        medians = print_updates(algo, times)
+        print_ratios(algo, medians)
+        if algo == "sac":
+            sac_medians = medians
+
+    latency = acting_latency(device, args.seed, calls=500 if args.quick else 1000)
+    where = "gruode SAC, Pendulum-V, batch 1, sequential"
+    print(f"acting latency ({where}): {latency:.1f} us (target <= 150)")
+    fps = collection_rate(device, args.seed, batches=2 if args.quick else 4)
+    print(f"collection (gruode SAC, Pendulum-V, compact_obs): {fps:.0f} frames/s (target >= 1000)")
+    if "gruode" in sac_medians and "mlp" in sac_medians:
+        print(f"gruode_over_mlp={sac_medians['gruode'] / sac_medians['mlp']:.3f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,79 @@
+"""ActingPolicy acts exactly as the full TensorDict policy it mirrors."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.envs import ExplorationType, set_exploration_type
+
+from torchrl_gruode.agents import make_agent
+from torchrl_gruode.training import make_task_env
+
+
+def env_step(agent, name="Pendulum-V", **options):
+    env = make_task_env(name, seed=0, agent=agent, **options)
+    with torch.no_grad():
+        return env.rollout(4, agent.policy)[-1]["next"].clone()  # a mid-episode step
+
+
+def act(policy, td, mode, seed=3):
+    torch.manual_seed(seed)
+    with set_exploration_type(mode):
+        return policy(td.clone())
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+@pytest.mark.parametrize("encoder", ["gruode", "gru", "lstm", "mlp"])
+@pytest.mark.parametrize("mode", [ExplorationType.RANDOM, ExplorationType.DETERMINISTIC])
+def test_same_actions_and_states_as_the_full_policy(algo, encoder, mode):
+    torch.manual_seed(0)
+    agent = make_agent(1, 1, algo=algo, encoder=encoder, hidden_size=16, context_size=4)
+    fast, full = agent.exploration_policy, agent.exploration_policy.full_policy
+    td = env_step(agent)
+    a, b = act(fast, td, mode), act(full, td, mode)
+    for key in ["action"] + [("next", k) for k in agent.actor_encoder.state_keys]:
+        torch.testing.assert_close(a[key], b[key], atol=1e-6, rtol=1e-5, msg=str(key))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [dict(inputs="o"), dict(inputs="or", features="mean"), dict(inputs="oard", dt_key="dt"),
+     dict(dt_key="dt", steps=3), dict(method="rk4")],
+)  # fmt: skip
+def test_options_are_mirrored(kwargs):
+    torch.manual_seed(0)
+    agent = make_agent(1, 1, hidden_size=16, context_size=4, **kwargs)
+    td = env_step(agent, "Pendulum-V", dt_sampling="uniform")  # random intervals
+    fast, full = agent.exploration_policy, agent.exploration_policy.full_policy
+    a, b = act(fast, td, ExplorationType.RANDOM), act(full, td, ExplorationType.RANDOM)
+    torch.testing.assert_close(a["action"], b["action"], atol=1e-6, rtol=1e-5)
+    torch.testing.assert_close(a["next", "actor_state"], b["next", "actor_state"], atol=1e-6, rtol=1e-5)
+
+
+def test_weights_are_refreshed_after_an_update():
+    agent = make_agent(1, 1, hidden_size=16, context_size=4)
+    td = env_step(agent)
+    fast, full = agent.exploration_policy, agent.exploration_policy.full_policy
+    before = act(fast, td, ExplorationType.DETERMINISTIC)["action"]
+    with torch.no_grad():
+        for p in agent.actor_encoder.parameters():
+            p.add_(0.1)  # what an optimiser step does: an in-place change
+    after = act(fast, td, ExplorationType.DETERMINISTIC)["action"]
+    assert not torch.allclose(before, after)
+    torch.testing.assert_close(after, act(full, td, ExplorationType.DETERMINISTIC)["action"])
+
+
+def test_stored_state_mode_records_both_encoders_and_threads_are_restored():
+    agent = make_agent(1, 1, hidden_size=16, context_size=4, initial_state="stored")
+    td = env_step(agent)
+    threads = torch.get_num_threads()
+    out = act(agent.exploration_policy, td, ExplorationType.RANDOM)
+    assert ("next", "critic_state") in out.keys(True)
+    assert torch.get_num_threads() == threads
+
+
+def test_missing_state_fails_loudly():
+    agent = make_agent(1, 1, hidden_size=16)
+    td = env_step(agent).exclude("actor_state")
+    with pytest.raises(KeyError, match="Append agent.primers"):
+        act(agent.exploration_policy, td, ExplorationType.RANDOM)
