@@ -9,8 +9,8 @@ defaults:
   - algo: sac
   - encoder: gruode
   - logger: csv
-  - experiment: null
   - _self_
+  - experiment: null   # after _self_: a preset overrides the values below
 
 seed: 0
 device: cpu

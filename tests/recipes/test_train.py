@@ -157,3 +157,10 @@ def test_hydra_multirun_writes_one_folder_per_run(tmp_path):
     seeds = {json.loads((r / "run_info.json").read_text())["config"]["seed"] for r in runs}
     assert seeds == {0, 1}
     assert OmegaConf.load(runs[0] / ".hydra" / "config.yaml").encoder.name == "gruode"
+
+
+def test_experiment_presets_override_the_defaults_and_the_command_line_wins():
+    cfg = config(["experiment=cpu_classic"])
+    assert cfg.frames.total == 15000 and cfg.buffer.num_slices == 16 and cfg.encoder.hidden_size == 64
+    cfg = config(["experiment=pybullet", "env=WalkerBLT-P", "frames.total=123"])
+    assert cfg.frames.total == 123 and cfg.frames.per_batch == 1000 and cfg.env.name == "WalkerBLT-P"

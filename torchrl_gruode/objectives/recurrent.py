@@ -23,7 +23,7 @@ only on flat samples, hence the few lines here.
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from torch import Tensor
 
 from torchrl_gruode.modules.encoders import ContextEncoder, EncoderOutput
@@ -53,6 +53,17 @@ class RecurrentLossMixin:
 
     actor_context_key = "actor_context"
     critic_context_key = "critic_context"
+    # what convert_to_functional registers (it checks the names against annotations)
+    actor_encoder: ContextEncoder
+    actor_encoder_params: TensorDictParams
+    target_actor_encoder_params: TensorDictParams
+    critic_encoder: ContextEncoder
+    critic_encoder_params: TensorDictParams
+    target_critic_encoder_params: TensorDictParams
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """All loss terms of a ``[slices, time]`` batch (see ``losses``)."""
+        return self.losses(tensordict)
 
     def _register_encoders(
         self,

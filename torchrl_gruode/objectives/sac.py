@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torchrl.data import TensorSpec
 from torchrl.modules import ProbabilisticActor
@@ -69,13 +69,6 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
         'RecurrentSACLoss'
     """
 
-    actor_encoder: ContextEncoder
-    actor_encoder_params: TensorDictParams
-    target_actor_encoder_params: TensorDictParams
-    critic_encoder: ContextEncoder
-    critic_encoder_params: TensorDictParams
-    target_critic_encoder_params: TensorDictParams
-
     def __init__(
         self,
         actor_network: ProbabilisticActor,
@@ -116,9 +109,6 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
             burn_in=burn_in,
         )
         self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return self.losses(tensordict)
 
     def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
         """The SAC terms for a ``[slices, time]`` batch; ``actor=False`` keeps the value loss only.

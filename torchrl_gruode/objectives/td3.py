@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.data import TensorSpec
@@ -44,13 +44,6 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
         >>> sorted(n for n, _ in agent.loss.named_children() if n.startswith("target_"))
         ['target_actor_encoder_params', 'target_actor_network_params', 'target_critic_encoder_params', 'target_qvalue_network_params']
     """
-
-    actor_encoder: ContextEncoder
-    actor_encoder_params: TensorDictParams
-    target_actor_encoder_params: TensorDictParams
-    critic_encoder: ContextEncoder
-    critic_encoder_params: TensorDictParams
-    target_critic_encoder_params: TensorDictParams
 
     def __init__(
         self,
@@ -98,9 +91,6 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
             burn_in=burn_in,
         )
         self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        return self.losses(tensordict)
 
     def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
         """The value loss (and, when ``actor``, the actor loss) for a ``[slices, time]`` batch."""

@@ -1,0 +1,61 @@
+#!/usr/bin/env bash
+# The reproductions behind docs/results, one run at a time, on a 2-core CPU.
+#
+#   bash docs/results/reproduce.sh classic     # Pendulum-V/P, CartPole-V/P: gruode vs gru vs mlp, 3 seeds
+#   bash docs/results/reproduce.sh irregular   # irregular Pendulum-V, CartPole-V: gruode+dt vs gru+dt vs gru
+#   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
+#
+# Budgets: conf/experiment/cpu_classic.yaml (about 10 minutes per run with one torch
+# thread; the paper's full budgets are for a GPU). Full runs (checkpoints, buffers)
+# go to runs/repro/ (not committed); the logs, summary.json, run_info.json and the
+# Hydra config of each finished run are copied to docs/results/<family>/runs/ and
+# committed at once, so a session that ends loses nothing.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+export OMP_NUM_THREADS=1
+SEEDS=${SEEDS:-"0 1 2"}
+
+commit_run() {  # $1: run folder, $2: destination folder
+  mkdir -p "$2"
+  cp -r "$1/logs" "$1/summary.json" "$1/run_info.json" "$2/"
+  cp "$1/.hydra/config.yaml" "$2/config.yaml"
+  for _ in 1 2 3 4 5; do
+    git add "$2" && git commit -q -m "results: $(basename "$(dirname "$2")")/$(basename "$2")" -- "$2" && return 0
+    sleep 5  # another git process holds the index
+  done
+  echo "could not commit $2" >&2
+}
+
+run() {  # $1: family, $2: label (folder), $3...: overrides
+  local family=$1 label=$2; shift 2
+  for seed in $SEEDS; do
+    local dest="docs/results/$family/runs/$label/seed$seed"
+    [ -f "$dest/summary.json" ] && continue  # already done
+    local dir="runs/repro/$family/$label/seed$seed"
+    python recipes/train.py "$@" seed="$seed" experiment=cpu_classic hydra.run.dir="$dir" resume=true
+    commit_run "$dir" "$dest"
+  done
+}
+
+case "${1:-classic}" in
+  classic)
+    for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
+      for enc in gruode gru mlp; do
+        run classic "$task/$enc" env="$task" encoder="$enc"
+      done
+    done ;;
+  irregular)
+    for task in Pendulum-V CartPole-V; do
+      run irregular "$task-irregular/gruode+dt" env="$task-irregular" encoder=gruode encoder.use_env_dt=true
+      run irregular "$task-irregular/gru+dt" env="$task-irregular" encoder=gru encoder.inputs=oard
+      run irregular "$task-irregular/gru" env="$task-irregular" encoder=gru
+    done ;;
+  figures)
+    python recipes/plot.py runs=docs/results/classic/runs out_dir=docs/results/classic
+    python recipes/plot.py runs=docs/results/irregular/runs mode=bars out_dir=docs/results/irregular
+    for enc in gruode gru; do
+      python recipes/latent.py ckpt_path=runs/repro/classic/Pendulum-P/$enc/seed0 \
+        out_dir=docs/results/latent/$enc name=latent_$enc
+    done ;;
+  *) echo "usage: $0 classic|irregular|figures" >&2; exit 2 ;;
+esac
