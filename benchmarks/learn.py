@@ -3,11 +3,13 @@
 Prints the evaluation-return curve (deterministic policy, mean over episodes)
 and the wall-clock time. The code the paper follows reaches about -180 to -200
 mean eval return on Pendulum-V within about 30k-50k frames; on a 2-core CPU the
-default budget below (30k frames, 0.5 updates per frame) is what fits in a
-session; every argument after the options is a Hydra override of conf/train.yaml.
+default budget is the ``cpu_classic`` preset (conf/experiment/cpu_classic.yaml:
+20k frames, one update per frame, 16 slices x 32 steps, hidden 64, MLPs [128, 128]);
+every argument after the options is a Hydra override of conf/train.yaml, e.g. the
+paper's sizes: ``experiment=classic``.
 
     python benchmarks/learn.py                       # the default budget
-    python benchmarks/learn.py frames.total=50000 updates_per_frame=1.0
+    python benchmarks/learn.py frames.total=50000
     python benchmarks/learn.py --run-dir runs/learn encoder=gru
 """
 
@@ -21,10 +23,7 @@ from pathlib import Path
 from hydra import compose, initialize_config_dir
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULTS = [
-    "env=Pendulum-V", "encoder=gruode", "algo=sac", "frames.total=30000", "frames.init_random=2000",
-    "updates_per_frame=0.5", "eval.every_frames=2000", "eval.episodes=5", "checkpoint.every_frames=10000",
-]  # fmt: skip
+DEFAULTS = ["env=Pendulum-V", "encoder=gruode", "algo=sac", "experiment=cpu_classic"]
 
 
 def load_train():

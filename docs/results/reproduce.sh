@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # The reproductions behind docs/results, one run at a time, on a 2-core CPU.
 #
+#   bash docs/results/reproduce.sh all         # everything below, the most telling runs first
 #   bash docs/results/reproduce.sh classic     # Pendulum-V/P, CartPole-V/P: gruode vs gru vs mlp, 3 seeds
 #   bash docs/results/reproduce.sh irregular   # irregular Pendulum-V, CartPole-V: gruode+dt vs gru+dt vs gru
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
 #
-# Budgets: conf/experiment/cpu_classic.yaml (about 10 minutes per run with one torch
+# Budgets: conf/experiment/cpu_classic.yaml (about 13 minutes per run with one torch
 # thread; the paper's full budgets are for a GPU). Full runs (checkpoints, buffers)
 # go to runs/repro/ (not committed); the logs, summary.json, run_info.json and the
 # Hydra config of each finished run are copied to docs/results/<family>/runs/ and
@@ -37,19 +38,24 @@ run() {  # $1: family, $2: label (folder), $3...: overrides
   done
 }
 
-case "${1:-classic}" in
-  classic)
-    for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
-      for enc in gruode gru mlp; do
-        run classic "$task/$enc" env="$task" encoder="$enc"
-      done
-    done ;;
-  irregular)
-    for task in Pendulum-V CartPole-V; do
-      run irregular "$task-irregular/gruode+dt" env="$task-irregular" encoder=gruode encoder.use_env_dt=true
-      run irregular "$task-irregular/gru+dt" env="$task-irregular" encoder=gru encoder.inputs=oard
-      run irregular "$task-irregular/gru" env="$task-irregular" encoder=gru
-    done ;;
+classic() {  # $1: task
+  for enc in gruode gru mlp; do
+    run classic "$1/$enc" env="$1" encoder="$enc"
+  done
+}
+
+irregular() {  # $1: task
+  run irregular "$1-irregular/gruode+dt" env="$1-irregular" encoder=gruode encoder.use_env_dt=true
+  run irregular "$1-irregular/gru+dt" env="$1-irregular" encoder=gru encoder.inputs=oard
+  run irregular "$1-irregular/gru" env="$1-irregular" encoder=gru
+}
+
+case "${1:-all}" in
+  classic) for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do classic "$task"; done ;;
+  irregular) for task in Pendulum-V CartPole-V; do irregular "$task"; done ;;
+  all)  # the most telling runs first
+    classic Pendulum-V; classic Pendulum-P; irregular Pendulum-V
+    classic CartPole-V; classic CartPole-P; irregular CartPole-V ;;
   figures)
     python recipes/plot.py runs=docs/results/classic/runs out_dir=docs/results/classic
     python recipes/plot.py runs=docs/results/irregular/runs mode=bars out_dir=docs/results/irregular
@@ -57,5 +63,5 @@ case "${1:-classic}" in
       python recipes/latent.py ckpt_path=runs/repro/classic/Pendulum-P/$enc/seed0 \
         out_dir=docs/results/latent/$enc name=latent_$enc
     done ;;
-  *) echo "usage: $0 classic|irregular|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|figures" >&2; exit 2 ;;
 esac

@@ -161,6 +161,6 @@ def test_hydra_multirun_writes_one_folder_per_run(tmp_path):
 
 def test_experiment_presets_override_the_defaults_and_the_command_line_wins():
     cfg = config(["experiment=cpu_classic"])
-    assert cfg.frames.total == 15000 and cfg.buffer.num_slices == 16 and cfg.encoder.hidden_size == 64
+    assert cfg.frames.total == 20000 and cfg.buffer.num_slices == 16 and cfg.encoder.hidden_size == 64
     cfg = config(["experiment=pybullet", "env=WalkerBLT-P", "frames.total=123"])
     assert cfg.frames.total == 123 and cfg.frames.per_batch == 1000 and cfg.env.name == "WalkerBLT-P"

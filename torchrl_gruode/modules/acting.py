@@ -27,6 +27,7 @@ from torch import Tensor, nn
 from torch.distributions.normal import _standard_normal
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from torchrl_gruode.modules._threads import single_thread
 from torchrl_gruode.modules.encoders import ContextEncoder, _require
 from torchrl_gruode.modules.gruode import ODEFunc
 from torchrl_gruode.ode import check_dt, odesolve
@@ -286,15 +287,8 @@ class ActingPolicy(TensorDictModuleBase):
         obs = tensordict.get(self.observation_key)
         batch = obs.shape[:-1]
         n = batch.numel()
-        threads = torch.get_num_threads()
-        if n == 1 and threads > 1:
-            # one env: intra-op threads only add synchronisation to ops this small
-            torch.set_num_threads(1)
-            try:
-                return self._act(tensordict, obs, batch, n, mode)
-            finally:
-                torch.set_num_threads(threads)
-        return self._act(tensordict, obs, batch, n, mode)
+        with single_thread(n == 1):  # one env: intra-op threads only add synchronisation
+            return self._act(tensordict, obs, batch, n, mode)
 
     def _act(self, tensordict, obs, batch, n, mode):
         features = None

@@ -20,6 +20,7 @@ from torchrl.data import Unbounded
 from torchrl.modules import recurrent_mode as _global_recurrent_mode
 
 from torchrl_gruode.modules._gruode_scan import gruode_euler_scan
+from torchrl_gruode.modules._threads import single_thread
 from torchrl_gruode.ode import check_dt, check_steps, get_solver, odesolve
 
 __all__ = ["ODEFunc", "GRUODECell", "GRUODEModule", "MissingKeyError"]
@@ -444,11 +445,12 @@ class GRUODEModule(TensorDictModuleBase):
             "for whole sequences).",
         )
         check_dt(dt)
-        h_prev = h
-        h = torch.where(is_init, 0.0, h)
-        h = self.cell(x, h, dt)
-        if valid is not None:
-            h = torch.where(valid.unsqueeze(-1), h, h_prev)
+        with single_thread(h.numel() <= self.hidden_size):  # batch 1: see _threads.py
+            h_prev = h
+            h = torch.where(is_init, 0.0, h)
+            h = self.cell(x, h, dt)
+            if valid is not None:
+                h = torch.where(valid.unsqueeze(-1), h, h_prev)
         tensordict.set(self.out_keys[0], h)
         tensordict.set(self.out_keys[1], h)
         return tensordict
