@@ -30,6 +30,17 @@ TASK_SETS = {"SemiCircle": semicircle_task_set, "Wind": wind_task_set, "HalfChee
 
 
 def run(cfg: DictConfig) -> dict:
+    """Evaluate ``cfg.ckpt_path``; prints and returns (and writes) the returns' mean and std.
+
+    Examples:
+        >>> from hydra import compose, initialize_config_dir
+        >>> with initialize_config_dir(config_dir=str(Path("conf").resolve()), version_base="1.3"):
+        ...     cfg = compose("evaluate", overrides=["ckpt_path=no/such/run"])
+        >>> run(cfg)  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        FileNotFoundError: no checkpoint at ckpt_path='no/such/run'...
+    """
     ckpt = find_checkpoint(cfg.ckpt_path)
     state_cfg = OmegaConf.create(torch.load(ckpt, weights_only=False)["config"])
     name, options = env_spec(state_cfg, evaluation=True)
@@ -68,6 +79,7 @@ def run(cfg: DictConfig) -> dict:
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="evaluate")
 def main(cfg: DictConfig) -> None:
+    """Hydra entry point of ``recipes/evaluate.py``."""
     run(cfg)
 
 

@@ -42,7 +42,23 @@ from torchrl_gruode.training.run_info import write_run_info
 
 
 def train(cfg: DictConfig, run_dir: str | Path) -> dict:
-    """Run one training run described by ``cfg`` in ``run_dir``; returns a summary."""
+    """Run one training run described by ``cfg`` in ``run_dir``; returns a summary.
+
+    The summary (also written to ``summary.json``) holds the frame and update
+    counts, the final evaluation and the history of evaluations and logged losses.
+
+    Examples:
+        >>> import logging, tempfile
+        >>> from hydra import compose, initialize_config_dir
+        >>> logging.getLogger("torchrl").setLevel(logging.WARNING)
+        >>> with initialize_config_dir(config_dir=str(Path("conf").resolve()), version_base="1.3"):
+        ...     cfg = compose("train", overrides=[
+        ...         "frames.total=200", "frames.init_random=100", "frames.per_batch=100",
+        ...         "updates_per_frame=0.02", "buffer.num_slices=2", "buffer.slice_len=4",
+        ...         "buffer.size=1000", "eval.episodes=1", "progress=false"])
+        >>> train(cfg, tempfile.mkdtemp())["frames"]
+        200
+    """
     run_dir = Path(run_dir)
     torch.manual_seed(cfg.seed)
 
@@ -72,7 +88,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
         agent, optimizer, tau=cfg.optim.tau, grad_clip=cfg.optim.grad_clip,
         policy_delay=cfg.algo.policy_delay, compile=cfg.compile,
     )  # fmt: skip
-    logger = make_logger(cfg.logger.backend, run_dir, "logs", **logger_options(cfg))
+    logger = make_logger(cfg.logger.backend, run_dir, "logs", **_logger_options(cfg))
 
     # --- resume
     ckpt_dir = run_dir / "checkpoints"
@@ -109,22 +125,23 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
                 # compact_obs drops ("next", "episode_reward"): add the last reward back
                 episode_returns = (data.get("episode_reward") + data.get(("next", "reward")))[done]
                 last_return = float(episode_returns[-1])
-                log(logger, {"train/episode_return": episode_returns.mean()}, frames)
+                _log(logger, {"train/episode_return": episode_returns.mean()}, frames)
 
             if frames >= cfg.frames.init_random:
                 n_updates = round(data.numel() * cfg.updates_per_frame)
                 for _ in range(n_updates):
                     metrics = updater.step(buffer.sample())
                     if updater.num_updates % cfg.log_every_updates == 0:
-                        log(logger, {f"train/{k}": v for k, v in metrics.items()}, frames)
+                        _log(logger, {f"train/{k}": v for k, v in metrics.items()}, frames)
                         history["losses"].append({k: float(v) for k, v in metrics.items()})
 
             if frames - last_eval >= cfg.eval.every_frames:
                 last_eval = frames
-                history["eval"].append(run_eval(agent, eval_env, cfg, max_steps, logger, frames))
+                history["eval"].append(_evaluate(agent, eval_env, cfg, max_steps, logger, frames))
             if frames - last_ckpt >= cfg.checkpoint.every_frames or frames >= cfg.frames.total:
                 last_ckpt = frames
-                checkpoint(ckpt_dir, agent, optimizer, updater, buffer, collector, cfg, history, frames, last_eval, last_ckpt)
+                counters = {"frames": frames, "last_eval": last_eval, "last_ckpt": last_ckpt}
+                _checkpoint(ckpt_dir, cfg, agent, optimizer, updater, buffer, collector, counters, history)
                 if frames < cfg.frames.total:
                     # A fresh, seeded episode after each checkpoint, so that a resumed run
                     # (which cannot restore the env's runtime state) replays exactly.
@@ -142,51 +159,56 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
         collector.shutdown()
         bar.close()
     if not history["eval"] or last_eval != frames:
-        history["eval"].append(run_eval(agent, eval_env, cfg, max_steps, logger, frames))
+        history["eval"].append(_evaluate(agent, eval_env, cfg, max_steps, logger, frames))
     summary = {"frames": frames, "updates": updater.num_updates, "final_eval": history["eval"][-1]}
     (run_dir / "summary.json").write_text(json.dumps(summary | {"history": history}, indent=1))
     return summary | {"history": history}
 
 
-def logger_options(cfg) -> dict:
+def _logger_options(cfg) -> dict:
+    """Backend-specific arguments of ``make_logger``."""
     if cfg.logger.backend == "wandb":
         return {"offline": cfg.logger.offline, "project": cfg.logger.project}
     return {}
 
 
-def log(logger, values: dict, step: int) -> None:
+def _log(logger, values: dict, step: int) -> None:
+    """Log scalars at ``step`` (frames), when a logger is configured."""
     if logger is None:
         return
     for key, value in values.items():
         logger.log_scalar(key, float(value), step=step)
 
 
-def run_eval(agent, eval_env, cfg, max_steps: int, logger, frames: int) -> dict:
+def _evaluate(agent, eval_env, cfg, max_steps: int, logger, frames: int) -> dict:
+    """Deterministic evaluation episodes, logged as ``eval/return`` (and its std) at ``frames``."""
     eval_env.set_seed(cfg.seed + 10_000 + frames)  # the same episodes in a resumed run
-    returns = torch.tensor(evaluate(agent.policy, eval_env, episodes=cfg.eval.episodes, max_steps=max_steps))
+    returns = evaluate(agent.policy, eval_env, episodes=cfg.eval.episodes, max_steps=max_steps)
+    returns = torch.tensor(returns)
     result = {"frames": frames, "mean": returns.mean().item(), "std": returns.std(unbiased=False).item()}
-    log(logger, {"eval/return": result["mean"], "eval/return_std": result["std"]}, frames)
+    _log(logger, {"eval/return": result["mean"], "eval/return_std": result["std"]}, frames)
     return result
 
 
-def checkpoint(ckpt_dir, agent, optimizer, updater, buffer, collector, cfg, history, frames, last_eval, last_ckpt) -> None:
+def _checkpoint(ckpt_dir, cfg, agent, optimizer, updater, buffer, collector, counters, history) -> None:
+    """Everything a resumed run needs, written atomically (see ``save_checkpoint``)."""
     state = {
-        "loss": agent.loss.state_dict(),
+        "loss": agent.loss.state_dict(),  # networks, targets, entropy coefficient
         "collector": collector.state_dict(),
         "optimizer": optimizer.state_dict(),
-        "frames": frames,
         "updates": updater.num_updates,
-        "last_eval": last_eval,
-        "last_ckpt": last_ckpt,
+        **counters,
         "rng": rng_state(),
         "history": history,
         "config": OmegaConf.to_container(cfg, resolve=True),
     }
-    save_checkpoint(ckpt_dir, f"step_{frames:010d}", state, buffer, keep=cfg.checkpoint.keep)
+    name = f"step_{counters['frames']:010d}"
+    save_checkpoint(ckpt_dir, name, state, buffer, keep=cfg.checkpoint.keep)
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="train")
 def main(cfg: DictConfig) -> float:
+    """Hydra entry point; returns the final mean eval return (for sweepers)."""
     summary = train(cfg, HydraConfig.get().runtime.output_dir)
     return summary["final_eval"]["mean"]
 

@@ -49,6 +49,14 @@ class Agent:
         loss: :class:`~torchrl_gruode.objectives.RecurrentSACLoss` or
             :class:`~torchrl_gruode.objectives.RecurrentTD3Loss`.
         algo: ``"sac"`` or ``"td3"``.
+        primers: the env transforms that give the collection policy its states.
+
+    Examples:
+        >>> agent = make_agent(3, 1, algo="sac", encoder="gru", hidden_size=8)
+        >>> agent.actor_encoder is not agent.critic_encoder, len(agent.encoders)
+        (True, 2)
+        >>> [type(p).__name__ for p in agent.primers]
+        ['TensorDictPrimer']
     """
 
     actor_encoder: ContextEncoder

@@ -313,3 +313,17 @@ def test_collector_runs_and_resets_the_state_at_episode_starts():
     torch.testing.assert_close(
         data["recurrent_state"][1:][inner], data["next", "recurrent_state"][:-1][inner]
     )
+
+
+@pytest.mark.parametrize("per_step_dt", [False, True])
+@pytest.mark.parametrize("steps", [1, 2])
+def test_no_grad_scan_equals_the_scan_that_saves_for_backward(per_step_dt, steps):
+    cell = GRUODECell(3, 6, steps=steps).double()
+    x, dt, is_init, valid, h0 = random_sequence()
+    dt = dt if per_step_dt else 0.1
+    kwargs = dict(h0=h0, is_init=is_init, valid=valid)
+    with_graph = cell.forward_sequence(x, dt, **kwargs)
+    assert with_graph.requires_grad
+    with torch.no_grad():
+        lean = cell.forward_sequence(x, dt, **kwargs)
+    torch.testing.assert_close(lean, with_graph.detach(), atol=0, rtol=0)

@@ -146,9 +146,10 @@ def test_bad_configs_fail_before_training(tmp_path):
         evaluate_recipe.run(config([f"ckpt_path={tmp_path / 'nowhere'}"], "evaluate"))
 
 
-def test_hydra_multirun_writes_one_folder_per_run(tmp_path):
+def test_hydra_multirun_with_the_joblib_launcher_writes_one_folder_per_run(tmp_path):
     cmd = [
         sys.executable, str(ROOT / "recipes" / "train.py"), "-m", "seed=0,1",
+        "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
         f"hydra.sweep.dir={tmp_path}", *TINY, "frames.total=200", "checkpoint.every_frames=200",
     ]  # fmt: skip
     subprocess.run(cmd, check=True, cwd=tmp_path, capture_output=True, timeout=300)

@@ -37,10 +37,25 @@ class GRUODEEulerScan(torch.autograd.Function):
 
     Returns:
         ``[T, B, H]``, the state after each step (after the ODE solve).
+
+    Examples:
+        >>> import torch
+        >>> cell, l1, l2 = torch.nn.GRUCell(3, 4), torch.nn.Linear(4, 4), torch.nn.Linear(4, 4)
+        >>> xw = torch.nn.functional.linear(torch.randn(5, 2, 3), cell.weight_ih, cell.bias_ih)
+        >>> out = GRUODEEulerScan.apply(xw, torch.zeros(2, 4), None, None, 0.1, 1, cell.weight_hh,
+        ...                             cell.bias_hh, l1.weight, l1.bias, l2.weight, l2.bias)
+        >>> out.shape
+        torch.Size([5, 2, 4])
+        >>> x0 = torch.linalg.lstsq(cell.weight_ih, (xw[0] - cell.bias_ih).T).solution.T
+        >>> h1 = cell(x0, torch.zeros(2, 4))  # the first step by hand: GRU cell, one Euler step
+        >>> torch.allclose(out[0], h1 + 0.1 * l2(torch.tanh(l1(h1))), atol=1e-5)
+        True
     """
 
     @staticmethod
     def forward(ctx, xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
+        if not any(ctx.needs_input_grad):  # target and acting passes: nothing to save
+            return _scan_no_grad(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2)
         T, B, H3 = xw.shape
         H = H3 // 3
         Hh = w1.shape[0]
@@ -180,6 +195,43 @@ class GRUODEEulerScan(torch.autograd.Function):
             grad_xw, grad_h0, None, None, None, None,
             grad_w_hh, grad_b_hh, grad_w1, grad_b1, grad_w2, grad_b2,
         )  # fmt: skip
+
+
+def _scan_no_grad(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
+    """The forward of :class:`GRUODEEulerScan` keeping nothing for a backward pass.
+
+    One small workspace per quantity, reused every step (it stays in cache), and
+    only the states are written out.
+    """
+    T, B, H3 = xw.shape
+    H = H3 // 3
+    out = xw.new_empty(T, B, H)
+    gh, rz, n = xw.new_empty(B, H3), xw.new_empty(B, 2 * H), xw.new_empty(B, H)
+    y, u, f = xw.new_empty(B, H), xw.new_empty(B, w1.shape[0]), xw.new_empty(B, H)
+    w_hh_t, w1_t, w2_t = w_hh.t(), w1.t(), w2.t()
+    scalar_h = not isinstance(hs, Tensor)
+    out_l, xw_l = out.unbind(0), xw.unbind(0)
+    h = h0
+    for t in range(T):
+        hp = h if keep is None else h * keep[t]
+        torch.addmm(b_hh, hp, w_hh_t, out=gh)
+        xt = xw_l[t]
+        torch.add(xt[:, : 2 * H], gh[:, : 2 * H], out=rz).sigmoid_()
+        torch.addcmul(xt[:, 2 * H :], rz[:, :H], gh[:, 2 * H :], out=n).tanh_()
+        torch.lerp(n, hp, rz[:, H:], out=y)
+        for k in range(steps):
+            torch.addmm(b1, y, w1_t, out=u).tanh_()
+            torch.addmm(b2, u, w2_t, out=f)
+            last = k == steps - 1 and valid is None
+            dest = out_l[t] if last else y
+            if scalar_h:
+                torch.add(y, f, alpha=hs, out=dest)
+            else:
+                torch.addcmul(y, hs[t], f, out=dest)
+        if valid is not None:
+            torch.where(valid[t], y, h, out=out_l[t])
+        h = out_l[t]
+    return out
 
 
 def gruode_euler_scan(

@@ -146,6 +146,17 @@ class EncoderOutput:
         features: what actor or critic reads, ``[B, T, out_features]``.
         final_state: the core's state after the last step (a tuple of tensors;
             empty for the memoryless core), to continue from after a burn-in.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> enc = ContextEncoder(2, 1, core="gruode", hidden_size=8, context_size=3)
+        >>> td = TensorDict({"observation": torch.randn(4, 5, 2), "prev_action": torch.zeros(4, 5, 1),
+        ...                  "prev_reward": torch.zeros(4, 5, 1),
+        ...                  "is_init": torch.zeros(4, 5, 1, dtype=torch.bool)}, [4, 5])
+        >>> out = enc.encode(td)
+        >>> out.loc.shape, out.features.shape, out.final_state[0].shape
+        (torch.Size([4, 5, 3]), torch.Size([4, 5, 6]), torch.Size([4, 8]))
     """
 
     loc: Tensor

@@ -49,6 +49,12 @@ class RecurrentLossMixin:
     Subclasses call :meth:`_register_encoders` in ``__init__`` and use
     :meth:`_prepare` to turn a ``[B, T]`` batch of slices into the tensordicts
     TorchRL's loss methods read.
+
+    Examples:
+        >>> from torchrl_gruode.agents import make_agent
+        >>> loss = make_agent(3, 1, hidden_size=8).loss
+        >>> isinstance(loss, RecurrentLossMixin), loss.shared_encoder, loss.target_encoders
+        (True, False, True)
     """
 
     actor_context_key = "actor_context"
