@@ -133,3 +133,5 @@ def test_bad_arguments():
         ContextEncoder(2, 1, initial_state="learned")
     with pytest.raises(ValueError, match=r"expects a \[B, T\] tensordict"):
         encoder("gru").encode(batch()[0])
+    with pytest.raises(ValueError, match=r"observations of size 2, got shape \(3, 7, 5\)"):
+        encoder("gruode").encode(batch(obs=5))

@@ -120,6 +120,12 @@ class InputEmbedding(nn.Module):
         )
 
     def forward(self, observation: Tensor, prev_action, prev_reward, dt) -> Tensor:
+        expected = self.observation[0].in_features
+        if observation.shape[-1] != expected:
+            raise ValueError(
+                f"the encoder was built for observations of size {expected}, got shape "
+                f"{tuple(observation.shape)}; build the agent with the env's observation size"
+            )
         parts = [self.observation(observation)]
         if self.action is not None:
             parts.append(self.action(prev_action))
