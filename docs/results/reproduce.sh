@@ -6,6 +6,8 @@
 #   bash docs/results/reproduce.sh irregular   # irregular Pendulum-V, CartPole-V: gruode+dt vs gru+dt vs gru
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
 #
+# Two instances may run side by side (one per core): each run takes a lock folder
+# in runs/repro/locks (remove it to rerun a run that was killed).
 # Budgets: conf/experiment/cpu_classic.yaml (about 13 minutes per run with one torch
 # thread; the paper's full budgets are for a GPU). Full runs (checkpoints, buffers)
 # go to runs/repro/ (not committed); the logs, summary.json, run_info.json and the
@@ -33,6 +35,9 @@ run() {  # $1: family, $2: label (folder), $3...: overrides
     local dest="docs/results/$family/runs/$label/seed$seed"
     [ -f "$dest/summary.json" ] && continue  # already done
     local dir="runs/repro/$family/$label/seed$seed"
+    # a second instance of this script (on the other core) skips what this one runs
+    mkdir -p runs/repro/locks
+    mkdir "runs/repro/locks/${dir//\//_}" 2>/dev/null || continue
     python recipes/train.py "$@" seed="$seed" experiment=cpu_classic hydra.run.dir="$dir" resume=true
     commit_run "$dir" "$dest"
   done
