@@ -5,6 +5,7 @@ seed: 123
 task_set: eval       # meta-RL tasks: eval (held-out) or train
 all_tasks: false     # meta-RL: one episode per task of task_set instead of random draws
 deterministic: true
+video: false         # also save the first episode as a GIF (Pendulum, PyBullet, MuJoCo tasks)
 out: null            # where to write evaluation.json (default: next to the checkpoint)
 
 hydra:

@@ -70,11 +70,44 @@ def run(cfg: DictConfig) -> dict:
         "versions": package_versions(),
     }
     out = Path(cfg.out) if cfg.out else ckpt.parent / "evaluation.json"
+    if cfg.video:
+        result["video"] = str(save_video(ckpt, out.with_suffix(".gif"), seed=cfg.seed, **overrides))
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))
     print(f"{name}: return {result['mean']:.2f} +- {result['std']:.2f} over {len(returns)} episodes")
     print(f"wrote {out}")
     return result
+
+
+def save_video(ckpt: Path, path: Path, *, seed: int, **env_options) -> Path:
+    """Play one deterministic episode with rendering on and save its frames as a GIF.
+
+    Examples:
+        >>> import tempfile
+        >>> save_video(Path("no/such/state.pt"), Path(tempfile.mkdtemp()) / "x.gif", seed=0)
+        Traceback (most recent call last):
+        ...
+        FileNotFoundError: [Errno 2] No such file or directory: 'no/such/state.pt'
+    """
+    from PIL import Image
+    from torchrl.envs import ExplorationType, set_exploration_type
+
+    agent, env, cfg, _ = load_agent(ckpt, seed=seed, render_mode="rgb_array", **env_options)
+    gym_env = env.base_env.gym_env
+    frames = []
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        start = env.reset()
+        frames.append(gym_env.render())
+        env.rollout(
+            env_info(env_spec(cfg, evaluation=True)[0])["max_steps"], agent.policy,
+            auto_reset=False, tensordict=start, break_when_any_done=True,
+            callback=lambda *_: frames.append(gym_env.render()),
+        )  # fmt: skip
+    images = [Image.fromarray(frame) for frame in frames]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=50, loop=0)
+    print(f"wrote {path} ({len(images)} frames)")
+    return path
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="evaluate")

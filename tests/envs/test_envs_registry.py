@@ -213,3 +213,14 @@ def test_gymnasium_time_limit_and_options():
         assert 0 < info["dt"][0] <= 0.1
         steps += 1
     assert steps == 200
+
+
+def test_render_mode_gives_frames_where_the_task_renders():
+    env = make_env("Pendulum-V", seed=0, render_mode="rgb_array")
+    env.reset()
+    frame = env.base_env.gym_env.render()
+    assert frame.ndim == 3 and frame.shape[-1] == 3 and frame.std() > 0
+    with pytest.raises(ValueError, match="render_mode='rgb_array' is not supported on 'CartPole-V'"):
+        make_env("CartPole-V", render_mode="rgb_array")
+    with pytest.raises(ValueError, match="render_mode must be None or 'rgb_array', got 'human'"):
+        make_env("Pendulum-V", render_mode="human")

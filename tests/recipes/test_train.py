@@ -114,12 +114,14 @@ def test_checkpoint_is_complete_and_atomic(tmp_path):
 def test_evaluate_recipe_on_an_untrained_agent(tmp_path):
     """The evaluation path works before any update (init_random covers the whole run)."""
     run(tmp_path, "frames.init_random=300")
-    cfg = config(
-        [f"ckpt_path={tmp_path}", "episodes=2", f"out={tmp_path / 'eval.json'}"], "evaluate"
-    )
-    result = evaluate_recipe.run(cfg)
+    overrides = [f"ckpt_path={tmp_path}", "episodes=2", f"out={tmp_path / 'eval.json'}", "video=true"]
+    result = evaluate_recipe.run(config(overrides, "evaluate"))
     assert result["episodes"] == 2 and result["env_id"] == "Pendulum-V"
     assert json.loads((tmp_path / "eval.json").read_text())["mean"] == pytest.approx(result["mean"])
+    from PIL import Image
+
+    gif = Image.open(result["video"])
+    assert gif.n_frames == 200 and gif.size[0] > 100  # the reset frame and one per step
 
 
 def test_evaluate_recipe_sweeps_held_out_meta_tasks(tmp_path):

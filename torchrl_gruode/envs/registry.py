@@ -59,10 +59,11 @@ FAMILIES: tuple[str, ...] = ("classic", "pybullet", "mujoco", "meta")
 
 
 # --------------------------------------------------------------------------- systems
-def _pendulum(irregular: bool, **_: Any) -> gym.Env:
+def _pendulum(irregular: bool, render_mode: str | None = None, **_: Any) -> gym.Env:
     from gymnasium.envs.classic_control.pendulum import PendulumEnv
 
-    return IrregularPendulumEnv() if irregular else PendulumEnv()
+    cls = IrregularPendulumEnv if irregular else PendulumEnv
+    return cls(render_mode=render_mode)
 
 
 def _cartpole(irregular: bool, **_: Any) -> gym.Env:
@@ -70,20 +71,20 @@ def _cartpole(irregular: bool, **_: Any) -> gym.Env:
 
 
 def _pybullet(cls_name: str) -> Callable[..., gym.Env]:
-    def build(irregular: bool, **_: Any) -> gym.Env:
+    def build(irregular: bool, render_mode: str | None = None, **_: Any) -> gym.Env:
         from pybullet_envs_gymnasium import gym_locomotion_envs
 
-        return getattr(gym_locomotion_envs, cls_name)()
+        return getattr(gym_locomotion_envs, cls_name)(render_mode=render_mode)
 
     return build
 
 
 def _mujoco(module: str, cls_name: str, **kwargs: Any) -> Callable[..., gym.Env]:
-    def build(irregular: bool, **_: Any) -> gym.Env:
+    def build(irregular: bool, render_mode: str | None = None, **_: Any) -> gym.Env:
         import importlib
 
         return getattr(importlib.import_module(f"gymnasium.envs.mujoco.{module}"), cls_name)(
-            **kwargs
+            render_mode=render_mode, **kwargs
         )
 
     return build
@@ -241,8 +242,13 @@ _OPTION_DEFAULTS: dict[str, Any] = {
     "scale_reward": True,
     "task_set": "train",
     "task_index": None,
+    "render_mode": None,
 }
-_GYM_OPTIONS = ("expose_state", "dt_sampling", "delta", "scale_reward", "task_set", "task_index")
+_GYM_OPTIONS = (
+    "expose_state", "dt_sampling", "delta", "scale_reward", "task_set", "task_index", "render_mode",
+)  # fmt: skip
+#: the systems whose gymnasium env renders frames (``render_mode="rgb_array"``)
+_RENDERING_FAMILIES = ("pybullet", "mujoco")
 
 
 def _check_options(
@@ -266,6 +272,14 @@ def _check_options(
         if key in options and options[key] != _OPTION_DEFAULTS[key]:
             raise ValueError(f"{key}={options[key]!r} is not supported on {task.name!r}: {why}.")
 
+    if opts["render_mode"] is not None:
+        if opts["render_mode"] != "rgb_array":
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {opts['render_mode']!r}.")
+        if spec.family not in _RENDERING_FAMILIES and task.system != "Pendulum":
+            raise ValueError(
+                f"render_mode='rgb_array' is not supported on {task.name!r}: only Pendulum, "
+                "the PyBullet and the MuJoCo tasks render."
+            )
     if not isinstance(opts["expose_state"], bool):
         raise ValueError(f"expose_state must be a bool, got {opts['expose_state']!r}.")
     if "frame_stack" in opts:
@@ -329,7 +343,7 @@ def make_gym_env(name: str, **options: Any) -> gym.Env:
     if spec.family == "meta":
         env = spec.build(irregular, task_set=opts["task_set"], task_index=opts["task_index"])
     else:
-        env = spec.build(irregular)
+        env = spec.build(irregular, render_mode=opts["render_mode"])
     if irregular:
         sampler = IntervalSampler(opts["dt_sampling"], opts["delta"])
         env = IrregularObservationTimes(env, sampler, scale_reward=opts["scale_reward"])
@@ -365,6 +379,8 @@ def make_env(
             ``r * dt / delta`` (see :mod:`~.irregular`).
             ``task_set`` ("train" or "eval", meta-RL only) and ``task_index`` (pin one
             task of that set; ``None`` draws one per episode).
+            ``render_mode`` (None or "rgb_array"; Pendulum, PyBullet and MuJoCo tasks):
+            frames from ``env.base_env.gym_env.render()`` (MuJoCo needs an OpenGL backend).
 
     Raises:
         ValueError: unknown name (with the closest match), unknown option, or an
