@@ -23,7 +23,7 @@ commit_run() {  # $1: run folder, $2: destination folder
   cp -r "$1/logs" "$1/summary.json" "$1/run_info.json" "$2/"
   cp "$1/.hydra/config.yaml" "$2/config.yaml"
   for _ in 1 2 3 4 5; do
-    git add "$2" && git commit -q -m "results: $(basename "$(dirname "$2")")/$(basename "$2")" -- "$2" && return 0
+    git add "$2" && git commit -q -m "results: ${2#docs/results/}" -- "$2" && return 0
     sleep 5  # another git process holds the index
   done
   echo "could not commit $2" >&2
