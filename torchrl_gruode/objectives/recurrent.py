@@ -25,6 +25,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from torch import Tensor
+from torchrl.objectives import ValueEstimators
 
 from torchrl_gruode.modules.encoders import ContextEncoder, EncoderOutput
 from torchrl_gruode.objectives.context_kl import ContextKLLoss
@@ -82,6 +83,8 @@ class RecurrentLossMixin:
         kl_prior: str,
         kl_reduction: str,
         burn_in: int,
+        gamma: float,
+        observation_key: str,
     ) -> None:
         if burn_in < 0:
             raise ValueError(f"burn_in must be >= 0, got burn_in={burn_in}")
@@ -105,6 +108,8 @@ class RecurrentLossMixin:
         self.kl_actor = ContextKLLoss(weight=kl_weight, prior=kl_prior, reduction=kl_reduction)
         self.kl_critic = ContextKLLoss(weight=kl_weight, prior=kl_prior, reduction=kl_reduction)
         self.kl_weight = float(kl_weight)
+        self.observation_key = observation_key
+        self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)  # one-step TD targets
 
     # --------------------------------------------------------------- passes
     def _encode(self, encoder: ContextEncoder, batch: TensorDictBase, valid: Tensor, params=None):

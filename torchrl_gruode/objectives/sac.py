@@ -7,7 +7,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torchrl.data import TensorSpec
 from torchrl.modules import ProbabilisticActor
-from torchrl.objectives import SACLoss, ValueEstimators
+from torchrl.objectives import SACLoss
 
 from torchrl_gruode.modules.encoders import ContextEncoder
 from torchrl_gruode.objectives.recurrent import RecurrentLossMixin
@@ -97,7 +97,6 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
             action_spec=action_spec,
             delay_qvalue=True,
         )
-        self.observation_key = observation_key
         self._register_encoders(
             actor_encoder,
             critic_encoder,
@@ -107,8 +106,9 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
             kl_prior=kl_prior,
             kl_reduction=kl_reduction,
             burn_in=burn_in,
+            gamma=gamma,
+            observation_key=observation_key,
         )
-        self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
 
     def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
         """The SAC terms for a ``[slices, time]`` batch; ``actor=False`` keeps the value loss only.

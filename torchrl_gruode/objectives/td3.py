@@ -6,7 +6,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.data import TensorSpec
-from torchrl.objectives import TD3Loss, ValueEstimators
+from torchrl.objectives import TD3Loss
 
 from torchrl_gruode.modules.encoders import ContextEncoder
 from torchrl_gruode.objectives.recurrent import RecurrentLossMixin
@@ -79,7 +79,6 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
             noise_clip=noise_clip,
             loss_function=loss_function,
         )
-        self.observation_key = observation_key
         self._register_encoders(
             actor_encoder,
             critic_encoder,
@@ -89,8 +88,9 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
             kl_prior=kl_prior,
             kl_reduction=kl_reduction,
             burn_in=burn_in,
+            gamma=gamma,
+            observation_key=observation_key,
         )
-        self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
 
     def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
         """The value loss (and, when ``actor``, the actor loss) for a ``[slices, time]`` batch."""
