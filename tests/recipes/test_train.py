@@ -167,3 +167,18 @@ def test_experiment_presets_override_the_defaults_and_the_command_line_wins():
     assert cfg.frames.total == 20000 and cfg.buffer.num_slices == 16 and cfg.encoder.hidden_size == 64
     cfg = config(["experiment=pybullet", "env=WalkerBLT-P", "frames.total=123"])
     assert cfg.frames.total == 123 and cfg.frames.per_batch == 1000 and cfg.env.name == "WalkerBLT-P"
+
+
+@pytest.mark.parametrize("overrides", [["encoder.initial_state=stored"], ["encoder.burn_in=4"],
+                                       ["encoder.shared=true", "algo=td3"], ["optim.grad_clip=1.0", "optim.encoder_lr=1e-4"]])  # fmt: skip
+def test_slice_start_and_stability_options_train(tmp_path, overrides):
+    summary, _ = run(tmp_path, *overrides)
+    assert summary["updates"] == 9
+    last = summary["history"]["losses"][-1]
+    assert all(torch.isfinite(torch.tensor(v)) for v in last.values())
+    if "encoder.initial_state=stored" in overrides:  # both encoders' states were recorded
+        storage = next((tmp_path / "checkpoints").glob("step_*")) / "buffer" / "storage"
+        assert (storage / "actor_state.memmap").exists() and (storage / "critic_state.memmap").exists()
+    if "optim.grad_clip=1.0" in overrides:
+        state = torch.load(next((tmp_path / "checkpoints").glob("step_*")) / "state.pt", weights_only=False)
+        assert [g["lr"] for g in state["optimizer"]["param_groups"] if g["name"] == "encoders"] == [1e-4]
