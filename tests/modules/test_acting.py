@@ -7,7 +7,16 @@ import torch
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from torchrl_gruode.agents import make_agent
+from torchrl_gruode.modules import acting
 from torchrl_gruode.training import make_task_env
+
+
+@pytest.fixture(params=["numpy", "torch"])
+def backend(request, monkeypatch):
+    """CPU steps run in NumPy; force the torch ops (the GPU path) for the second run."""
+    if request.param == "torch":
+        monkeypatch.setattr(acting, "_ops_for", lambda t: acting._TorchOps)
+    return request.param
 
 
 def env_step(agent, name="Pendulum-V", **options):
@@ -25,7 +34,7 @@ def act(policy, td, mode, seed=3):
 @pytest.mark.parametrize("algo", ["sac", "td3"])
 @pytest.mark.parametrize("encoder", ["gruode", "gru", "lstm", "mlp"])
 @pytest.mark.parametrize("mode", [ExplorationType.RANDOM, ExplorationType.DETERMINISTIC])
-def test_same_actions_and_states_as_the_full_policy(algo, encoder, mode):
+def test_same_actions_and_states_as_the_full_policy(algo, encoder, mode, backend):
     torch.manual_seed(0)
     agent = make_agent(1, 1, algo=algo, encoder=encoder, hidden_size=16, context_size=4)
     fast, full = agent.exploration_policy, agent.exploration_policy.full_policy
@@ -40,7 +49,7 @@ def test_same_actions_and_states_as_the_full_policy(algo, encoder, mode):
     [dict(inputs="o"), dict(inputs="or", features="mean"), dict(inputs="oard", dt_key="dt"),
      dict(dt_key="dt", steps=3), dict(method="rk4")],
 )  # fmt: skip
-def test_options_are_mirrored(kwargs):
+def test_options_are_mirrored(kwargs, backend):
     torch.manual_seed(0)
     agent = make_agent(1, 1, hidden_size=16, context_size=4, **kwargs)
     td = env_step(agent, "Pendulum-V", dt_sampling="uniform")  # random intervals
@@ -76,4 +85,23 @@ def test_missing_state_fails_loudly():
     agent = make_agent(1, 1, hidden_size=16)
     td = env_step(agent).exclude("actor_state")
     with pytest.raises(KeyError, match="Append agent.primers"):
+        act(agent.exploration_policy, td, ExplorationType.RANDOM)
+
+
+def test_cpu_steps_run_in_numpy_and_return_tensors_of_the_input_dtype():
+    agent = make_agent(1, 1, hidden_size=16, context_size=4)
+    td = env_step(agent)
+    assert acting._ops_for(td["observation"]) is acting._NumPyOps
+    assert acting._ops_for(td["observation"].bfloat16()) is acting._TorchOps
+    out = act(agent.exploration_policy, td, ExplorationType.RANDOM)
+    assert out["action"].dtype == out["next", "actor_state"].dtype == torch.float32
+    assert out["action"].shape == td["prev_action"].shape
+
+
+@pytest.mark.parametrize("bad", [-0.5, float("nan")])
+def test_bad_intervals_fail_with_the_values(bad):
+    agent = make_agent(1, 1, hidden_size=16, context_size=4, dt_key="dt")
+    td = env_step(agent, "Pendulum-V", dt_sampling="uniform")
+    td["dt"] = torch.full_like(td["dt"], bad)
+    with pytest.raises(ValueError, match="dt must be finite and >= 0"):
         act(agent.exploration_policy, td, ExplorationType.RANDOM)
