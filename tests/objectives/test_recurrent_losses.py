@@ -183,3 +183,33 @@ def test_bad_batches_and_options():
         agent.loss.losses(slices()[:, 0])
     with pytest.raises(ValueError, match="burn_in must be >= 0"):
         agent_for("sac", "gru", burn_in=-1)
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+@pytest.mark.parametrize("dt_key", [None, "dt"])
+def test_optimised_passes_equal_the_unoptimised_reference(algo, dt_key, no_sampling_noise):
+    """The fused scans (the default) against the plain autograd loop of each encoder: the
+    same losses and the same gradient on every parameter, with resets and padding inside."""
+    agent = agent_for(algo, "gruode", dt_key=dt_key)
+    loss = agent.loss.double()
+    data = slices(seed=3).apply(lambda x: x.double() if x.is_floating_point() else x)
+    data["is_init"][1, 4] = True  # an episode starts inside a slice
+    data["collector", "mask"][2, 6:] = False  # a short episode, padded
+    cells = [agent.actor_encoder.core.cell, agent.critic_encoder.core.cell]
+    params = [p for p in loss.parameters() if p.requires_grad]
+    results = []
+    for optimised in (True, False):
+        for cell in cells:
+            cell.fused = optimised
+        out = loss.losses(data.clone())
+        total = sum(v for k, v in out.items() if k.startswith("loss_"))
+        grads = torch.autograd.grad(total, params, allow_unused=True)
+        results.append((out, grads))
+    (fast, fast_grads), (ref, ref_grads) = results
+    for key in [k for k in ref.keys() if k.startswith(("loss_", "kl_", "q_value"))]:
+        torch.testing.assert_close(fast[key], ref[key], atol=1e-10, rtol=1e-8, msg=key)
+    assert sum(g is not None for g in ref_grads) > 10
+    for g, r in zip(fast_grads, ref_grads):
+        assert (g is None) == (r is None)
+        if r is not None:
+            torch.testing.assert_close(g, r, atol=1e-10, rtol=1e-8)
