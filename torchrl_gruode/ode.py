@@ -229,8 +229,13 @@ def check_dt(dt: float | Tensor) -> float | Tensor:
         ValueError: dt must be finite and >= 0, got dt=-1.0
     """
     if isinstance(dt, Tensor):
-        bad = ~torch.isfinite(dt) | (dt < 0)
-        if bool(bad.any()):
+        if dt.device.type == "cpu" and dt.dtype in (torch.float32, torch.float64):
+            a = dt.detach().numpy()  # one NumPy pass: cheaper than five small torch ops
+            ok = bool(((a >= 0) & (a < math.inf)).all())  # NaN fails both comparisons
+        else:
+            ok = bool(((dt >= 0) & (dt < math.inf)).all())
+        if not ok:
+            bad = ~torch.isfinite(dt) | (dt < 0)
             raise ValueError(
                 "dt must be finite and >= 0 everywhere, got offending values "
                 f"{dt[bad].flatten()[:5].tolist()} (of a tensor of shape {tuple(dt.shape)})"

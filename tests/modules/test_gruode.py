@@ -106,6 +106,28 @@ def test_fused_scan_equals_autograd_loop(steps, per_step_dt, with_resets_and_pad
         torch.testing.assert_close(g_f, g_l, atol=1e-12, rtol=1e-10)
 
 
+@pytest.mark.parametrize("steps", [1, 3])
+@pytest.mark.parametrize("per_sample_dt", [False, True])
+@pytest.mark.parametrize("lead", [(5,), (2, 3)])
+def test_single_step_fast_path_equals_the_modules(steps, per_sample_dt, lead):
+    """forward's direct functional calls against GRUCell + odesolve(ODEFunc): values and gradients."""
+    torch.manual_seed(steps)
+    cell = GRUODECell(3, 6, steps=steps).double()
+    x = torch.randn(*lead, 3, dtype=torch.float64, requires_grad=True)
+    h = torch.randn(*lead, 6, dtype=torch.float64, requires_grad=True)
+    dt = torch.rand(*lead, 1, dtype=torch.float64) if per_sample_dt else 0.1
+    results = []
+    for fused in (True, False):
+        cell.fused = fused
+        out = cell(x, h, dt)
+        results.append((out, torch.autograd.grad(out.pow(2).sum(), [x, h, *cell.parameters()])))
+    torch.testing.assert_close(results[0][0], results[1][0], atol=1e-12, rtol=1e-10)
+    for a, b in zip(results[0][1], results[1][1]):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-10)
+    with pytest.raises(ValueError, match="dt must be finite and >= 0"):
+        cell(x.detach(), h.detach(), -0.1)
+
+
 def test_replaced_ode_func_and_other_solvers_take_the_loop():
     class Decay(nn.Module):
         def forward(self, h):

@@ -254,14 +254,9 @@ class _EncoderStep:
 
     def _ode(self, xp, td, h, n, w):
         module = self.module
-        dt = module._dt(td)
+        dt = check_dt(module._dt(td))  # a float or a tensor from here
         if isinstance(dt, Tensor):
-            d = xp.array(dt.to(td.get(self.input_keys[0]).dtype)).reshape(n, 1)
-            if not bool(((d >= 0) & (d < float("inf"))).all()):  # negative, infinite or NaN
-                check_dt(dt)  # raises, naming the values
-            dt = d
-        else:
-            dt = check_dt(dt)  # a float from here
+            dt = xp.array(dt.to(td.get(self.input_keys[0]).dtype)).reshape(n, 1)
         cell = module.cell
         if self.core != "gruode" or cell.method != "euler":
             solve = lambda y, d: odesolve(cell.ode_func, y, d, method=cell.method, steps=cell.steps)  # noqa: E731

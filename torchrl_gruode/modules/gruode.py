@@ -21,7 +21,7 @@ from torchrl.modules import recurrent_mode as _global_recurrent_mode
 
 from torchrl_gruode.modules._gruode_scan import gruode_euler_scan
 from torchrl_gruode.modules._threads import single_thread
-from torchrl_gruode.ode import check_dt, check_steps, get_solver, odesolve
+from torchrl_gruode.ode import _axpy, check_dt, check_steps, get_solver, odesolve
 
 __all__ = ["ODEFunc", "GRUODECell", "GRUODEModule", "MissingKeyError"]
 
@@ -133,16 +133,30 @@ class GRUODECell(nn.Module):
         _check_last_dim("x", x, self.input_size)
         _check_last_dim("h", h, self.hidden_size)
         batch = h.shape[:-1]
-        if x.dim() > 2 or h.dim() > 2:
+        flat = x.dim() > 2 or h.dim() > 2
+        if flat:
             x = x.expand(*batch, self.input_size).reshape(-1, self.input_size)
-            h_tilde = self.gru_cell(x, h.reshape(-1, self.hidden_size)).reshape(h.shape)
-        else:
-            h_tilde = self.gru_cell(x, h)
+        h2 = h.reshape(-1, self.hidden_size) if flat else h
+        if self.uses_fused_scan and h2.dim() == 2:
+            # The default cell as direct functional calls: the same math as the modules
+            # below without their per-call overhead, about half of a batch-1 step.
+            cell, f = self.gru_cell, self.ode_func
+            y = torch.gru_cell(x, h2, cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh)
+            y = y.reshape(h.shape) if flat else y
+            dt = check_dt(dt)
+            hs = dt / self.steps if self.steps > 1 else dt
+            for _ in range(self.steps):  # Euler
+                u = torch.tanh(nn.functional.linear(y, f.lin1.weight, f.lin1.bias))
+                y = _axpy(y, hs, nn.functional.linear(u, f.lin2.weight, f.lin2.bias))
+            return y
+        h_tilde = self.gru_cell(x, h2)
+        h_tilde = h_tilde.reshape(h.shape) if flat else h_tilde
         return odesolve(self.ode_func, h_tilde, dt, method=self.method, steps=self.steps)
 
     @property
     def uses_fused_scan(self) -> bool:
-        """Whether :meth:`forward_sequence` takes the fused Euler scan."""
+        """Whether :meth:`forward_sequence` takes the fused Euler scan (and :meth:`forward`
+        the matching direct functional calls); ``fused=False`` gives the module path."""
         return self.fused and self.method == "euler" and type(self.ode_func) is ODEFunc
 
     def forward_sequence(
@@ -444,7 +458,6 @@ class GRUODEModule(TensorDictModuleBase):
             "module.make_tensordict_primer() to the env (or use set_recurrent_mode(True) "
             "for whole sequences).",
         )
-        check_dt(dt)
         with single_thread(h.numel() <= self.hidden_size):  # batch 1: see _threads.py
             h_prev = h
             h = torch.where(is_init, 0.0, h)
