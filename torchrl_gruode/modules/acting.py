@@ -200,8 +200,21 @@ class _EncoderStep:
         if enc.core_name == "mlp":
             values.update(_linear_t(enc.core[0], "core"))
         else:
-            values["w_ih"], values["w_hh"] = (r.detach().t().contiguous() for r in rnn[:2])
-            values["b_ih"], values["b_hh"] = rnn[2].detach().clone(), rnn[3].detach().clone()
+            # One product of [x, h] gives every gate pre-activation: for the LSTM the
+            # stacked weights; for the GRU [x-part + h-part of r, z | x-part of n | h-part
+            # of n] (n needs its h-part apart, scaled by r), zeros elsewhere.
+            w_ih, w_hh, b_ih, b_hh = (r.detach() for r in rnn[:4])
+            if enc.core_name == "lstm":
+                values["rnn_w"] = torch.cat([w_ih, w_hh], 1).t().contiguous()
+                values["rnn_b"] = b_ih + b_hh
+            else:
+                H, n_in = w_hh.shape[1], w_ih.shape[1]
+                w = w_ih.new_zeros(n_in + H, 4 * H)
+                w[:n_in, : 3 * H] = w_ih.t()
+                w[n_in:, : 2 * H] = w_hh[: 2 * H].t()
+                w[n_in:, 3 * H :] = w_hh[2 * H :].t()
+                values["rnn_w"] = w
+                values["rnn_b"] = torch.cat([b_ih[: 2 * H] + b_hh[: 2 * H], b_ih[2 * H :], b_hh[2 * H :]])
             if self.core == "gruode":
                 values.update(_linear_t(enc.core.cell.ode_func.lin1, "ode1"))
                 values.update(_linear_t(enc.core.cell.ode_func.lin2, "ode2"))
@@ -223,18 +236,16 @@ class _EncoderStep:
             prev = [_require(td, k, fix) for k in self.state_keys]
             reset = xp.array(td.get("is_init")).reshape(n, 1)
             hx = [xp.where(reset, 0.0, xp.array(p).reshape(n, -1)) for p in prev]
-            gi = xp.addmm(w["b_ih"], x, w["w_ih"])
-            gh = xp.addmm(w["b_hh"], hx[0], w["w_hh"])
+            g = xp.addmm(w["rnn_b"], xp.cat([x, hx[0]]), w["rnn_w"])
             H = hx[0].shape[-1]
             if self.core == "lstm":
-                g = gi + gh
                 i, f, o = (xp.sigmoid(g[:, k * H : (k + 1) * H]) for k in (0, 1, 3))
                 c = f * hx[1] + i * xp.tanh(g[:, 2 * H : 3 * H])
                 h = o * xp.tanh(c)
                 states = [h, c]
             else:
-                rz = xp.sigmoid(gi[:, : 2 * H] + gh[:, : 2 * H])
-                n_ = xp.tanh(gi[:, 2 * H :] + rz[:, :H] * gh[:, 2 * H :])
+                rz = xp.sigmoid(g[:, : 2 * H])
+                n_ = xp.tanh(g[:, 2 * H : 3 * H] + rz[:, :H] * g[:, 3 * H :])
                 h = n_ + rz[:, H:] * (hx[0] - n_)  # GRUCell: n + z (h - n)
                 if self.core != "gru":
                     h = self._ode(xp, td, h, n, w)
