@@ -62,11 +62,18 @@ case "${1:-all}" in
     classic Pendulum-V; classic Pendulum-P; irregular Pendulum-V
     classic CartPole-V; classic CartPole-P; irregular CartPole-V ;;
   figures)
+    rm -f docs/results/latent/probe.txt
     python recipes/plot.py runs=docs/results/classic/runs out_dir=docs/results/classic
     python recipes/plot.py runs=docs/results/irregular/runs mode=bars out_dir=docs/results/irregular
-    for enc in gruode gru; do
-      python recipes/latent.py ckpt_path=runs/repro/classic/Pendulum-P/$enc/seed0 \
-        out_dir=docs/results/latent/$enc name=latent_$enc
+    for enc in gruode gru; do  # the figure of seed 0; the probe's R^2 of every seed
+      r2=""
+      for seed in $SEEDS; do
+        name=latent_$enc; [ "$seed" = 0 ] || name=latent_${enc}_seed$seed
+        python recipes/latent.py ckpt_path=runs/repro/classic/Pendulum-P/$enc/seed$seed \
+          out_dir=docs/results/latent/$enc name=$name
+        r2="$r2 $(python -c "import json; print(round(json.load(open('docs/results/latent/$enc/$name.json'))['probe_r2'], 3))")"
+      done
+      echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" | tee -a docs/results/latent/probe.txt
     done ;;
   *) echo "usage: $0 all|classic|irregular|figures" >&2; exit 2 ;;
 esac
