@@ -36,7 +36,7 @@ less sensitive, at about 1.6x the idle update time).
 
     python benchmarks/update_speed.py [--device cpu|cuda] [--repeats 30] [--warmup 5]
         [--encoders gruode,gru,lstm,mlp] [--algos sac,td3] [--data synthetic|collect]
-        [--threads N] [--quick]
+        [--threads N] [--target-encoders true|false] [--quick]
 """
 
 from __future__ import annotations
@@ -140,9 +140,14 @@ def synthetic_batch(observation_size: int, action_size: int, *, seed: int) -> Te
 
 
 # ---------------------------------------------------------------- updates
-def build_updater(algo: str, encoder: str, device: torch.device, seed: int) -> Updater:
+def build_updater(
+    algo: str, encoder: str, device: torch.device, seed: int, target_encoders: bool = True
+) -> Updater:
     torch.manual_seed(seed)
-    agent = make_agent(*WALKER_SIZES, algo=algo, encoder=encoder, device=device, **PAPER)
+    agent = make_agent(
+        *WALKER_SIZES, algo=algo, encoder=encoder, device=device,
+        target_encoders=target_encoders, **PAPER,
+    )  # fmt: skip
     optimizer = make_optimizer(agent, lr=3e-4)
     return Updater(agent, optimizer, tau=0.005, policy_delay=POLICY_DELAY[algo])
 
@@ -156,10 +161,11 @@ def time_unit(updater: Updater, batch: TensorDictBase, device: torch.device) -> 
 
 
 def time_updates(
-    algo: str, encoders: list[str], batch, device, *, warmup: int, repeats: int, seed: int
+    algo: str, encoders: list[str], batch, device, *, warmup: int, repeats: int, seed: int,
+    target_encoders: bool = True,
 ) -> dict[str, list[float]]:
     """Per-update seconds of each encoder, round-robin over the repeats."""
-    updaters = {enc: build_updater(algo, enc, device, seed) for enc in encoders}
+    updaters = {enc: build_updater(algo, enc, device, seed, target_encoders) for enc in encoders}
     times: dict[str, list[float]] = {enc: [] for enc in encoders}
     for i in range(warmup + repeats):
         for enc, updater in updaters.items():
@@ -260,6 +266,11 @@ def parse_args() -> argparse.Namespace:
         "--data", default="synthetic", choices=["synthetic", "collect"],
         help="the fixed batch: synthesised (all steps valid) or sampled from WalkerBLT-P frames",
     )  # fmt: skip
+    parser.add_argument(
+        "--target-encoders", default="true", choices=["true", "false"],
+        help="false: the targets read the online encoders' contexts (an option of the agents; "
+        "the paper's code, and the default, keep Polyak copies of the encoders)",
+    )  # fmt: skip
     parser.add_argument("--quick", action="store_true", help="few repeats: a smoke check")
     args = parser.parse_args()
     if args.quick:
@@ -280,7 +291,8 @@ def main() -> None:
         f"batch=[{NUM_SLICES} slices, {SLICE_LEN}+1 steps] WalkerBLT-P sizes {WALKER_SIZES} "
         f"hidden {PAPER['hidden_size']} context {PAPER['context_size']} "
         f"MLP {list(PAPER['num_cells'])} "
-        f"euler x{PAPER['steps']}; warmup {args.warmup}, repeats {args.repeats}"
+        f"euler x{PAPER['steps']}; target encoders {args.target_encoders}; "
+        f"warmup {args.warmup}, repeats {args.repeats}"
     )
     if args.data == "collect":
         probe = make_agent(*WALKER_SIZES, encoder=args.encoders[0], **PAPER)
@@ -296,6 +308,7 @@ def main() -> None:
         times = time_updates(
             algo, args.encoders, batch, device,
             warmup=args.warmup, repeats=args.repeats, seed=args.seed,
+            target_encoders=args.target_encoders == "true",
         )  # fmt: skip
         medians = print_updates(algo, times)
         print_ratios(algo, medians)
