@@ -21,7 +21,7 @@ from torchrl.modules import recurrent_mode as _global_recurrent_mode
 
 from torchrl_gruode.modules._gruode_scan import gruode_euler_scan
 from torchrl_gruode.modules._threads import single_thread
-from torchrl_gruode.ode import _axpy, check_dt, check_steps, get_solver, odesolve
+from torchrl_gruode.ode import check_dt, check_steps, get_solver, odesolve
 
 __all__ = ["ODEFunc", "GRUODECell", "GRUODEModule", "MissingKeyError"]
 
@@ -139,19 +139,18 @@ class GRUODECell(nn.Module):
         h2 = h.reshape(-1, self.hidden_size) if flat else h
         if self.uses_fused_scan and h2.dim() == 2:
             # The default cell as direct functional calls: the same math as the modules
-            # below without their per-call overhead, about half of a batch-1 step.
+            # (the fused=False path) without their per-call overhead, about half of a
+            # batch-1 step.
             cell, f = self.gru_cell, self.ode_func
-            y = torch.gru_cell(x, h2, cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh)
-            y = y.reshape(h.shape) if flat else y
-            dt = check_dt(dt)
-            hs = dt / self.steps if self.steps > 1 else dt
-            for _ in range(self.steps):  # Euler
+            h_tilde = torch.gru_cell(x, h2, cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh)
+
+            def func(y: Tensor) -> Tensor:
                 u = torch.tanh(nn.functional.linear(y, f.lin1.weight, f.lin1.bias))
-                y = _axpy(y, hs, nn.functional.linear(u, f.lin2.weight, f.lin2.bias))
-            return y
-        h_tilde = self.gru_cell(x, h2)
+                return nn.functional.linear(u, f.lin2.weight, f.lin2.bias)
+        else:
+            h_tilde, func = self.gru_cell(x, h2), self.ode_func
         h_tilde = h_tilde.reshape(h.shape) if flat else h_tilde
-        return odesolve(self.ode_func, h_tilde, dt, method=self.method, steps=self.steps)
+        return odesolve(func, h_tilde, dt, method=self.method, steps=self.steps)
 
     @property
     def uses_fused_scan(self) -> bool:
