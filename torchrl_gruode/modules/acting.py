@@ -269,7 +269,7 @@ class _EncoderStep:
         if isinstance(dt, Tensor):
             dt = xp.array(dt.to(td.get(self.input_keys[0]).dtype)).reshape(n, 1)
         cell = module.cell
-        if self.core != "gruode" or cell.method != "euler":
+        if not cell.uses_fused_scan:  # the cell's own rule for its default Euler math
             solve = lambda y, d: odesolve(cell.ode_func, y, d, method=cell.method, steps=cell.steps)  # noqa: E731
             if isinstance(dt, float):
                 return _via_torch(xp, lambda y: solve(y, dt), h)
