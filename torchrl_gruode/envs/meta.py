@@ -184,9 +184,11 @@ class _PointRobotEnv(MetaTaskEnv):
         self.position = np.zeros(2)
 
     def goal(self) -> np.ndarray:
+        """The target position of the current task."""
         raise NotImplementedError
 
     def drift(self) -> np.ndarray:
+        """The displacement added to every step (none by default)."""
         return np.zeros(2)
 
     def sparse_reward(self, position: np.ndarray) -> float:

@@ -159,6 +159,7 @@ class ContextModule(TensorDictModuleBase):
 
     @property
     def out_features(self) -> int:
+        """Width of the features written under the context key."""
         return feature_size(self.head.context_size, self.features)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -313,14 +313,17 @@ class ContextEncoder(TensorDictModuleBase):
 
     @property
     def context_key(self) -> NestedKey:
+        """Key of the context features the heads read (``"<name>_context"``)."""
         return self.context.out_keys[2]
 
     @property
     def loc_key(self) -> NestedKey:
+        """Key of the Gaussian context's mean ``mu_t`` (read by the context KL)."""
         return self.context.out_keys[0]
 
     @property
     def scale_key(self) -> NestedKey:
+        """Key of the Gaussian context's standard deviation ``sigma_t``."""
         return self.context.out_keys[1]
 
     @property
@@ -330,6 +333,7 @@ class ContextEncoder(TensorDictModuleBase):
 
     @property
     def is_recurrent(self) -> bool:
+        """Whether the core carries a state across steps (every core but ``"mlp"``)."""
         return self.core_name != "mlp"
 
     def make_tensordict_primer(self):

@@ -387,18 +387,22 @@ class GRUODEModule(TensorDictModuleBase):
 
     @property
     def input_key(self) -> NestedKey:
+        """Key of the encoder input ``x_t`` (``in_keys[0]``)."""
         return self.in_keys[0]
 
     @property
     def state_key(self) -> NestedKey:
+        """Key of the recurrent state read at the root and written under ``"next"``."""
         return self.in_keys[1]
 
     @property
     def hidden_size(self) -> int:
+        """Size ``H`` of the hidden state."""
         return self.cell.hidden_size
 
     @property
     def recurrent_mode(self) -> bool:
+        """The mode in effect: the enclosing ``set_recurrent_mode``, else ``default_recurrent_mode``."""
         mode = _global_recurrent_mode()
         if mode is None:
             return bool(self._recurrent_mode)

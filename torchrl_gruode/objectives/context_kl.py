@@ -111,6 +111,7 @@ class ContextKLLoss(LossModule):
 
     @property
     def in_keys(self):
+        """The keys the loss reads: the context's loc and scale, and ``is_init``."""
         keys = self.tensor_keys
         return [keys.loc, keys.scale, keys.is_init]
 
