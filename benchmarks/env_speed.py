@@ -7,7 +7,9 @@ the TorchRL env from :func:`torchrl_gruode.envs.make_env` runs
 returned TensorDict as a collector would, twice: with a plain uniform policy
 (``torch.rand``, the counterpart of ``action_space.sample()``: this ratio measures
 the env stack) and with TorchRL's default random policy (``env.rand_action``, which
-adds the cost of sampling from the action spec). Raw and TorchRL runs alternate, and
+adds the cost of sampling from the action spec). A last line splits the time per
+step: the raw env, :class:`~torchrl_gruode.envs.TaskEnv` alone (``env.base_env``,
+no transforms) and the whole stack. Raw and TorchRL runs alternate, and
 the medians over the repeats are reported, all measured in the same process.
 
 Usage::
@@ -84,17 +86,27 @@ def main() -> None:
         uniform = UniformPolicy(env.action_spec.shape[-1])
         raw_fps(raw, 100)  # warm-up
         torchrl_fps(env, 100, uniform)
-        raw_runs, uni_runs, rand_runs = [], [], []
+        raw_runs, uni_runs, rand_runs, base_runs = [], [], [], []
         for _ in range(args.repeats):
             raw_runs.append(raw_fps(raw, args.steps))
             uni_runs.append(torchrl_fps(env, args.steps, uniform))
             rand_runs.append(torchrl_fps(env, args.steps))
+            base_runs.append(torchrl_fps(env.base_env, args.steps, uniform))
         raw_med = statistics.median(raw_runs)
         uni_med, rand_med = statistics.median(uni_runs), statistics.median(rand_runs)
+        base_med = statistics.median(base_runs)
         print(
             f"{name}: raw {raw_id} {raw_med:.0f} fps | make_env, uniform policy {uni_med:.0f} "
             f"fps (ratio {uni_med / raw_med:.2f}) | make_env, env.rand_action {rand_med:.0f} "
             f"fps (ratio {rand_med / raw_med:.2f})"
+        )
+        # where the time goes, per step: gymnasium, then TaskEnv and EnvBase.step, then
+        # the TransformedEnv layer with InitTracker, StepCounter and RewardSum
+        raw_us, base_us, full_us = (1e6 / x for x in (raw_med, base_med, uni_med))
+        print(
+            f"  per step: raw {raw_us:.0f} us | TaskEnv alone {base_us:.0f} us "
+            f"(+{base_us - raw_us:.0f}) | with the transforms {full_us:.0f} us "
+            f"(+{full_us - base_us:.0f})"
         )
         raw.close()
         env.close()

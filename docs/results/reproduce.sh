@@ -4,6 +4,7 @@
 #   bash docs/results/reproduce.sh all         # everything below, the most telling runs first
 #   bash docs/results/reproduce.sh classic     # Pendulum-V/P, CartPole-V/P: gruode vs gru vs mlp, 3 seeds
 #   bash docs/results/reproduce.sh irregular   # irregular Pendulum-V, CartPole-V: gruode+dt vs gru+dt vs gru
+#   bash docs/results/reproduce.sh ablation    # Pendulum-V gruode with encoder.target_encoders=false
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
 #
 # Two instances may run side by side (one per core): each run takes a lock folder
@@ -55,16 +56,23 @@ irregular() {  # $1: task
   run irregular "$1-irregular/gru" env="$1-irregular" encoder=gru
 }
 
+ablation() {  # the cheaper option of the update-speed issue: targets read the online encoders
+  run ablation "Pendulum-V/gruode-online-targets" env=Pendulum-V encoder=gruode encoder.target_encoders=false
+}
+
 case "${1:-all}" in
   classic) for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do classic "$task"; done ;;
   irregular) for task in Pendulum-V CartPole-V; do irregular "$task"; done ;;
   all)  # the most telling runs first
     classic Pendulum-V; classic Pendulum-P; irregular Pendulum-V
-    classic CartPole-V; classic CartPole-P; irregular CartPole-V ;;
+    classic CartPole-V; classic CartPole-P; irregular CartPole-V; ablation ;;
+  ablation) ablation ;;
   figures)
     rm -f docs/results/latent/probe.txt
     python recipes/plot.py runs=docs/results/classic/runs out_dir=docs/results/classic
     python recipes/plot.py runs=docs/results/irregular/runs mode=bars out_dir=docs/results/irregular
+    python recipes/plot.py runs=[docs/results/classic/runs/Pendulum-V/gruode,docs/results/ablation/runs] \
+      label_keys=[encoder.target_encoders] out_dir=docs/results/ablation
     for enc in gruode gru; do  # the figure of seed 0; the probe's R^2 of every seed
       r2=""
       for seed in $SEEDS; do
@@ -75,5 +83,5 @@ case "${1:-all}" in
       done
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" | tee -a docs/results/latent/probe.txt
     done ;;
-  *) echo "usage: $0 all|classic|irregular|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|figures" >&2; exit 2 ;;
 esac
