@@ -1,0 +1,61 @@
+"""The benchmarks still run and print their figures (tiny sizes; speed is not checked here).
+
+The benchmarks are scripts, not tests, so nothing else would notice when an API
+change breaks one; each runs here in a subprocess at a size that takes seconds, and
+the lines the closing notes quote are parsed.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def run_benchmark(name: str, *args: str, timeout: float = 300) -> str:
+    result = subprocess.run(
+        [sys.executable, str(BENCHMARKS / name), *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    return result.stdout
+
+
+def number_after(pattern: str, text: str) -> float:
+    match = re.search(pattern + r"\s*([0-9.]+)", text)
+    assert match, f"{pattern!r} not found in:\n{text}"
+    value = float(match.group(1))
+    assert math.isfinite(value) and value > 0, (pattern, value)
+    return value
+
+
+def test_env_speed_prints_ratio_and_split():
+    out = run_benchmark("env_speed.py", "--steps", "50", "--repeats", "1", "--tasks", "Pendulum-V")
+    assert 0 < number_after(r"uniform policy [0-9]+ fps \(ratio", out) < 10
+    for label in ("per step: raw", "TaskEnv alone", "with the transforms"):
+        number_after(label, out)
+
+
+def test_encoder_speed_prints_ratio_and_latency():
+    out = run_benchmark(
+        "encoder_speed.py", "--batch", "4", "--steps", "5", "--input", "8", "--hidden", "16",
+        "--repeats", "2", "--warmup", "1",
+    )  # fmt: skip
+    number_after(r"ratio gruode/gru =", out)
+    number_after(r"acting latency \(sequential, batch 1\): median", out)
+
+
+def test_update_speed_quick_prints_final_ratio():
+    out = run_benchmark("update_speed.py", "--quick", "--encoders", "gruode,mlp", "--algos", "sac")
+    assert "target encoders true" in out
+    last = out.strip().splitlines()[-1]
+    assert last.startswith("gruode_over_mlp="), last
+    assert float(last.split("=")[1]) > 0
+    number_after(r"acting latency \(gruode SAC, Pendulum-V, batch 1, sequential\):", out)
+    number_after(r"collection \(gruode SAC, Pendulum-V, compact_obs\):", out)
