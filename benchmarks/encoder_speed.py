@@ -3,6 +3,8 @@
 Prints, from one run, the median forward+backward time over [64 sequences, 64
 steps] (hidden 128, input 64, Euler 1 step) of ``GRUODEModule`` in recurrent
 mode and of ``torch.nn.GRU`` on the same shape, their ratio (target <= 1.15),
+for the module's default constant ``dt`` (the paper's regular tasks) and, on a
+second line, for an interval read per step (``dt_key``, irregular tasks),
 and the per-step acting latency of ``GRUODEModule`` in sequential mode at batch
 1 (target <= 100 microseconds). Timings are medians of interleaved repeats.
 
@@ -49,35 +51,40 @@ def main() -> None:
     torch.manual_seed(0)
     B, T, I, H = args.batch, args.steps, args.input, args.hidden
 
-    gruode = GRUODEModule(I, H, in_key="x", out_key="h", dt_key="dt").to(device)
+    # The paper's regular tasks: the constant dt = 0.1 (the module's default). Irregular
+    # tasks: the interval read per step from "dt" (dt_key), here drawn from U(0, 0.1].
+    gruode = GRUODEModule(I, H, in_key="x", out_key="h").to(device)
+    gruode_dt = GRUODEModule(I, H, in_key="x", out_key="h", dt_key="dt").to(device)
+    gruode_dt.load_state_dict(gruode.state_dict())
     gru = torch.nn.GRU(I, H, batch_first=True).to(device)
     x = torch.randn(B, T, I, device=device, requires_grad=True)
     data = TensorDict(
         {
             "x": x,
-            "dt": torch.full((B, T, 1), 0.1, device=device),
+            "dt": 0.1 * (1 - torch.rand(B, T, 1, device=device)),
             "is_init": torch.zeros(B, T, 1, dtype=torch.bool, device=device),
         },
         batch_size=[B, T],
     )
     data["is_init"][:, 0] = True
 
-    def run_gruode():
+    def run_module(module):
         with set_recurrent_mode(True):
-            out = gruode(data.copy())["h"]
+            out = module(data.copy())["h"]
         out.sum().backward()
 
     def run_gru():
         out, _ = gru(x)
         out.sum().backward()
 
+    runs = {"const": lambda: run_module(gruode), "dt": lambda: run_module(gruode_dt), "gru": run_gru}
     for _ in range(args.warmup):
-        run_gruode()
-        run_gru()
-    t_ode, t_gru = [], []
-    for _ in range(args.repeats):  # interleaved, so drifts in machine load hit both
-        t_ode.append(timed(run_gruode, device))
-        t_gru.append(timed(run_gru, device))
+        for fn in runs.values():
+            fn()
+    times = {name: [] for name in runs}
+    for _ in range(args.repeats):  # interleaved, so drifts in machine load hit all alike
+        for name, fn in runs.items():
+            times[name].append(timed(fn, device))
 
     step = TensorDict(
         {
@@ -95,11 +102,21 @@ def main() -> None:
         for _ in range(max(200, args.repeats * 10)):
             lat.append(timed(lambda: gruode(step), device))
 
-    med_ode, med_gru = statistics.median(t_ode) * 1e3, statistics.median(t_gru) * 1e3
+    med = {name: statistics.median(ts) * 1e3 for name, ts in times.items()}
     print(f"device={device} shape=[{B} seq, {T} steps] input={I} hidden={H} euler x1")
-    print(f"GRUODEModule recurrent fwd+bwd: median {med_ode:.2f} ms (min {min(t_ode) * 1e3:.2f}, max {max(t_ode) * 1e3:.2f})")
-    print(f"torch.nn.GRU            fwd+bwd: median {med_gru:.2f} ms (min {min(t_gru) * 1e3:.2f}, max {max(t_gru) * 1e3:.2f})")
-    print(f"ratio gruode/gru = {med_ode / med_gru:.3f}  (target <= 1.15)")
+    labels = {
+        "const": "GRUODEModule, constant dt ",
+        "dt": "GRUODEModule, per-step dt ",
+        "gru": "torch.nn.GRU              ",
+    }
+    for name, label in labels.items():
+        ts = times[name]
+        print(
+            f"{label} fwd+bwd: median {med[name]:.2f} ms "
+            f"(min {min(ts) * 1e3:.2f}, max {max(ts) * 1e3:.2f})"
+        )
+    print(f"ratio gruode/gru = {med['const'] / med['gru']:.3f}  (target <= 1.15)")
+    print(f"ratio gruode(per-step dt)/gru = {med['dt'] / med['gru']:.3f}")
     print(f"acting latency (sequential, batch 1): median {statistics.median(lat) * 1e6:.1f} us  (target <= 100)")
 
 

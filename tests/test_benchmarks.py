@@ -48,6 +48,7 @@ def test_encoder_speed_prints_ratio_and_latency():
         "--repeats", "2", "--warmup", "1",
     )  # fmt: skip
     number_after(r"ratio gruode/gru =", out)
+    number_after(r"ratio gruode\(per-step dt\)/gru =", out)
     number_after(r"acting latency \(sequential, batch 1\): median", out)
 
 
