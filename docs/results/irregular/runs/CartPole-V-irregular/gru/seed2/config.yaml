@@ -1,0 +1,65 @@
+env:
+  name: CartPole-V
+  options:
+    dt_sampling: uniform
+    delta: 0.05
+algo:
+  name: sac
+  alpha_init: 0.2
+  policy_delay: 1
+encoder:
+  name: gru
+  core: gru
+  inputs: oar
+  hidden_size: 64
+  context_size: 32
+  features: params
+  method: euler
+  steps: 1
+  dt: 0.1
+  use_env_dt: false
+  shared: false
+  initial_state: zero
+  burn_in: 0
+  kl_weight: 0.5
+  kl_prior: previous
+  kl_reduction: sum
+  target_encoders: true
+  observation_embedding: 32
+  action_embedding: 16
+  reward_embedding: 16
+  frame_stack: 1
+  full_observation: false
+logger:
+  backend: csv
+seed: 2
+device: cpu
+resume: true
+compile: false
+progress: false
+frames:
+  total: 20000
+  init_random: 1000
+  per_batch: 200
+updates_per_frame: 1.0
+buffer:
+  size: 1000000
+  num_slices: 16
+  slice_len: 32
+optim:
+  lr: 0.0003
+  encoder_lr: null
+  alpha_lr: 0.0003
+  tau: 0.005
+  gamma: 0.99
+  grad_clip: null
+  num_cells:
+  - 128
+  - 128
+eval:
+  every_frames: 1000
+  episodes: 5
+checkpoint:
+  every_frames: 5000
+  keep: 1
+log_every_updates: 200
