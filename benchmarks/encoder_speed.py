@@ -86,10 +86,9 @@ def main() -> None:
         for name, fn in runs.items():
             times[name].append(timed(fn, device))
 
-    step = TensorDict(
+    step = TensorDict(  # the constant-dt module acts: it reads no "dt"
         {
             "x": torch.randn(1, I, device=device),
-            "dt": torch.full((1, 1), 0.1, device=device),
             "is_init": torch.zeros(1, 1, dtype=torch.bool, device=device),
             "recurrent_state": torch.zeros(1, H, device=device),
         },
