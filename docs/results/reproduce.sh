@@ -5,6 +5,7 @@
 #   bash docs/results/reproduce.sh classic     # Pendulum-V/P, CartPole-V/P: gruode vs gru vs mlp, 3 seeds
 #   bash docs/results/reproduce.sh irregular   # irregular Pendulum-V, CartPole-V: gruode+dt vs gru+dt vs gru
 #   bash docs/results/reproduce.sh ablation    # Pendulum-V gruode with encoder.target_encoders=false
+#   bash docs/results/reproduce.sh peer        # pomdp-baselines' recurrent-TD3 protocol on Pendulum-V, 5 seeds
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
 #
 # Two instances may run side by side (one per core): each run takes a lock folder
@@ -19,12 +20,17 @@ cd "$(dirname "$0")/../.."
 export OMP_NUM_THREADS=1
 SEEDS=${SEEDS:-"0 1 2"}
 
-commit_run() {  # $1: run folder, $2: destination folder
-  mkdir -p "$2"
-  cp -r "$1/logs" "$1/summary.json" "$1/run_info.json" "$2/"
-  cp "$1/.hydra/config.yaml" "$2/config.yaml"
+# RESULTS_REPO: the checkout the finished runs are committed to (default: this one), so
+# that long runs can go on from a frozen worktree while main moves on.
+RESULTS_REPO=${RESULTS_REPO:-.}
+commit_run() {  # $1: run folder, $2: destination folder (relative to the repository root)
+  local dest="$RESULTS_REPO/$2"
+  mkdir -p "$dest"
+  cp -r "$1/logs" "$1/summary.json" "$1/run_info.json" "$dest/"
+  cp "$1/.hydra/config.yaml" "$dest/config.yaml"
   for _ in 1 2 3 4 5; do
-    git add "$2" && git commit -q -m "results: ${2#docs/results/}" -- "$2" && return 0
+    git -C "$RESULTS_REPO" add "$2" &&
+      git -C "$RESULTS_REPO" commit -q -m "results: ${2#docs/results/}" -- "$2" && return 0
     sleep 5  # another git process holds the index
   done
   echo "could not commit $2" >&2
@@ -34,12 +40,12 @@ run() {  # $1: family, $2: label (folder), $3...: overrides
   local family=$1 label=$2; shift 2
   for seed in $SEEDS; do
     local dest="docs/results/$family/runs/$label/seed$seed"
-    [ -f "$dest/summary.json" ] && continue  # already done
+    [ -f "$RESULTS_REPO/$dest/summary.json" ] && continue  # already done
     local dir="runs/repro/$family/$label/seed$seed"
     # a second instance of this script (on the other core) skips what this one runs
     mkdir -p runs/repro/locks
     mkdir "runs/repro/locks/${dir//\//_}" 2>/dev/null || continue
-    python recipes/train.py "$@" seed="$seed" experiment=cpu_classic hydra.run.dir="$dir" resume=true
+    python recipes/train.py experiment="${EXPERIMENT:-cpu_classic}" "$@" seed="$seed" hydra.run.dir="$dir" resume=true
     commit_run "$dir" "$dest"
   done
 }
@@ -60,6 +66,28 @@ ablation() {  # the cheaper option of the update-speed issue: targets read the o
   run ablation "Pendulum-V/gruode-online-targets" env=Pendulum-V encoder=gruode encoder.target_encoders=false
 }
 
+# pomdp-baselines' example notebook (REFERENCE.md section 5): embeddings 32/8/8, hidden 128,
+# MLPs [128, 128], gamma 0.9, 32 slices of 64 steps, one update per frame after 1000 random
+# frames, one episode per iteration, 10 deterministic evaluation episodes every 1000 frames,
+# TD3 without policy delay, no KL term (RMF has none); 15k frames. The GRU-ODE variants
+# add the paper's KL (weight 0.5) and, for SAC, its entropy tuning.
+PEER="frames.total=15000 frames.init_random=1000 frames.per_batch=200 updates_per_frame=1.0
+  buffer.num_slices=32 buffer.slice_len=64 optim.gamma=0.9 optim.num_cells=[128,128]
+  encoder.hidden_size=128 encoder.observation_embedding=32 encoder.action_embedding=8
+  encoder.reward_embedding=8 eval.every_frames=1000 eval.episodes=10 checkpoint.every_frames=5000
+  log_every_updates=200 progress=false"
+peer() {
+  local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
+  # shellcheck disable=SC2086
+  run peer Pendulum-V/lstm-td3 env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 encoder.kl_weight=0 $PEER
+  # shellcheck disable=SC2086
+  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 encoder.kl_weight=0 $PEER
+  # shellcheck disable=SC2086
+  run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode algo=td3 algo.policy_delay=1 $PEER
+  # shellcheck disable=SC2086
+  run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode algo=sac $PEER
+}
+
 case "${1:-all}" in
   classic) for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do classic "$task"; done ;;
   irregular) for task in Pendulum-V CartPole-V; do irregular "$task"; done ;;
@@ -67,6 +95,7 @@ case "${1:-all}" in
     classic Pendulum-V; classic Pendulum-P; irregular Pendulum-V
     classic CartPole-V; classic CartPole-P; irregular CartPole-V; ablation ;;
   ablation) ablation ;;
+  peer) peer ;;
   figures)
     rm -f docs/results/latent/probe.txt
     python recipes/plot.py runs=docs/results/classic/runs out_dir=docs/results/classic
@@ -83,5 +112,5 @@ case "${1:-all}" in
       done
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" | tee -a docs/results/latent/probe.txt
     done ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|figures" >&2; exit 2 ;;
 esac
