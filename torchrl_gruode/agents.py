@@ -29,7 +29,7 @@ from torchrl_gruode.modules.acting import ActingPolicy
 from torchrl_gruode.modules.encoders import CORES, ContextEncoder
 from torchrl_gruode.objectives import RecurrentSACLoss, RecurrentTD3Loss
 
-__all__ = ["ALGOS", "Agent", "make_agent", "make_actor_head", "make_critic_head"]
+__all__ = ["ALGOS", "Agent", "make_agent", "make_actor_head", "make_critic_head", "fed_inputs"]
 
 ALGOS = ("sac", "td3")
 
@@ -184,6 +184,39 @@ def make_critic_head(
     return ValueOperator(net, in_keys=[observation_key, "action", context_key])
 
 
+def fed_inputs(
+    inputs: str, *, observation_embedding: int, action_embedding: int, reward_embedding: int
+) -> str:
+    """The encoder inputs actually fed: an embedding size of 0 drops that input.
+
+    As in the code the paper runs (an embedder of size 0 returns an empty
+    tensor), ``action_embedding=0`` removes ``"a"`` (the previous action) and
+    ``reward_embedding=0`` removes ``"r"`` (the previous reward) from ``inputs``;
+    the encoder then neither embeds nor reads that key. The observation is always
+    fed: its embedding must be >= 1.
+
+    Examples:
+        >>> fed_inputs("oar", observation_embedding=32, action_embedding=0, reward_embedding=8)
+        'or'
+        >>> fed_inputs("oard", observation_embedding=32, action_embedding=8, reward_embedding=0)
+        'oad'
+        >>> fed_inputs("oar", observation_embedding=0, action_embedding=8, reward_embedding=8)
+        Traceback (most recent call last):
+        ...
+        ValueError: observation_embedding must be >= 1 (the observation is always fed), got observation_embedding=0
+    """
+    if observation_embedding < 1:
+        raise ValueError(
+            "observation_embedding must be >= 1 (the observation is always fed), "
+            f"got observation_embedding={observation_embedding}"
+        )
+    for key, value in (("action_embedding", action_embedding), ("reward_embedding", reward_embedding)):
+        if value < 0:
+            raise ValueError(f"{key} must be >= 0 (0: that input is not fed), got {key}={value}")
+    drop = ("a" if action_embedding == 0 else "") + ("r" if reward_embedding == 0 else "")
+    return "".join(c for c in inputs if c not in drop)
+
+
 def make_agent(
     observation_size: int,
     action_size: int,
@@ -233,7 +266,8 @@ def make_agent(
         method, steps, dt, dt_key: the GRU-ODE solver and interval (``dt_key="dt"``
             reads the env's interval per step).
         initial_state, burn_in: the encoder state at a slice start.
-        observation_embedding, action_embedding, reward_embedding: embedding sizes.
+        observation_embedding, action_embedding, reward_embedding: embedding sizes;
+            0 for the action or the reward drops that input (see :func:`fed_inputs`).
         num_cells: hidden layers of actor and critic MLPs.
         gamma, kl_weight, kl_prior, kl_reduction, target_encoders: loss options.
         alpha_init: SAC's initial entropy coefficient.
@@ -249,12 +283,19 @@ def make_agent(
         Traceback (most recent call last):
         ...
         ValueError: unknown encoder='transformer'; choose one of ('gruode', 'gru', 'lstm', 'mlp')
+        >>> agent = make_agent(2, 2, action_embedding=0, reward_embedding=8, hidden_size=8)
+        >>> "prev_action" in agent.actor_encoder.in_keys, agent.actor_encoder.embed.out_features
+        (False, 40)
     """
     if algo not in ALGOS:
         raise ValueError(f"unknown algo={algo!r}; choose one of {ALGOS}")
     if encoder not in CORES:
         raise ValueError(f"unknown encoder={encoder!r}; choose one of {CORES}")
     spec = _bounded(action_spec, action_size)
+    inputs = fed_inputs(
+        inputs, observation_embedding=observation_embedding,
+        action_embedding=action_embedding, reward_embedding=reward_embedding,
+    )  # fmt: skip
     enc_kwargs = dict(
         core=encoder, inputs=inputs, hidden_size=hidden_size, context_size=context_size,
         features=features, method=method, steps=steps, dt=dt, dt_key=dt_key,

@@ -23,12 +23,15 @@ __all__ = [
     "task_name",
     "make_task_env",
     "make_replay_buffer",
+    "EpisodeReplayBuffer",
+    "trim_padding",
     "stored_keys",
     "make_optimizer",
     "Updater",
 ]
 
 TRAJ_KEY = ("collector", "traj_ids")
+MASK_KEY = ("collector", "mask")
 
 
 def task_name(name: str, *, full_observation: bool = False) -> str:
@@ -88,33 +91,143 @@ def stored_keys(agent: Agent) -> list:
 
 
 def make_replay_buffer(
-    *, size: int, num_slices: int, slice_len: int, burn_in: int = 0, device: str = "cpu"
+    *,
+    size: int,
+    num_slices: int,
+    slice_len: int,
+    burn_in: int = 0,
+    device: str = "cpu",
+    max_episode_steps: int | None = None,
 ) -> TensorDictReplayBuffer:
-    """A TorchRL replay buffer sampling ``[num_slices, burn_in + slice_len + 1]`` windows.
+    """A TorchRL replay buffer sampling ``[num_slices, window]`` batches of slices or whole episodes.
 
-    Windows start at any step of a stored episode (``span`` on the right);
-    episodes shorter than a window are kept and padded, with
-    ``("collector", "mask")`` False on the padding (``strict_length=False``).
-    The extra step gives the last training step its next step.
+    ``slice_len >= 1``: windows of ``burn_in + slice_len + 1`` steps that start at
+    any step of a stored episode (``span`` on the right); episodes shorter than a
+    window are kept and padded, with ``("collector", "mask")`` False on the padding
+    (``strict_length=False``). The extra step gives the last training step its next step.
+
+    ``slice_len=-1``: whole episodes (the authors' ``sampled_seq_len: -1``). Each
+    window is one stored episode from its first step, drawn uniformly over the
+    stored episodes: TorchRL's ``SliceSampler`` with a window of
+    ``max_episode_steps + 1`` steps, longer than any episode, and no span, so
+    every window starts at 0 and holds the whole episode. The batch is then cut to
+    its longest episode (:func:`trim_padding`); the rest is padding, masked.
+    Without compact observations' final next step, the last step of a truncated
+    episode has no next step in the window: the losses leave it out, as for a slice.
+
+    Keyword Args:
+        size: transitions the buffer holds.
+        num_slices: windows per batch.
+        slice_len: training steps per window (>= 1), or -1 for whole episodes.
+        burn_in: steps before each slice that only warm the encoders (0 with
+            whole episodes, which start from the episode's zero state).
+        device: the storage's device.
+        max_episode_steps: the env's episode length (``env_info(name)["max_steps"]``);
+            required with ``slice_len=-1``.
 
     Examples:
         >>> rb = make_replay_buffer(size=1000, num_slices=4, slice_len=8)
         >>> rb.batch_size
         36
+        >>> make_replay_buffer(size=1000, num_slices=4, slice_len=-1, max_episode_steps=200).batch_size
+        804
+        >>> make_replay_buffer(size=1000, num_slices=4, slice_len=-1)
+        Traceback (most recent call last):
+        ...
+        ValueError: slice_len=-1 (whole episodes) needs max_episode_steps, the env's episode length (env_info(name)['max_steps']); got max_episode_steps=None
     """
-    window = burn_in + slice_len + 1
+    for key, value in (("size", size), ("num_slices", num_slices)):
+        if int(value) < 1:
+            raise ValueError(f"{key} must be >= 1, got {key}={value}")
+    if int(burn_in) < 0:
+        raise ValueError(f"burn_in must be >= 0, got burn_in={burn_in}")
+    whole_episodes = int(slice_len) == -1
+    if whole_episodes:
+        if max_episode_steps is None or int(max_episode_steps) < 1:
+            raise ValueError(
+                "slice_len=-1 (whole episodes) needs max_episode_steps, the env's episode "
+                "length (env_info(name)['max_steps']); got "
+                f"max_episode_steps={max_episode_steps}"
+            )
+        if int(burn_in) != 0:
+            raise ValueError(
+                f"burn_in={burn_in} cannot be used with slice_len=-1: whole episodes start at "
+                "the episode's first step, where the state is zero; use burn_in=0"
+            )
+        window = int(max_episode_steps) + 1
+    elif int(slice_len) >= 1:
+        window = int(burn_in) + int(slice_len) + 1
+    else:
+        raise ValueError(
+            f"slice_len must be >= 1 (steps per slice) or -1 (whole episodes), got slice_len={slice_len}"
+        )
     sampler = SliceSampler(
         slice_len=window,
         traj_key=TRAJ_KEY,
         strict_length=False,
-        span=(False, True),
+        # whole episodes: no span, so that the window (longer than any episode) starts at 0
+        span=False if whole_episodes else (False, True),
         output_layout="batch_time",
     )
-    return TensorDictReplayBuffer(
+    cls = EpisodeReplayBuffer if whole_episodes else TensorDictReplayBuffer
+    return cls(
         storage=LazyTensorStorage(int(size), device=device),
         sampler=sampler,
-        batch_size=num_slices * window,
+        batch_size=int(num_slices) * window,
     )
+
+
+class EpisodeReplayBuffer(TensorDictReplayBuffer):
+    """TorchRL's ``TensorDictReplayBuffer`` whose samples are cut to their longest episode.
+
+    Built by :func:`make_replay_buffer` with ``slice_len=-1``: the sampler pads every
+    episode to ``max_episode_steps + 1`` steps; :meth:`sample` then drops the time
+    steps that are padding in every window (:func:`trim_padding`), so a batch of
+    short episodes costs what its longest episode costs. The mask (and the
+    sampler's ``index``) only exist once TorchRL's ``sample`` has attached the
+    sample's info, hence a method here rather than a buffer transform.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> rb = make_replay_buffer(size=100, num_slices=2, slice_len=-1, max_episode_steps=10)
+        >>> steps = TensorDict({("collector", "traj_ids"): torch.tensor([0, 0, 0, 1, 1]),
+        ...                     "is_init": torch.tensor([[1], [0], [0], [1], [0]]).bool()}, [5])
+        >>> _ = rb.extend(steps)
+        >>> batch = rb.sample()
+        >>> batch.shape[0], batch.shape[1] <= 3, bool(batch["is_init"][:, 0].all())
+        (2, True, True)
+    """
+
+    def sample(self, batch_size: int | None = None, return_info: bool = False, **kwargs):
+        """A batch of whole episodes, ``[episodes, longest]``, masked (see :func:`trim_padding`)."""
+        out = super().sample(batch_size, return_info=return_info, **kwargs)
+        if return_info:
+            data, info = out
+            return trim_padding(data), info
+        return trim_padding(out)
+
+
+def trim_padding(batch: TensorDictBase) -> TensorDictBase:
+    """Cut a ``[slices, time]`` batch after its last real step (``("collector", "mask")``).
+
+    Time steps that are padding in every slice carry nothing a loss reads; cutting
+    them pads a batch of whole episodes to its longest episode only.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> mask = torch.tensor([[True, True, False, False], [True, False, False, False]])
+        >>> td = TensorDict({("collector", "mask"): mask, "x": torch.ones(2, 4)}, [2, 4])
+        >>> trim_padding(td).shape
+        torch.Size([2, 2])
+    """
+    mask = batch.get(MASK_KEY, None)
+    if mask is None or batch.ndim != 2:
+        return batch
+    real = mask.reshape(batch.shape).any(0).nonzero()
+    length = int(real[-1]) + 1 if real.numel() else 1
+    return batch[:, :length] if length < batch.shape[1] else batch
 
 
 def make_optimizer(
