@@ -36,14 +36,16 @@ class GRUODEEulerScan(torch.autograd.Function):
         w_hh, b_hh, w1, b1, w2, b2: the GRU hidden weights and the ODE MLP.
 
     Returns:
-        ``[T, B, H]``, the state after each step (after the ODE solve).
+        ``out``, ``[T, B, H]``, the state after each step (after the ODE solve), then
+        the intermediates the backward reads (non-differentiable outputs, so that
+        ``torch.func`` transforms see a ``setup_context``-style function).
 
     Examples:
         >>> import torch
         >>> cell, l1, l2 = torch.nn.GRUCell(3, 4), torch.nn.Linear(4, 4), torch.nn.Linear(4, 4)
         >>> xw = torch.nn.functional.linear(torch.randn(5, 2, 3), cell.weight_ih, cell.bias_ih)
         >>> out = GRUODEEulerScan.apply(xw, torch.zeros(2, 4), None, None, 0.1, 1, cell.weight_hh,
-        ...                             cell.bias_hh, l1.weight, l1.bias, l2.weight, l2.bias)
+        ...                             cell.bias_hh, l1.weight, l1.bias, l2.weight, l2.bias)[0]
         >>> out.shape
         torch.Size([5, 2, 4])
         >>> x0 = torch.linalg.lstsq(cell.weight_ih, (xw[0] - cell.bias_ih).T).solution.T
@@ -53,148 +55,244 @@ class GRUODEEulerScan(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
-        if not any(ctx.needs_input_grad):  # target and acting passes: nothing to save
-            return _scan_no_grad(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2)
-        T, B, H3 = xw.shape
-        H = H3 // 3
-        Hh = w1.shape[0]
-        out = xw.new_empty(T, B, H)
-        gh_all = xw.new_empty(T, B, H3)
-        rz_all = xw.new_empty(T, B, 2 * H)
-        n_all = xw.new_empty(T, B, H)
-        ys = xw.new_empty(T, steps, B, H)  # the input of each Euler step
-        us = xw.new_empty(T, steps, B, Hh)  # tanh(W1 y + b1) of each Euler step
-        hp_all = xw.new_empty(T, B, H) if keep is not None else None
-        w_hh_t, w1_t, w2_t = w_hh.t(), w1.t(), w2.t()
+    def forward(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
+        return _scan_saving(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2 = inputs
+        out, gh_all, rz_all, n_all, ys, us, hp_all = output
+        ctx.mark_non_differentiable(gh_all, rz_all, n_all, ys, us, hp_all)
         scalar_h = not isinstance(hs, Tensor)
-        # Views unbound once: indexing inside the loop costs more than the small ops.
-        x_rz, x_n = xw[..., : 2 * H].unbind(0), xw[..., 2 * H :].unbind(0)
-        gh_l, gh_rz, gh_n = gh_all.unbind(0), gh_all[..., : 2 * H].unbind(0), gh_all[..., 2 * H :].unbind(0)
-        rz_l, r_l, z_l = rz_all.unbind(0), rz_all[..., :H].unbind(0), rz_all[..., H:].unbind(0)
-        n_l, out_l = n_all.unbind(0), out.unbind(0)
-        ys_l, us_l = ys.unbind(0), us.unbind(0)
-        hp_l = hp_all.unbind(0) if keep is not None else None
-        keep_l = keep.unbind(0) if keep is not None else None
-        valid_l = valid.unbind(0) if valid is not None else None
-        hs_l = None if scalar_h else hs.unbind(0)
-        tmp = xw.new_empty(B, H) if valid is not None else None
-        h = h0
-        for t in range(T):
-            hp = h if keep is None else torch.mul(h, keep_l[t], out=hp_l[t])
-            torch.addmm(b_hh, hp, w_hh_t, out=gh_l[t])
-            torch.add(x_rz[t], gh_rz[t], out=rz_l[t]).sigmoid_()
-            n = torch.addcmul(x_n[t], r_l[t], gh_n[t], out=n_l[t]).tanh_()
-            yt, ut = ys_l[t], us_l[t]
-            y = torch.lerp(n, hp, z_l[t], out=yt[0])
-            for k in range(steps):
-                u = torch.addmm(b1, y, w1_t, out=ut[k]).tanh_()
-                f = torch.addmm(b2, u, w2_t)
-                if k < steps - 1:
-                    dest = yt[k + 1]
-                else:  # the last sub-step writes the output, unless padding may overrule it
-                    dest = out_l[t] if valid is None else tmp
-                if scalar_h:
-                    y = torch.add(y, f, alpha=hs, out=dest)
-                else:
-                    y = torch.addcmul(y, hs_l[t], f, out=dest)
-            if valid is not None:
-                y = torch.where(valid_l[t], y, h, out=out_l[t])
-            h = y
         ctx.steps = steps
         ctx.hs = hs if scalar_h else None
         ctx.save_for_backward(
-            h0, out, gh_all, rz_all, n_all, ys, us, hp_all, keep, valid,
-            None if scalar_h else hs, w_hh, w1, w2,
+            h0, out, gh_all, rz_all, n_all, ys, us, hp_all if keep is not None else None,
+            keep, valid, None if scalar_h else hs, w_hh, w1, w2,
         )  # fmt: skip
-        return out
 
     @staticmethod
-    def backward(ctx, grad_out):
-        (h0, out, gh_all, rz_all, n_all, ys, us, hp_all, keep, valid, hs_t, w_hh, w1, w2) = (
-            ctx.saved_tensors
-        )
-        steps = ctx.steps
-        scalar_h = hs_t is None
-        T, B, H = out.shape
-        if hp_all is None:  # no resets: the previous state is the previous output
-            hp_all = torch.cat([h0.unsqueeze(0), out[:-1]], 0)
-        r_all, z_all = rz_all[..., :H], rz_all[..., H:]
-        # Local derivative factors, one batched pass each before the loop, laid out so
-        # that two products per step give [dL/dhp (direct) | dL/da_z] and
-        # [dL/da_r | dL/dgh_n]: with the gates reordered (z, r, n) these sit side by
-        # side in one row, and the step's matmul reads dgh = work[:, H:] directly.
-        f1 = out.new_empty(T, B, 2, H)  # [z | (hp - n) z (1 - z)]
-        f2 = out.new_empty(T, B, 2, H)  # [gh_n r (1 - r) | r]
-        omz = 1 - z_all
-        f1[:, :, 0] = z_all
-        torch.mul(torch.sub(hp_all, n_all), z_all, out=f1[:, :, 1]).mul_(omz)
-        torch.mul(r_all, 1 - r_all, out=f2[:, :, 0]).mul_(gh_all[..., 2 * H :])
-        f2[:, :, 1] = r_all
-        c_n = torch.addcmul(omz, omz, n_all * n_all, value=-1)  # (1 - z)(1 - n^2)
-        c_u = torch.addcmul(torch.ones((), dtype=us.dtype, device=us.device), us, us, value=-1)
-        work = out.new_empty(T, B, 4 * H)  # [dhp direct | dgh_z | dgh_r | dgh_n] per step
-        dn_all = out.new_empty(T, B, H)
-        dys = out.new_empty(T, steps, B, H)  # dL/dy after each Euler step
-        dpre = torch.empty_like(us)
-        w_hh_zrn = torch.cat([w_hh[H : 2 * H], w_hh[:H], w_hh[2 * H :]], 0)
-        w2s = w2 * ctx.hs if scalar_h else None  # fold a scalar step size into W2
-        go_l = grad_out.unbind(0) if grad_out is not None else None
-        f1_l, f2_l, c_n_l, c_u_l = f1.unbind(0), f2.unbind(0), c_n.unbind(0), c_u.unbind(0)
-        work_l, dn_l, dys_l, dpre_l = work.unbind(0), dn_all.unbind(0), dys.unbind(0), dpre.unbind(0)
-        keep_l = keep.unbind(0) if keep is not None else None
-        valid_l = valid.unbind(0) if valid is not None else None
-        hs_l = None if scalar_h else hs_t.unbind(0)
-        g = torch.zeros_like(h0)
-        for t in range(T - 1, -1, -1):
-            dy_t, dpre_t, c_u_t = dys_l[t], dpre_l[t], c_u_l[t]
-            last = dy_t[steps - 1]
-            if go_l is not None:
-                g = torch.add(g, go_l[t], out=last if valid is None else None)
-            if valid is not None:
-                gy = torch.mul(g, valid_l[t], out=last)
-                g_skip = g - gy
-            else:
-                gy = g if go_l is not None else last.copy_(g)
-            for k in range(steps - 1, -1, -1):
-                if scalar_h:
-                    du = torch.mm(gy, w2s)
-                else:
-                    du = torch.mm(torch.mul(gy, hs_l[t]), w2)
-                dp = torch.mul(du, c_u_t[k], out=dpre_t[k])
-                gy = torch.addmm(gy, dp, w1, out=dy_t[k - 1] if k > 0 else None)
-            w_t = work_l[t]
-            dn = torch.mul(gy, c_n_l[t], out=dn_l[t])
-            torch.mul(gy.unsqueeze(1), f1_l[t], out=w_t[:, : 2 * H].view(B, 2, H))
-            torch.mul(dn.unsqueeze(1), f2_l[t], out=w_t[:, 2 * H :].view(B, 2, H))
-            g = torch.addmm(w_t[:, :H], w_t[:, H:], w_hh_zrn)
-            if keep is not None:
-                g = g * keep_l[t]
-            if valid is not None:
-                g = g + g_skip
-        grad_h0 = g
-        dgh_zrn = work.view(T * B, 4 * H)[:, H:]
-        gw = dgh_zrn.t().mm(hp_all.reshape(T * B, H))
-        gb = dgh_zrn.sum(0)
-        grad_w_hh = torch.cat([gw[H : 2 * H], gw[:H], gw[2 * H :]], 0)
-        grad_b_hh = torch.cat([gb[H : 2 * H], gb[:H], gb[2 * H :]], 0)
-        dpre_flat = dpre.reshape(-1, dpre.shape[-1])
-        grad_w1 = dpre_flat.t().mm(ys.reshape(-1, H))
-        grad_b1 = dpre_flat.sum(0)
-        if scalar_h:
-            da_flat = dys.reshape(-1, H)
-            grad_w2 = da_flat.t().mm(us.reshape(-1, us.shape[-1])).mul_(ctx.hs)
-            grad_b2 = da_flat.sum(0).mul_(ctx.hs)
+    def vmap(info, in_dims, xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
+        """``torch.vmap`` rule: a batch over data folds into the scan's batch (one fused
+        scan); a batch over weights (an ensemble) runs one scan per member."""
+        data = (xw, h0, keep, valid, hs)
+        weights = (w_hh, b_hh, w1, b1, w2, b2)
+        d_dims, w_dims = in_dims[:5], in_dims[6:]
+        N = info.batch_size
+        if all(d is None for d in w_dims):
+            # every data input gets the vmapped dim in front of its batch dim (dim 1 of
+            # time-major [T, B, ...] tensors, dim 0 of h0), then the two are merged
+            def fold(t, d, bdim):
+                if t is None or not isinstance(t, Tensor):
+                    return t
+                t = t.unsqueeze(bdim).expand(*t.shape[:bdim], N, *t.shape[bdim:]) if d is None \
+                    else t.movedim(d, bdim)
+                return t.reshape(*t.shape[:bdim], -1, *t.shape[bdim + 2 :])
+
+            if all(d is None for d in d_dims):  # nothing batched: the plain call
+                outs = GRUODEEulerScan.apply(*data, steps, *weights)
+                return outs, (None,) * len(outs)
+            B = h0.shape[0] if d_dims[1] is None else h0.movedim(d_dims[1], 0).shape[1]
+            folded = [fold(xw, d_dims[0], 1), fold(h0, d_dims[1], 0), fold(keep, d_dims[2], 1),
+                      fold(valid, d_dims[3], 1), fold(hs, d_dims[4], 1)]  # fmt: skip
+            outs = GRUODEEulerScan.apply(*folded, steps, *weights)
+            out, gh_all, rz_all, n_all, ys, us, hp_all = outs
+
+            def unfold(t, bdim):
+                return t.reshape(*t.shape[:bdim], N, B, *t.shape[bdim + 1 :])
+
+            results = (unfold(out, 1), unfold(gh_all, 1), unfold(rz_all, 1), unfold(n_all, 1),
+                       unfold(ys, 2), unfold(us, 2))  # fmt: skip
+            if hp_all.numel():
+                return (*results, unfold(hp_all, 1)), (1, 1, 1, 1, 2, 2, 1)
+            return (*results, hp_all), (1, 1, 1, 1, 2, 2, None)
+        # an ensemble of weights: one scan per member, stacked
+        args = (xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2)
+
+        def member(i):
+            return [a if d is None or not isinstance(a, Tensor) else a.select(d, i)
+                    for a, d in zip(args, in_dims)]  # fmt: skip
+
+        per = [GRUODEEulerScan.apply(*member(i)) for i in range(N)]
+        outs = tuple(torch.stack(list(o), 0) for o in zip(*per))
+        return outs, (0,) * len(outs)
+
+    @staticmethod
+    def backward(ctx, grad_out, *_):
+        # First order only (the hand-written steps record no graph). Under torch.func
+        # transforms (vmap of grad) the backward is itself a function with a vmap rule.
+        saved = ctx.saved_tensors
+        if torch._C._are_functorch_transforms_active():
+            grads = _ScanBackward.apply(ctx.steps, ctx.hs, grad_out, *saved)
         else:
-            da_flat = (dys * hs_t.unsqueeze(1)).reshape(-1, H)
-            grad_w2 = da_flat.t().mm(us.reshape(-1, us.shape[-1]))
-            grad_b2 = da_flat.sum(0)
-        # the input projections' gradient: [dL/da_r | dL/da_z | dL/da_n] in GRU order
-        grad_xw = torch.cat([work[..., 2 * H : 3 * H], work[..., H : 2 * H], dn_all], -1)
-        return (
-            grad_xw, grad_h0, None, None, None, None,
-            grad_w_hh, grad_b_hh, grad_w1, grad_b1, grad_w2, grad_b2,
-        )  # fmt: skip
+            with torch.no_grad():
+                grads = _scan_backward(ctx.steps, ctx.hs, grad_out, *saved)
+        grad_xw, grad_h0, *weight_grads = grads
+        return (grad_xw, grad_h0, None, None, None, None, *weight_grads)
+
+
+class _ScanBackward(torch.autograd.Function):
+    """:func:`_scan_backward` as a function ``torch.vmap`` can batch (one scan per member)."""
+
+    @staticmethod
+    def forward(steps, hs, grad_out, *saved):
+        with torch.no_grad():
+            return _scan_backward(steps, hs, grad_out, *saved)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        pass
+
+    @staticmethod
+    def vmap(info, in_dims, steps, hs, grad_out, *saved):
+        args = (grad_out, *saved)
+        dims = in_dims[2:]
+        per = []
+        for i in range(info.batch_size):
+            member = [a if d is None or a is None else a.select(d, i) for a, d in zip(args, dims)]
+            per.append(_ScanBackward.apply(steps, hs, *member))
+        outs = tuple(torch.stack(list(o), 0) for o in zip(*per))
+        return outs, (0,) * len(outs)
+
+
+def _scan_backward(steps, hs, grad_out, *saved):
+    """The backward of :class:`GRUODEEulerScan` (see the module docstring): the gradients
+    of ``xw, h0, w_hh, b_hh, w1, b1, w2, b2``."""
+    (h0, out, gh_all, rz_all, n_all, ys, us, hp_all, keep, valid, hs_t, w_hh, w1, w2) = saved
+    scalar_h = hs_t is None
+    T, B, H = out.shape
+    if hp_all is None:  # no resets: the previous state is the previous output
+        hp_all = torch.cat([h0.unsqueeze(0), out[:-1]], 0)
+    r_all, z_all = rz_all[..., :H], rz_all[..., H:]
+    # Local derivative factors, one batched pass each before the loop, laid out so
+    # that two products per step give [dL/dhp (direct) | dL/da_z] and
+    # [dL/da_r | dL/dgh_n]: with the gates reordered (z, r, n) these sit side by
+    # side in one row, and the step's matmul reads dgh = work[:, H:] directly.
+    f1 = out.new_empty(T, B, 2, H)  # [z | (hp - n) z (1 - z)]
+    f2 = out.new_empty(T, B, 2, H)  # [gh_n r (1 - r) | r]
+    omz = 1 - z_all
+    f1[:, :, 0] = z_all
+    torch.mul(torch.sub(hp_all, n_all), z_all, out=f1[:, :, 1]).mul_(omz)
+    torch.mul(r_all, 1 - r_all, out=f2[:, :, 0]).mul_(gh_all[..., 2 * H :])
+    f2[:, :, 1] = r_all
+    c_n = torch.addcmul(omz, omz, n_all * n_all, value=-1)  # (1 - z)(1 - n^2)
+    c_u = torch.addcmul(torch.ones((), dtype=us.dtype, device=us.device), us, us, value=-1)
+    work = out.new_empty(T, B, 4 * H)  # [dhp direct | dgh_z | dgh_r | dgh_n] per step
+    dn_all = out.new_empty(T, B, H)
+    dys = out.new_empty(T, steps, B, H)  # dL/dy after each Euler step
+    dpre = torch.empty_like(us)
+    w_hh_zrn = torch.cat([w_hh[H : 2 * H], w_hh[:H], w_hh[2 * H :]], 0)
+    w2s = w2 * hs if scalar_h else None  # fold a scalar step size into W2
+    go_l = grad_out.unbind(0) if grad_out is not None else None
+    f1_l, f2_l, c_n_l, c_u_l = f1.unbind(0), f2.unbind(0), c_n.unbind(0), c_u.unbind(0)
+    work_l, dn_l, dys_l, dpre_l = work.unbind(0), dn_all.unbind(0), dys.unbind(0), dpre.unbind(0)
+    keep_l = keep.unbind(0) if keep is not None else None
+    valid_l = valid.unbind(0) if valid is not None else None
+    hs_l = None if scalar_h else hs_t.unbind(0)
+    g = torch.zeros_like(h0)
+    for t in range(T - 1, -1, -1):
+        dy_t, dpre_t, c_u_t = dys_l[t], dpre_l[t], c_u_l[t]
+        last = dy_t[steps - 1]
+        if go_l is not None:
+            g = torch.add(g, go_l[t], out=last if valid is None else None)
+        if valid is not None:
+            gy = torch.mul(g, valid_l[t], out=last)
+            g_skip = g - gy
+        else:
+            gy = g if go_l is not None else last.copy_(g)
+        for k in range(steps - 1, -1, -1):
+            if scalar_h:
+                du = torch.mm(gy, w2s)
+            else:
+                du = torch.mm(torch.mul(gy, hs_l[t]), w2)
+            dp = torch.mul(du, c_u_t[k], out=dpre_t[k])
+            gy = torch.addmm(gy, dp, w1, out=dy_t[k - 1] if k > 0 else None)
+        w_t = work_l[t]
+        dn = torch.mul(gy, c_n_l[t], out=dn_l[t])
+        torch.mul(gy.unsqueeze(1), f1_l[t], out=w_t[:, : 2 * H].view(B, 2, H))
+        torch.mul(dn.unsqueeze(1), f2_l[t], out=w_t[:, 2 * H :].view(B, 2, H))
+        g = torch.addmm(w_t[:, :H], w_t[:, H:], w_hh_zrn)
+        if keep is not None:
+            g = g * keep_l[t]
+        if valid is not None:
+            g = g + g_skip
+    grad_h0 = g
+    dgh_zrn = work.view(T * B, 4 * H)[:, H:]
+    gw = dgh_zrn.t().mm(hp_all.reshape(T * B, H))
+    gb = dgh_zrn.sum(0)
+    grad_w_hh = torch.cat([gw[H : 2 * H], gw[:H], gw[2 * H :]], 0)
+    grad_b_hh = torch.cat([gb[H : 2 * H], gb[:H], gb[2 * H :]], 0)
+    dpre_flat = dpre.reshape(-1, dpre.shape[-1])
+    grad_w1 = dpre_flat.t().mm(ys.reshape(-1, H))
+    grad_b1 = dpre_flat.sum(0)
+    if scalar_h:
+        da_flat = dys.reshape(-1, H)
+        grad_w2 = da_flat.t().mm(us.reshape(-1, us.shape[-1])).mul_(hs)
+        grad_b2 = da_flat.sum(0).mul_(hs)
+    else:
+        da_flat = (dys * hs_t.unsqueeze(1)).reshape(-1, H)
+        grad_w2 = da_flat.t().mm(us.reshape(-1, us.shape[-1]))
+        grad_b2 = da_flat.sum(0)
+    # the input projections' gradient: [dL/da_r | dL/da_z | dL/da_n] in GRU order
+    grad_xw = torch.cat([work[..., 2 * H : 3 * H], work[..., H : 2 * H], dn_all], -1)
+    return (
+        grad_xw, grad_h0, grad_w_hh, grad_b_hh, grad_w1, grad_b1, grad_w2, grad_b2,
+    )  # fmt: skip
+
+
+
+def _scan_saving(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
+    """The forward of :class:`GRUODEEulerScan`: the states and what its backward reads.
+
+    Returns ``(out, gh_all, rz_all, n_all, ys, us, hp_all)``; ``hp_all`` (the state
+    after the resets) is empty when there are no resets (it is then ``out`` shifted).
+    """
+    T, B, H3 = xw.shape
+    H = H3 // 3
+    Hh = w1.shape[0]
+    out = xw.new_empty(T, B, H)
+    gh_all = xw.new_empty(T, B, H3)
+    rz_all = xw.new_empty(T, B, 2 * H)
+    n_all = xw.new_empty(T, B, H)
+    ys = xw.new_empty(T, steps, B, H)  # the input of each Euler step
+    us = xw.new_empty(T, steps, B, Hh)  # tanh(W1 y + b1) of each Euler step
+    hp_all = xw.new_empty(T, B, H) if keep is not None else xw.new_empty(0)
+    w_hh_t, w1_t, w2_t = w_hh.t(), w1.t(), w2.t()
+    scalar_h = not isinstance(hs, Tensor)
+    # Views unbound once: indexing inside the loop costs more than the small ops.
+    x_rz, x_n = xw[..., : 2 * H].unbind(0), xw[..., 2 * H :].unbind(0)
+    gh_l, gh_rz, gh_n = gh_all.unbind(0), gh_all[..., : 2 * H].unbind(0), gh_all[..., 2 * H :].unbind(0)
+    rz_l, r_l, z_l = rz_all.unbind(0), rz_all[..., :H].unbind(0), rz_all[..., H:].unbind(0)
+    n_l, out_l = n_all.unbind(0), out.unbind(0)
+    ys_l, us_l = ys.unbind(0), us.unbind(0)
+    hp_l = hp_all.unbind(0) if keep is not None else None
+    keep_l = keep.unbind(0) if keep is not None else None
+    valid_l = valid.unbind(0) if valid is not None else None
+    hs_l = None if scalar_h else hs.unbind(0)
+    tmp = xw.new_empty(B, H) if valid is not None else None
+    h = h0
+    for t in range(T):
+        hp = h if keep is None else torch.mul(h, keep_l[t], out=hp_l[t])
+        torch.addmm(b_hh, hp, w_hh_t, out=gh_l[t])
+        torch.add(x_rz[t], gh_rz[t], out=rz_l[t]).sigmoid_()
+        n = torch.addcmul(x_n[t], r_l[t], gh_n[t], out=n_l[t]).tanh_()
+        yt, ut = ys_l[t], us_l[t]
+        y = torch.lerp(n, hp, z_l[t], out=yt[0])
+        for k in range(steps):
+            u = torch.addmm(b1, y, w1_t, out=ut[k]).tanh_()
+            f = torch.addmm(b2, u, w2_t)
+            if k < steps - 1:
+                dest = yt[k + 1]
+            else:  # the last sub-step writes the output, unless padding may overrule it
+                dest = out_l[t] if valid is None else tmp
+            if scalar_h:
+                y = torch.add(y, f, alpha=hs, out=dest)
+            else:
+                y = torch.addcmul(y, hs_l[t], f, out=dest)
+        if valid is not None:
+            y = torch.where(valid_l[t], y, h, out=out_l[t])
+        h = y
+    return out, gh_all, rz_all, n_all, ys, us, hp_all
 
 
 def _scan_no_grad(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
@@ -254,7 +352,14 @@ def gruode_euler_scan(
         >>> gruode_euler_scan(xw, torch.zeros(2, 4), None, None, 0.1, 1, cell, l1, l2).shape
         torch.Size([5, 2, 4])
     """
-    return GRUODEEulerScan.apply(
-        xw, h0, keep, valid, hs, steps,
-        gru_cell.weight_hh, gru_cell.bias_hh, lin1.weight, lin1.bias, lin2.weight, lin2.bias,
-    )  # fmt: skip
+    w_hh, b_hh = gru_cell.weight_hh, gru_cell.bias_hh
+    if b_hh is None:  # bias=False: the same scan with zero biases
+        b_hh = w_hh.new_zeros(w_hh.shape[0])
+    weights = (w_hh, b_hh, lin1.weight, lin1.bias, lin2.weight, lin2.bias)
+    transformed = torch._C._are_functorch_transforms_active()
+    needs_grad = torch.is_grad_enabled() and any(
+        isinstance(t, Tensor) and t.requires_grad for t in (xw, h0, hs, *weights)
+    )
+    if not (needs_grad or transformed):  # target and acting passes: nothing to save
+        return _scan_no_grad(xw, h0, keep, valid, hs, steps, *weights)
+    return GRUODEEulerScan.apply(xw, h0, keep, valid, hs, steps, *weights)[0]
