@@ -3,14 +3,17 @@
 #   algo     -> the algorithm arguments of torchrl_gruode.agents.make_agent (+ policy_delay)
 #   encoder  -> the encoder arguments of make_agent (+ env modifiers: frame_stack, full_observation)
 #   logger   -> torchrl_gruode.training.make_logger
-#   experiment -> presets of budgets per task family (REFERENCE.md section 1)
+#   task_family (selected by each env file) -> the per-task settings of the code the paper
+#              runs: gamma, sizes, batch, rollouts and updates, budget (REFERENCE.md section 5)
+#   experiment -> presets on top: evaluation cadence, the CPU reproductions (cpu_classic)
+# Order: values below < the env's task family < experiment < the command line.
 defaults:
-  - env: Pendulum-V
   - algo: sac
   - encoder: gruode
   - logger: csv
   - _self_
-  - experiment: null   # after _self_: a preset overrides the values below
+  - env: Pendulum-V    # after _self_ and encoder: its task family overrides their values
+  - experiment: null   # last: a preset overrides the task family
 
 seed: 0
 device: cpu
