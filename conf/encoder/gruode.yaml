@@ -6,7 +6,7 @@ hidden_size: 128
 context_size: 64
 features: params       # how actor/critic read the context: params | mean | sample
 method: euler          # euler | midpoint | heun | rk4 | dopri5
-steps: 1
+steps: 3              # Euler sub-steps of dt / 3 per interval, as the code the paper runs
 dt: 0.1                # constant interval on regular tasks (paper: 0.1)
 use_env_dt: false      # read the env's per-step interval instead (irregular tasks)
 shared: false          # one encoder for actor and critic (Table 7 ablation)

@@ -1,3 +1,6 @@
 # Ant-F: mujoco task, observation 27, action 8, 1000 steps
+defaults:
+  - /task_family: locomotion   # gamma, sizes, batch, budget of this family
+  - _self_
 name: Ant-F
 options: {}

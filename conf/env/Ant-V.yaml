@@ -1,3 +1,6 @@
 # Ant-V: mujoco task, observation 14, action 8, 1000 steps
+defaults:
+  - /task_family: locomotion   # gamma, sizes, batch, budget of this family
+  - _self_
 name: Ant-V
 options: {}

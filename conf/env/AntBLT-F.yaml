@@ -1,3 +1,6 @@
 # AntBLT-F: pybullet task, observation 28, action 8, 1000 steps
+defaults:
+  - /task_family: locomotion   # gamma, sizes, batch, budget of this family
+  - _self_
 name: AntBLT-F
 options: {}

@@ -1,3 +1,6 @@
 # HalfCheetahDir-F: meta task, observation 18, action 6, 400 steps
+defaults:
+  - /task_family: cheetah_dir   # gamma, sizes, batch, budget of this family
+  - _self_
 name: HalfCheetahDir-F
 options: {}

@@ -1,3 +1,6 @@
 # HalfCheetahDir: meta task, observation 17, action 6, 400 steps
+defaults:
+  - /task_family: cheetah_dir   # gamma, sizes, batch, budget of this family
+  - _self_
 name: HalfCheetahDir
 options: {}

@@ -1,3 +1,6 @@
 # HopperBLT-F: pybullet task, observation 15, action 3, 1000 steps
+defaults:
+  - /task_family: locomotion   # gamma, sizes, batch, budget of this family
+  - _self_
 name: HopperBLT-F
 options: {}

@@ -1,3 +1,6 @@
 # SemiCircle: meta task, observation 2, action 2, 120 steps
+defaults:
+  - /task_family: semicircle   # gamma, sizes, batch, budget of this family
+  - _self_
 name: SemiCircle
 options: {}

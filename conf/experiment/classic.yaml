@@ -1,8 +1,7 @@
 # @package _global_
-# Classic control (Pendulum, CartPole): ~50k frames as the code the paper follows.
-frames:
-  total: 50000
-  init_random: 5000
+# Classic control (Pendulum, CartPole) at the settings of the code the paper runs: those
+# come with the env (conf/task_family/pendulum.yaml, cartpole.yaml); this preset only sets
+# the evaluation and checkpoint cadence.
 eval:
   every_frames: 5000
   episodes: 5

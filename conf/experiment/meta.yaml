@@ -1,9 +1,7 @@
 # @package _global_
-# Meta-RL (SemiCircle, Wind, HalfCheetahDir): evaluation on the held-out tasks.
-frames:
-  total: 1000000
-  init_random: 10000
-  per_batch: 1200
+# Meta-RL (SemiCircle, Wind, HalfCheetahDir): evaluation on the held-out tasks. Rollouts,
+# updates and budgets per iteration come with the env (conf/task_family/semicircle.yaml,
+# wind.yaml, cheetah_dir.yaml); 60000 frames is a multiple of every episode length (120, 75, 400).
 eval:
   every_frames: 12000
   episodes: 20

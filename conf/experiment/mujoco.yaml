@@ -1,9 +1,6 @@
 # @package _global_
-# MuJoCo locomotion (gymnasium v5): the same budget as the PyBullet tasks.
-frames:
-  total: 1500000
-  init_random: 10000
-  per_batch: 1000
+# MuJoCo locomotion (gymnasium v5): the budget and sizes of the PyBullet tasks come with the
+# env (conf/task_family/locomotion.yaml); this preset sets the evaluation and checkpoints.
 eval:
   every_frames: 10000
   episodes: 5

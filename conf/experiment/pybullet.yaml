@@ -1,9 +1,6 @@
 # @package _global_
-# PyBullet locomotion (paper section 4.2): 1.5M frames.
-frames:
-  total: 1500000
-  init_random: 10000
-  per_batch: 1000
+# PyBullet locomotion (paper section 4.2): the budget (1.5M frames) and sizes come with the
+# env (conf/task_family/locomotion.yaml); this preset sets the evaluation and checkpoints.
 eval:
   every_frames: 10000
   episodes: 5

@@ -1,0 +1,20 @@
+# @package _global_
+# HalfCheetahDir and HalfCheetahDir-F: the settings of the code the paper runs (the authors'
+# configs/, as pomdp-baselines'; ../shared/REFERENCE.md section 5).
+# An episode is 2 rollouts of 200 steps on one task: 400 steps.
+optim:
+  gamma: 0.99
+  num_cells: [128, 128, 128]
+buffer:
+  num_slices: 32
+  slice_len: 64
+encoder:
+  hidden_size: 128
+  observation_embedding: 32
+  action_embedding: 16
+  reward_embedding: 16
+frames:
+  init_random: 200000    # 500 random rollouts x 400 steps
+  per_batch: 10000       # 25 rollouts per iteration x 400 steps
+  total: 50000000        # 5000 iterations x 25 rollouts x 400 steps
+updates_per_frame: 0.02  # 200 updates per iteration / 10000 frames

@@ -1,0 +1,21 @@
+# @package _global_
+# Locomotion, PyBullet (AntBLT, HalfCheetahBLT, HopperBLT, WalkerBLT) and MuJoCo (Ant,
+# HalfCheetah, Hopper, Walker), -P, -V, -F: the paper's settings (its Tables 2-3 and
+# section 4.2; the same as the authors' configs/, ../shared/REFERENCE.md section 5).
+# Episode length 1000.
+optim:
+  gamma: 0.99
+  num_cells: [256, 256]
+buffer:
+  num_slices: 64
+  slice_len: 64
+encoder:
+  hidden_size: 128
+  observation_embedding: 32
+  action_embedding: 16
+  reward_embedding: 16
+frames:
+  init_random: 10000     # 10 random rollouts x 1000 steps
+  per_batch: 1000        # 1 rollout per iteration
+  total: 1500000         # 1500 iterations x 1 rollout x 1000 steps (the paper's 1.5M)
+updates_per_frame: 1.0   # 1.0 update per collected frame

@@ -1,0 +1,20 @@
+# @package _global_
+# SemiCircle (point robot, sparse reward) and SemiCircle-F: the settings of the code the
+# paper runs (the authors' configs/, as pomdp-baselines'; ../shared/REFERENCE.md section 5).
+# An episode is 2 rollouts of 60 steps on one task: 120 steps.
+optim:
+  gamma: 0.9
+  num_cells: [128, 128]
+buffer:
+  num_slices: 32
+  slice_len: -1          # whole episodes (sampled_seq_len: -1)
+encoder:
+  hidden_size: 128
+  observation_embedding: 32
+  action_embedding: 0    # the previous action is not fed
+  reward_embedding: 8
+frames:
+  init_random: 48000     # 400 random rollouts x 120 steps
+  per_batch: 3000        # 25 rollouts per iteration x 120 steps
+  total: 1500000         # 500 iterations x 25 rollouts x 120 steps
+updates_per_frame: 0.3333333333333333   # 1000 updates per iteration / 3000 frames

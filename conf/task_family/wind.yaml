@@ -1,0 +1,20 @@
+# @package _global_
+# Wind (point robot pushed by a per-task drift) and Wind-F: the settings of the code the
+# paper runs (the authors' configs/, as pomdp-baselines'; ../shared/REFERENCE.md section 5).
+# Episode length 75.
+optim:
+  gamma: 0.9
+  num_cells: [128, 128]
+buffer:
+  num_slices: 64
+  slice_len: -1          # whole episodes (sampled_seq_len: -1)
+encoder:
+  hidden_size: 64
+  observation_embedding: 32
+  action_embedding: 8
+  reward_embedding: 0    # the previous reward is not fed
+frames:
+  init_random: 7500      # 100 random rollouts x 75 steps
+  per_batch: 750         # 10 rollouts per iteration x 75 steps
+  total: 750000          # 1000 iterations x 10 rollouts x 75 steps
+updates_per_frame: 0.6666666666666666   # 500 updates per iteration / 750 frames
