@@ -42,7 +42,7 @@ def test_cell_is_gru_step_then_ode_solve():
 
 def test_cell_euler_by_hand():
     torch.manual_seed(0)
-    cell = GRUODECell(2, 4)
+    cell = GRUODECell(2, 4, steps=1)
     x, h = torch.randn(3, 2), torch.randn(3, 4)
     w_ih, w_hh, b_ih, b_hh = (cell.gru_cell.weight_ih, cell.gru_cell.weight_hh,
                               cell.gru_cell.bias_ih, cell.gru_cell.bias_hh)  # fmt: skip
@@ -135,7 +135,7 @@ def test_replaced_ode_func_and_other_solvers_take_the_loop():
 
     cell = GRUODECell(3, 4, method="rk4")
     assert not cell.uses_fused_scan
-    cell = GRUODECell(3, 4)
+    cell = GRUODECell(3, 4, steps=1)
     cell.ode_func = Decay()
     assert not cell.uses_fused_scan
     x = torch.randn(2, 3, 3)
@@ -180,7 +180,7 @@ def test_step_by_step_equals_recurrent_mode(with_padding):
     with set_recurrent_mode(True):
         seq = module(data.clone())
     td = data[:, 0].clone()
-    td["recurrent_state"] = torch.zeros(5, 6, dtype=torch.float64)
+    td["recurrent_state"] = torch.zeros(5, 1, 6, dtype=torch.float64)
     outs = []
     for t in range(data.shape[1]):
         td.update(data[:, t])
@@ -188,7 +188,7 @@ def test_step_by_step_equals_recurrent_mode(with_padding):
         outs.append(td["h"].clone())
         td = step_mdp(td, keep_other=True, exclude_action=False)
     torch.testing.assert_close(torch.stack(outs, 1), seq["h"], atol=1e-12, rtol=1e-10)
-    torch.testing.assert_close(seq["next", "recurrent_state"], seq["h"])
+    torch.testing.assert_close(seq["next", "recurrent_state"][..., 0, :], seq["h"])
 
 
 def test_resets_at_is_init_inside_a_sequence():
@@ -221,16 +221,16 @@ def test_padded_steps_leave_the_state_unchanged():
 def test_zero_versus_stored_initial_state():
     data = sequence_td()
     del data["collector"]
-    stored = torch.randn(5, 12, 6, dtype=torch.float64)
+    stored = torch.randn(5, 12, 1, 6, dtype=torch.float64)
     data["recurrent_state"] = stored
-    zero_mod = make_module()
-    stored_mod = make_module(initial_state="stored")
+    zero_mod = make_module(initial_state="zero")
+    stored_mod = make_module()  # the default, as GRUModule
     stored_mod.load_state_dict(zero_mod.state_dict())
     with set_recurrent_mode(True):
         h_zero = zero_mod(data.clone())["h"]
         h_stored = stored_mod(data.clone())["h"]
     expected = stored_mod.cell.forward_sequence(
-        data["x"][:, :1], data["dt"][:, :1], h0=stored[:, 0]
+        data["x"][:, :1], data["dt"][:, :1], h0=stored[:, 0, 0]
     )
     torch.testing.assert_close(h_stored[:, :1], expected)
     ref = zero_mod.cell.forward_sequence(data["x"][:, :1], data["dt"][:, :1])
@@ -239,7 +239,7 @@ def test_zero_versus_stored_initial_state():
 
 
 def test_constant_dt_when_no_dt_key():
-    module = GRUODEModule(3, 6, in_key="x", out_key="h", dt=0.25).double()
+    module = GRUODEModule(3, 6, in_key="x", out_key="h", dt=0.25, initial_state="zero").double()
     data = sequence_td()
     del data["dt"], data["collector"]
     data["is_init"][:] = False
@@ -260,10 +260,11 @@ def test_gradient_reaches_every_parameter_in_recurrent_mode():
 
 def test_missing_keys_fail_loudly_with_the_fix():
     module = make_module()
-    step = sequence_td()[:, 0]
-    with pytest.raises(KeyError, match="make_tensordict_primer"):
-        module(step.clone())
-    step["recurrent_state"] = torch.zeros(5, 6, dtype=torch.float64)
+    step = sequence_td()[:, 1]  # not a reset everywhere: a missing state loses memory
+    with pytest.warns(UserWarning, match="make_tensordict_primer"):
+        out = module(step.clone())
+    assert out["next", "recurrent_state"].shape == (5, 1, 6)  # zeros, as GRUModule
+    step["recurrent_state"] = torch.zeros(5, 1, 6, dtype=torch.float64)
     no_dt = step.clone()
     del no_dt["dt"]
     with pytest.raises(KeyError, match="dt_key=None"):
@@ -272,9 +273,6 @@ def test_missing_keys_fail_loudly_with_the_fix():
     del no_init["is_init"]
     with pytest.raises(KeyError, match="InitTracker"):
         module(no_init)
-    with pytest.raises(KeyError, match="initial_state='stored'"):
-        with set_recurrent_mode(True):
-            make_module(initial_state="stored")(sequence_td())
     bad_dt = step.clone()
     bad_dt["dt"][0] = -0.1
     with pytest.raises(ValueError, match="dt must be finite and >= 0"):
@@ -311,7 +309,7 @@ def test_rollout_with_primer_carries_the_state():
     env.set_seed(0)
     traj = env.rollout(20, policy)
     state = traj["recurrent_state"]
-    torch.testing.assert_close(state[0], torch.zeros(8))
+    torch.testing.assert_close(state[0], torch.zeros(1, 8))
     torch.testing.assert_close(state[1:], traj["next", "recurrent_state"][:-1])
     assert state[1:].abs().sum() > 0
     # the same trajectory replayed in recurrent mode gives the same hidden states
@@ -330,7 +328,7 @@ def test_collector_runs_and_resets_the_state_at_episode_starts():
     assert data.numel() == 40
     starts = data["is_init"].squeeze(-1)
     assert starts.sum() >= 2  # episodes of 15 steps inside 40 frames
-    torch.testing.assert_close(data["recurrent_state"][starts], torch.zeros(int(starts.sum()), 8))
+    torch.testing.assert_close(data["recurrent_state"][starts], torch.zeros(int(starts.sum()), 1, 8))
     inner = ~starts[1:]
     torch.testing.assert_close(
         data["recurrent_state"][1:][inner], data["next", "recurrent_state"][:-1][inner]

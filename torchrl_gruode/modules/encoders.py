@@ -188,7 +188,8 @@ class ContextEncoder(TensorDictModuleBase):
         context_size: dimensions of the Gaussian context.
         features: how actor/critic read the context: ``"params"``, ``"mean"`` or
             ``"sample"``.
-        method, steps: ODE solver of the ``gruode`` core.
+        method, steps: ODE solver of the ``gruode`` core (3 Euler steps of ``dt / 3``
+            per interval, as the code the paper runs).
         dt: the constant interval the ``gruode`` core integrates over when
             ``dt_key`` is None (0.1 in the paper).
         dt_key: read the interval per step from this key (irregular tasks), or
@@ -224,7 +225,7 @@ class ContextEncoder(TensorDictModuleBase):
         context_size: int = 64,
         features: Literal["params", "mean", "sample"] = "params",
         method: str = "euler",
-        steps: int = 1,
+        steps: int = 3,
         dt: float = 0.1,
         dt_key: NestedKey | None = None,
         initial_state: Literal["zero", "stored"] = "zero",
@@ -266,10 +267,13 @@ class ContextEncoder(TensorDictModuleBase):
         self.h_key = f"{name}_h"
         E = self.embed.out_features
         if core == "gruode":
+            # the agents' choices, passed explicitly: the encoder's initial state (the
+            # paper's zero by default) and the state stored as [..., H]
             self.core = GRUODEModule(
                 E, hidden_size, method=method, steps=steps, dt=dt, dt_key=dt_key,
                 in_keys=[self.x_key, f"{name}_state"],
                 out_keys=[self.h_key, ("next", f"{name}_state")],
+                initial_state=initial_state, flat_state=True,
             )  # fmt: skip
         elif core == "gru":
             self.core = GRUModule(

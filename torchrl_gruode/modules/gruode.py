@@ -9,11 +9,12 @@ Eq. 3 and Algorithm 1). :class:`GRUODECell` is the math on plain tensors;
 
 from __future__ import annotations
 
+import warnings
 from typing import Literal
 
 import torch
 from tensordict import TensorDictBase, unravel_key, unravel_key_list
-from tensordict.nn import TensorDictModuleBase
+from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 from torchrl.data import Unbounded
@@ -63,12 +64,36 @@ class ODEFunc(nn.Module):
         return self.lin2(torch.tanh(self.lin1(h)))
 
 
+def _traced(t: Tensor | float | None = None) -> bool:
+    """Whether the call is being traced (``torch.compile``) or transformed (``torch.func``):
+    then no data-dependent Python branch (``bool(tensor)``, ``.numpy()``) may run."""
+    if torch.compiler.is_compiling():
+        return True
+    return torch._C._are_functorch_transforms_active()
+
+
+def _check_dt_shape(dt: Tensor, expected: tuple[int, ...], where: str) -> None:
+    if tuple(dt.shape) != tuple(expected):
+        raise ValueError(
+            f"{where} expected dt of shape {list(expected)} (the batch shape plus a trailing 1), "
+            f"got shape {list(dt.shape)}"
+        )
+
+
 def _check_last_dim(name: str, tensor: Tensor, expected: int) -> None:
     if tensor.shape[-1] != expected:
         raise ValueError(
             f"GRUODECell expected {name} with last dimension {expected}, "
             f"got shape {tuple(tensor.shape)} (last dimension {tensor.shape[-1]})"
         )
+
+
+def _fill_missing_extra_state(module, state_dict, prefix, *args) -> None:
+    """Load-state-dict pre-hook: a state dict saved before the settings were stored
+    (no ``_extra_state``) loads as it did, unchecked."""
+    key = prefix + "_extra_state"
+    if key not in state_dict:
+        state_dict[key] = module.get_extra_state()
 
 
 class GRUODECell(nn.Module):
@@ -80,8 +105,17 @@ class GRUODECell(nn.Module):
 
     Keyword Args:
         method: solver name, a key of :data:`torchrl_gruode.ode.SOLVERS`.
-        steps: solver sub-steps per interval.
+        steps: solver sub-steps per interval (3, as the code the paper runs: three
+            Euler steps of ``dt / 3``).
         ode_hidden_size: inner width of the default :class:`ODEFunc`.
+        bias: whether the GRU cell has biases (as ``nn.GRUCell``).
+        fused: take the fused scan where it applies (``False``: the reference
+            autograd loop).
+        device: where the parameters live.
+
+    ``method`` and ``steps`` are saved in the state dict (``_extra_state``) and
+    checked when one is loaded: loading the weights of a cell built with other
+    solver settings raises instead of silently changing its outputs.
 
     Attributes:
         gru_cell (nn.GRUCell): the discrete update.
@@ -112,8 +146,11 @@ class GRUODECell(nn.Module):
         hidden_size: int,
         *,
         method: str = "euler",
-        steps: int = 1,
+        steps: int = 3,
         ode_hidden_size: int | None = None,
+        bias: bool = True,
+        fused: bool = True,
+        device: torch.device | str | None = None,
     ):
         super().__init__()
         get_solver(method)
@@ -122,17 +159,47 @@ class GRUODECell(nn.Module):
         self.hidden_size = hidden_size
         self.method = method
         self.steps = steps
-        self.gru_cell = nn.GRUCell(input_size, hidden_size)
-        self.ode_func = ODEFunc(hidden_size, ode_hidden_size)
-        self.fused = True
+        self.gru_cell = nn.GRUCell(input_size, hidden_size, bias=bias, device=device)
+        self.ode_func = ODEFunc(hidden_size, ode_hidden_size).to(device)
+        self.fused = fused
+        self._register_load_state_dict_pre_hook(_fill_missing_extra_state, with_module=True)
 
     def extra_repr(self) -> str:
         return f"method={self.method!r}, steps={self.steps}"
+
+    def get_extra_state(self) -> dict:
+        """The solver settings saved with the weights: ``{"method", "steps"}``."""
+        return {"method": self.method, "steps": self.steps}
+
+    def set_extra_state(self, state: dict) -> None:
+        """Check that loaded weights were trained with this cell's solver settings.
+
+        Examples:
+            >>> a, b = GRUODECell(2, 4, steps=3), GRUODECell(2, 4, steps=1)
+            >>> b.load_state_dict(a.state_dict())
+            Traceback (most recent call last):
+            ...
+            ValueError: the state dict was saved by a GRUODECell with method='euler', steps=3; this one has method='euler', steps=1: build it with the same settings
+        """
+        saved = (state.get("method", self.method), state.get("steps", self.steps))
+        if saved != (self.method, self.steps):
+            raise ValueError(
+                f"the state dict was saved by a GRUODECell with method={saved[0]!r}, "
+                f"steps={saved[1]}; this one has method={self.method!r}, steps={self.steps}: "
+                "build it with the same settings"
+            )
 
     def forward(self, x: Tensor, h: Tensor, dt: float | Tensor) -> Tensor:
         _check_last_dim("x", x, self.input_size)
         _check_last_dim("h", h, self.hidden_size)
         batch = h.shape[:-1]
+        if isinstance(dt, Tensor) and dt.dim() and (
+            dt.shape[-1] != 1 or torch.broadcast_shapes(dt.shape[:-1], batch) != batch
+        ):
+            raise ValueError(
+                f"GRUODECell expected dt of shape {[*batch, 1]} (one interval per sample; "
+                f"a float for all), got shape {list(dt.shape)}"
+            )
         flat = x.dim() > 2 or h.dim() > 2
         if flat:
             x = x.expand(*batch, self.input_size).reshape(-1, self.input_size)
@@ -178,7 +245,9 @@ class GRUODECell(nn.Module):
                 step where it is True (the first step included).
             valid: ``[B, T]`` or ``[B, T, 1]`` bool; False marks padded steps,
                 which leave the state unchanged.
-            check: validate ``dt`` (finite, >= 0).
+            check: validate ``dt`` (finite, >= 0; skipped where traced by
+                ``torch.compile`` or transformed by ``torch.func``, whose graphs cannot
+                branch on values).
 
         Returns:
             The states after each step, ``[B, T, H]``.
@@ -201,7 +270,13 @@ class GRUODECell(nn.Module):
             )
         _check_last_dim("x", x, self.input_size)
         B, T, _ = x.shape
-        if check:
+        if isinstance(dt, Tensor) and dt.dim():
+            if dt.shape[-1] != 1 or torch.broadcast_shapes(dt.shape[:-1], (B, T)) != (B, T):
+                raise ValueError(
+                    f"forward_sequence expected dt of shape [{B}, {T}, 1] (one interval per "
+                    f"step; a float for all), got shape {list(dt.shape)}"
+                )
+        if check and not _traced():
             check_dt(dt)
         if h0 is None:
             h0 = x.new_zeros(B, self.hidden_size)
@@ -219,16 +294,17 @@ class GRUODECell(nn.Module):
     def _fused_sequence(self, x, dt, h0, is_init, valid) -> Tensor:
         cell = self.gru_cell
         xw = nn.functional.linear(x.transpose(0, 1), cell.weight_ih, cell.bias_ih).contiguous()
+        traced = _traced()  # then no shortcut may branch on values: masks always apply
         if is_init is not None:
-            if bool(is_init[:, 0].any()):
+            if traced or bool(is_init[:, 0].any()):
                 h0 = torch.where(is_init[:, 0], 0.0, h0)
             # resets after the first step cost work in every step: skip them when absent
-            is_init = is_init[:, 1:] if bool(is_init[:, 1:].any()) else None
+            is_init = is_init[:, 1:] if traced or bool(is_init[:, 1:].any()) else None
         keep = None
         if is_init is not None:
             keep = torch.cat([torch.ones_like(is_init[:, :1]), ~is_init], 1)
             keep = keep.transpose(0, 1).to(x.dtype).contiguous()
-        if valid is not None and bool(valid.all()):
+        if valid is not None and not traced and bool(valid.all()):
             valid = None
         valid_tm = None if valid is None else valid.transpose(0, 1).contiguous()
         if isinstance(dt, Tensor):
@@ -256,22 +332,40 @@ class GRUODECell(nn.Module):
 
 
 class GRUODEModule(TensorDictModuleBase):
-    """TensorDict wrapper of :class:`GRUODECell`, in the style of TorchRL's ``GRUModule``.
+    """TensorDict wrapper of :class:`GRUODECell`, a drop-in for TorchRL's ``GRUModule``.
 
-    Reads ``in_keys = [input, state, "is_init"]`` (plus ``dt_key`` when given) and
-    writes ``out_keys = [output, ("next", state)]``. The output is the state after
-    the ODE solve, ``h_t``; ``("next", state)`` carries it to the next step
-    (``step_mdp`` moves it to the root).
+    The constructor is ``GRUModule``'s, extended with the ODE's settings; reads
+    ``in_keys = [input, state, "is_init"]`` (plus ``dt_key`` when given) and writes
+    ``out_keys = [output, ("next", state)]``. The output is the last layer's state
+    after the ODE solve, ``h_t``; ``("next", state)`` carries every layer's state to
+    the next step (``step_mdp`` moves it to the root). The state is
+    ``[..., num_layers, hidden_size]``, as ``GRUModule``'s (``flat_state=True``:
+    ``[..., hidden_size]``, one layer).
 
     * **Sequential mode** (default; collection): one step per call, any batch
-      shape; the state is reset to zero where ``is_init``. The state key must be
-      present: add :meth:`make_tensordict_primer` to the env.
+      shape; the state is reset to zero where ``is_init``. A missing state is
+      zero, as in ``GRUModule``; when it is missing on a step that is not a reset
+      a one-time warning names the fix (append :meth:`make_tensordict_primer` to
+      the env), since the state is then lost between steps.
     * **Recurrent mode** (``with torchrl.modules.set_recurrent_mode(True)``, or
       ``default_recurrent_mode=True``; training): the last batch dim is time. The
-      state before the first step is zero (``initial_state="zero"``, the paper's
-      setting) or the stored ``state`` of the first step
-      (``initial_state="stored"``); inside the sequence it is reset at every
-      ``is_init``. Every step's state is written to ``("next", state)``.
+      state before the first step is, by ``initial_state``:
+
+      - ``"stored"`` (default, as ``GRUModule``): the stored ``state`` of the first
+        step (zeros if the key is absent, with the warning above unless every
+        first step is a reset); the first step's ``is_init`` does not reset it
+        (TorchRL's ``SliceSampler`` marks every slice start ``is_init``, yet the
+        stored state is the state there; at a true episode start it is the
+        primer's zero). So unshifted and shifted GAE agree and
+        ``BurnInTransform`` works.
+      - ``"zero"``: zero, the paper's setting (the agents and recipes pass it).
+
+      Without an ``is_init`` key each row is one sequence from its first step (as
+      when a loss selects only some keys). Inside the sequence the state is reset
+      to zero at every ``is_init`` (where
+      ``GRUModule`` reads the stored state instead: the same when the state came
+      from a primer, which stores zeros at resets). Every step's state is written
+      to ``("next", state)``.
     * **Padding**: where ``mask_key`` (``("collector", "mask")`` by default, as the
       ``SliceSampler`` pads short episodes) is present and False, the step leaves
       the state unchanged, in both modes.
@@ -279,18 +373,36 @@ class GRUODEModule(TensorDictModuleBase):
     Args:
         input_size: features of the input key.
         hidden_size: features of the state.
+        num_layers: stacked GRU-ODE layers; layer ``l + 1`` reads layer ``l``'s
+            output at the same step, and each integrates its own state over the
+            interval.
+        bias: whether the GRU cells have biases.
+        batch_first: must be True (time is the last batch dim), as ``GRUModule``.
+        dropout: dropout on each layer's output but the last, in training mode
+            (as ``nn.GRU``).
+        bidirectional: not supported (``NotImplementedError``): a policy acts
+            causally and cannot read future observations.
+        python_based: run the reference autograd loop instead of the fused scan
+            (``GRUModule``'s flag for its Python GRU).
 
     Keyword Args:
-        method, steps, ode_hidden_size: passed to :class:`GRUODECell`.
-        dt: the constant interval used when ``dt_key`` is None (the paper uses
-            0.1 on every regular task).
-        dt_key: key of the per-step interval (shape ``[..., 1]``), e.g. ``"dt"``.
         in_key, in_keys, out_key, out_keys: exclusive pairs as in ``GRUModule``;
             ``in_key="x"`` means ``in_keys=["x", "recurrent_state"]`` and
             ``out_key="h"`` means ``out_keys=["h", ("next", "recurrent_state")]``.
+        device: where the parameters live.
         default_recurrent_mode: the mode used outside any ``set_recurrent_mode``.
-        initial_state: ``"zero"`` or ``"stored"``, see above.
+        dt: the constant interval used when ``dt_key`` is None (the paper uses
+            0.1 on every regular task). Saved in the state dict and checked on load.
+        dt_key: key of the per-step interval (shape ``[*batch, 1]``), e.g. ``"dt"``.
+        method, steps, ode_hidden_size: passed to :class:`GRUODECell` (3 Euler
+            steps of ``dt / 3`` by default, as the code the paper runs).
+        initial_state: ``"stored"`` or ``"zero"``, see above.
         mask_key: key of the padding mask, or None to ignore padding.
+        flat_state: store the state as ``[..., hidden_size]`` (needs
+            ``num_layers=1``; the layout of this project's agents).
+
+    With ``dt=0`` the ODE does nothing and the module equals ``GRUModule`` holding
+    the same GRU weights (``tests/modules/test_gruode_contract.py``).
 
     Examples:
         >>> import torch
@@ -302,13 +414,18 @@ class GRUODEModule(TensorDictModuleBase):
         ...     "dt": torch.full((2, 5, 1), 0.05),
         ...     "is_init": torch.zeros(2, 5, 1, dtype=torch.bool),
         ... }, batch_size=[2, 5])
+        >>> data["is_init"][:, 0] = True
         >>> with set_recurrent_mode(True):
         ...     out = gruode(data)
         >>> out["h"].shape, out["next", "recurrent_state"].shape
-        (torch.Size([2, 5, 8]), torch.Size([2, 5, 8]))
-        >>> step = data[:, 0].set("recurrent_state", torch.zeros(2, 8))
+        (torch.Size([2, 5, 8]), torch.Size([2, 5, 1, 8]))
+        >>> step = data[:, 0].set("recurrent_state", torch.zeros(2, 1, 8))
         >>> gruode(step)["h"].shape  # sequential mode: one step
         torch.Size([2, 8])
+        >>> h, h_next = gruode(x=torch.randn(2, 3), dt=torch.full((2, 1), 0.1),
+        ...                    is_init=torch.ones(2, 1, dtype=torch.bool))  # keyword call
+        >>> h_next.shape
+        torch.Size([2, 1, 8])
     """
 
     DEFAULT_IN_KEYS = ["recurrent_state"]
@@ -318,21 +435,54 @@ class GRUODEModule(TensorDictModuleBase):
         self,
         input_size: int,
         hidden_size: int,
+        num_layers: int = 1,
+        bias: bool = True,
+        batch_first: bool = True,
+        dropout: float = 0.0,
+        bidirectional: bool = False,
+        python_based: bool = False,
         *,
-        method: str = "euler",
-        steps: int = 1,
-        dt: float = 0.1,
-        dt_key: NestedKey | None = None,
         in_key: NestedKey | None = None,
         in_keys: list[NestedKey] | None = None,
         out_key: NestedKey | None = None,
         out_keys: list[NestedKey] | None = None,
+        device: torch.device | str | None = None,
         default_recurrent_mode: bool | None = None,
-        initial_state: Literal["zero", "stored"] = "zero",
+        dt: float = 0.1,
+        dt_key: NestedKey | None = None,
+        method: str = "euler",
+        steps: int = 3,
         ode_hidden_size: int | None = None,
+        initial_state: Literal["stored", "zero"] = "stored",
         mask_key: NestedKey | None = ("collector", "mask"),
+        flat_state: bool = False,
     ):
         super().__init__()
+        if bidirectional:
+            raise NotImplementedError(
+                "GRUODEModule(bidirectional=True) is not supported: a recurrent policy acts "
+                "step by step and cannot read future observations (and the ODE flows forward "
+                "in time)."
+            )
+        if not batch_first:
+            raise ValueError(
+                "GRUODEModule needs batch_first=True (time is the last batch dim of the "
+                "tensordict), as GRUModule"
+            )
+        if isinstance(num_layers, bool) or not isinstance(num_layers, int) or num_layers < 1:
+            raise ValueError(f"num_layers must be an integer >= 1, got num_layers={num_layers!r}")
+        if not 0.0 <= float(dropout) <= 1.0:
+            raise ValueError(f"dropout must be in [0, 1], got dropout={dropout!r}")
+        if flat_state and num_layers != 1:
+            raise ValueError(
+                f"flat_state=True stores one layer's state; got num_layers={num_layers}"
+            )
+        for name, value in (("in_keys", in_keys), ("out_keys", out_keys)):
+            if isinstance(value, str):
+                raise TypeError(
+                    f"{name} must be a list of keys, got the str {value!r}; pass "
+                    f"{name[:-1]}={value!r} or {name}=[{value!r}, ...]"
+                )
         if not ((in_key is None) ^ (in_keys is None)):
             raise ValueError(
                 "Either in_keys or in_key must be specified but not both or none. "
@@ -374,9 +524,17 @@ class GRUODEModule(TensorDictModuleBase):
                 f"initial_state must be 'zero' or 'stored', got initial_state={initial_state!r}"
             )
         check_dt(dt)
-        self.cell = GRUODECell(
-            input_size, hidden_size, method=method, steps=steps, ode_hidden_size=ode_hidden_size
+        cell_kwargs = dict(
+            method=method, steps=steps, ode_hidden_size=ode_hidden_size, bias=bias,
+            fused=not python_based, device=device,
+        )  # fmt: skip
+        self.cell = GRUODECell(input_size, hidden_size, **cell_kwargs)
+        self.upper_cells = nn.ModuleList(
+            GRUODECell(hidden_size, hidden_size, **cell_kwargs) for _ in range(num_layers - 1)
         )
+        self.dropout = nn.Dropout(float(dropout)) if dropout and num_layers > 1 else None
+        self.num_layers = num_layers
+        self.flat_state = flat_state
         self.dt = float(dt)
         self.dt_key = dt_key
         self.initial_state = initial_state
@@ -384,6 +542,39 @@ class GRUODEModule(TensorDictModuleBase):
         self.in_keys = in_keys + ["is_init"] + ([dt_key] if dt_key is not None else [])
         self.out_keys = out_keys
         self._recurrent_mode = default_recurrent_mode
+        self._warned_missing_state = False
+        self._register_load_state_dict_pre_hook(_fill_missing_extra_state, with_module=True)
+
+    def get_extra_state(self) -> dict:
+        """The settings saved with the weights beyond the cells': ``{"dt", "num_layers"}``."""
+        return {"dt": self.dt, "num_layers": self.num_layers}
+
+    def set_extra_state(self, state: dict) -> None:
+        """Check that loaded weights belong to a module with this ``dt``.
+
+        Examples:
+            >>> a = GRUODEModule(2, 4, in_key="x", out_key="h", dt=0.1)
+            >>> GRUODEModule(2, 4, in_key="x", out_key="h", dt=0.05).load_state_dict(a.state_dict())
+            Traceback (most recent call last):
+            ...
+            ValueError: the state dict was saved by a GRUODEModule with dt=0.1; this one has dt=0.05: build it with the same dt
+        """
+        dt = state.get("dt", self.dt)
+        if dt != self.dt:
+            raise ValueError(
+                f"the state dict was saved by a GRUODEModule with dt={dt}; this one has "
+                f"dt={self.dt}: build it with the same dt"
+            )
+
+    @property
+    def cells(self) -> list[GRUODECell]:
+        """The layers' cells, bottom first (``cells[0] is cell``)."""
+        return [self.cell, *self.upper_cells]
+
+    @property
+    def python_based(self) -> bool:
+        """Whether the cells run the reference autograd loop instead of the fused scan."""
+        return not self.cell.fused
 
     @property
     def input_key(self) -> NestedKey:
@@ -401,6 +592,13 @@ class GRUODEModule(TensorDictModuleBase):
         return self.cell.hidden_size
 
     @property
+    def state_shape(self) -> tuple[int, ...]:
+        """Shape of one sample's state: ``(num_layers, H)``, or ``(H,)`` with ``flat_state``."""
+        if self.flat_state:
+            return (self.hidden_size,)
+        return (self.num_layers, self.hidden_size)
+
+    @property
     def recurrent_mode(self) -> bool:
         """The mode in effect: the enclosing ``set_recurrent_mode``, else ``default_recurrent_mode``."""
         mode = _global_recurrent_mode()
@@ -409,21 +607,21 @@ class GRUODEModule(TensorDictModuleBase):
         return mode
 
     def make_tensordict_primer(self):
-        """A ``TensorDictPrimer`` that gives the env a zero state of shape ``[hidden_size]``.
+        """A ``TensorDictPrimer`` that gives the env a zero state of shape :attr:`state_shape`.
 
         Examples:
             >>> from torchrl.envs import GymEnv, InitTracker, TransformedEnv
-            >>> module = GRUODEModule(3, 8, in_key="observation", out_key="h")
+            >>> module = GRUODEModule(3, 8, num_layers=2, in_key="observation", out_key="h")
             >>> env = TransformedEnv(GymEnv("Pendulum-v1"), InitTracker())
             >>> env.append_transform(module.make_tensordict_primer())  # doctest: +ELLIPSIS
             TransformedEnv(...)
             >>> env.reset()["recurrent_state"].shape
-            torch.Size([8])
+            torch.Size([2, 8])
         """
         from torchrl.envs import TensorDictPrimer
 
         return TensorDictPrimer(
-            {self.state_key: Unbounded(shape=(self.hidden_size,))}, expand_specs=True
+            {self.state_key: Unbounded(shape=self.state_shape)}, expand_specs=True
         )
 
     def _get(self, td: TensorDictBase, key: NestedKey, fix: str) -> Tensor:
@@ -435,72 +633,123 @@ class GRUODEModule(TensorDictModuleBase):
             )
         return value
 
-    def _dt(self, td: TensorDictBase) -> float | Tensor:
+    def _dt(self, td: TensorDictBase, batch: torch.Size | None = None) -> float | Tensor:
         if self.dt_key is None:
             return self.dt
-        return self._get(
+        dt = self._get(
             td,
             self.dt_key,
             "Add the interval to the env (torchrl_gruode.envs.make_env does), or build the "
             "module with dt_key=None to use the constant dt.",
         )
+        batch = td.shape if batch is None else batch
+        if tuple(dt.shape) != (*batch, 1):
+            raise ValueError(
+                f"GRUODEModule expected the interval {self.dt_key!r} of shape {[*batch, 1]} "
+                f"(the batch shape plus a trailing 1), got shape {list(dt.shape)}"
+            )
+        return dt
 
+    def _missing_state(self, starts: Tensor) -> None:
+        """Warn once when the state is absent on a step that is not a reset."""
+        if self._warned_missing_state or _traced() or bool(starts.all()):
+            return
+        self._warned_missing_state = True
+        warnings.warn(
+            f"GRUODEModule: the state {self.state_key!r} is missing on a step that is not a "
+            "reset (is_init is False), so zeros are used and the memory of the previous "
+            "steps is lost. Append module.make_tensordict_primer() to the env (or "
+            "torchrl.modules.utils.get_primers_from_module(policy)) so that the state is "
+            "carried between steps.",
+            stacklevel=3,
+        )
+
+    def _check_state(self, h: Tensor, batch: torch.Size) -> None:
+        if tuple(h.shape) != (*batch, *self.state_shape):
+            raise ValueError(
+                f"GRUODEModule expected the state {self.state_key!r} of shape "
+                f"{[*batch, *self.state_shape]} (batch shape plus {list(self.state_shape)}), "
+                f"got shape {list(h.shape)}"
+            )
+
+    @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        x = self._get(tensordict, self.input_key, "")
+        valid = None if self.mask_key is None else tensordict.get(self.mask_key, None)
+        if self.recurrent_mode:
+            is_init = tensordict.get("is_init", None)
+            if is_init is None:  # each row is one sequence (e.g. a loss's own selection)
+                shape = (*tensordict.shape, 1)
+                is_init = torch.zeros(shape, dtype=torch.bool, device=x.device)
+                is_init = torch.cat([torch.ones_like(is_init[..., :1, :]), is_init[..., 1:, :]], -2)
+            return self._forward_sequence(tensordict, x, is_init.bool(), valid)
         is_init = self._get(
             tensordict, "is_init", "Append torchrl.envs.InitTracker() to the env."
         ).bool()
-        x = self._get(tensordict, self.input_key, "")
-        dt = self._dt(tensordict)
-        valid = None if self.mask_key is None else tensordict.get(self.mask_key, None)
-        if self.recurrent_mode:
-            return self._forward_sequence(tensordict, x, is_init, dt, valid)
-        h = self._get(
-            tensordict,
-            self.state_key,
-            "In sequential mode the previous state must be in the tensordict: append "
-            "module.make_tensordict_primer() to the env (or use set_recurrent_mode(True) "
-            "for whole sequences).",
-        )
-        with single_thread(h.numel() <= self.hidden_size):  # batch 1: see _threads.py
+        batch = x.shape[:-1]
+        dt = self._dt(tensordict, batch)
+        h = tensordict.get(self.state_key, None)
+        if h is None:
+            self._missing_state(is_init)
+            h = x.new_zeros(*batch, *self.state_shape)
+        else:
+            self._check_state(h, batch)
+        with single_thread(batch.numel() == 1):  # batch 1: see _threads.py
             h_prev = h
-            h = torch.where(is_init, 0.0, h)
-            h = self.cell(x, h, dt)
-            if valid is not None:
-                h = torch.where(valid.unsqueeze(-1), h, h_prev)
-        tensordict.set(self.out_keys[0], h)
+            layers = h.unsqueeze(-2) if self.flat_state else h
+            reset = is_init.unsqueeze(-1)  # [..., 1, 1] against [..., layers, H]
+            layers = torch.where(reset, 0.0, layers)
+            inp, new = x, []
+            for i, cell in enumerate(self.cells):
+                y = cell(inp, layers[..., i, :], dt)
+                new.append(y)
+                inp = y if self.dropout is None or i == self.num_layers - 1 else self.dropout(y)
+            h = new[0] if self.flat_state else torch.stack(new, -2)
+            if valid is not None:  # a padded step carries the state unchanged
+                h = torch.where(valid.reshape(*batch, *([1] * len(self.state_shape))), h, h_prev)
+            y = h if self.flat_state else h[..., -1, :]  # the output: the last layer's state
+        tensordict.set(self.out_keys[0], y)
         tensordict.set(self.out_keys[1], h)
         return tensordict
 
-    def _forward_sequence(self, tensordict, x, is_init, dt, valid):
+    def _forward_sequence(self, tensordict, x, is_init, valid):
         shape = tensordict.shape
         if len(shape) == 0:
             raise ValueError(
                 "GRUODEModule in recurrent mode needs a tensordict with a time dimension "
                 "(the last batch dim); got batch_size=[]"
             )
+        dt = self._dt(tensordict)
         T = shape[-1]
         B = shape[:-1].numel()
-        H = self.hidden_size
+        H, L = self.hidden_size, self.num_layers
         x = x.reshape(B, T, x.shape[-1])
         is_init = is_init.reshape(B, T, 1)
-        h0 = None
+        h0 = [None] * L
         if self.initial_state == "stored":
-            h_stored = self._get(
-                tensordict,
-                self.state_key,
-                "initial_state='stored' needs the state saved at collection time (the "
-                "primer writes it); use initial_state='zero' otherwise.",
-            )
-            h0 = h_stored.reshape(B, T, H)[:, 0]
-            # the stored state is the state at the start: do not reset it at step 0
-            is_init = is_init.clone()
-            is_init[:, 0] = False
+            stored = tensordict.get(self.state_key, None)
+            if stored is None:
+                self._missing_state(is_init[:, 0])
+            else:
+                self._check_state(stored, shape)
+                first = stored.reshape(B, T, L, H)[:, 0]
+                h0 = list(first.unbind(1))
+            # the stored state is the state at the start: the first step does not reset it
+            is_init = torch.cat([torch.zeros_like(is_init[:, :1]), is_init[:, 1:]], 1)
         if isinstance(dt, Tensor):
             dt = dt.reshape(B, T, 1)
         if valid is not None:
             valid = valid.reshape(B, T, 1)
-        hs = self.cell.forward_sequence(x, dt, h0=h0, is_init=is_init, valid=valid)
-        hs = hs.reshape(*shape, H)
-        tensordict.set(self.out_keys[0], hs)
-        tensordict.set(self.out_keys[1], hs)
+        inp, states = x, []
+        for i, cell in enumerate(self.cells):
+            hs = cell.forward_sequence(inp, dt, h0=h0[i], is_init=is_init, valid=valid, check=i == 0)
+            states.append(hs)
+            inp = hs if self.dropout is None or i == L - 1 else self.dropout(hs)
+        out = states[-1].reshape(*shape, H)
+        if self.flat_state:
+            nxt = out
+        else:
+            nxt = (states[0].unsqueeze(-2) if L == 1 else torch.stack(states, -2)).reshape(*shape, L, H)
+        tensordict.set(self.out_keys[0], out)
+        tensordict.set(self.out_keys[1], nxt)
         return tensordict
