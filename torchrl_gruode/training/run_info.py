@@ -1,9 +1,10 @@
-"""What a run folder records about itself: package versions, env ids, the resolved config."""
+"""What a run folder records about itself: the code's commit, the command, versions, env ids, the config."""
 
 from __future__ import annotations
 
 import json
 import platform
+import subprocess
 import sys
 from importlib import metadata
 from pathlib import Path
@@ -11,7 +12,7 @@ from typing import Any
 
 from omegaconf import OmegaConf
 
-__all__ = ["package_versions", "write_run_info"]
+__all__ = ["git_state", "command_line", "package_versions", "write_run_info"]
 
 PACKAGES = (
     "torchrl_gruode", "torch", "torchrl", "tensordict", "gymnasium", "mujoco", "pybullet",
@@ -36,8 +37,61 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
+def git_state(path: str | Path | None = None) -> dict[str, str | bool | None]:
+    """The commit of the git checkout ``path`` belongs to, and whether its tracked files differ.
+
+    ``path`` defaults to this package's own folder, so the answer describes the code
+    that runs, wherever the command was started. ``dirty`` is True when a tracked
+    file differs from the commit (untracked files do not count). Outside a git
+    checkout (an installed wheel, a copy, no ``git`` program), or when ``path`` is
+    not tracked by the checkout around it (a non-editable install inside a
+    repository's virtual environment), both are ``None``.
+
+    Examples:
+        >>> import tempfile
+        >>> git_state(tempfile.mkdtemp())
+        {'commit': None, 'dirty': None}
+        >>> state = git_state()
+        >>> state["commit"] is None or len(state["commit"]) == 40
+        True
+    """
+    unknown = {"commit": None, "dirty": None}
+    path = Path(__file__).resolve().parent if path is None else Path(path).resolve()
+
+    def git(*args: str) -> str | None:
+        try:
+            out = subprocess.run(
+                ["git", "-C", str(path), *args], capture_output=True, text=True, timeout=10
+            )
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return out.stdout.strip() if out.returncode == 0 else None
+
+    if not path.is_dir() or git("ls-files", "--error-unmatch", ".") is None:
+        return unknown  # not in a checkout, or not tracked by the checkout around it
+    commit = git("rev-parse", "--verify", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no")
+    if commit is None or status is None:
+        return unknown
+    return {"commit": commit, "dirty": bool(status)}
+
+
+def command_line() -> list[str]:
+    """The full command line: the Python executable, then ``sys.argv``.
+
+    Examples:
+        >>> import sys
+        >>> command_line()[0] == sys.executable
+        True
+    """
+    return [sys.executable, *sys.argv]
+
+
 def write_run_info(run_dir: str | Path, cfg, *, env_ids: dict[str, str], options: dict[str, Any]) -> Path:
-    """Write ``run_info.json``: versions, the exact env ids and options, the command, the config.
+    """Write ``run_info.json``: git state, the command, versions, env ids and options, the config.
+
+    Keys: ``git`` (``{"commit", "dirty"}``, see :func:`git_state`), ``command``
+    (see :func:`command_line`), ``versions``, ``env_ids``, ``env_options``, ``config``.
 
     Examples:
         >>> import json, tempfile
@@ -50,10 +104,11 @@ def write_run_info(run_dir: str | Path, cfg, *, env_ids: dict[str, str], options
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     info = {
+        "git": git_state(),
+        "command": command_line(),
         "versions": package_versions(),
         "env_ids": env_ids,
         "env_options": options,
-        "command": sys.argv,
         "config": OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else cfg,
     }
     path = run_dir / "run_info.json"
