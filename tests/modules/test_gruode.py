@@ -80,8 +80,8 @@ def test_cell_wrong_sizes_name_expected_and_received():
 
 @pytest.mark.parametrize("steps", [1, 3])
 @pytest.mark.parametrize("per_step_dt", [False, True])
-@pytest.mark.parametrize("with_resets_and_padding", [False, True])
-def test_fused_scan_equals_autograd_loop(steps, per_step_dt, with_resets_and_padding):
+@pytest.mark.parametrize("resets", ["none", "resets_and_padding", "resets_to_stored"])
+def test_fused_scan_equals_autograd_loop(steps, per_step_dt, resets):
     """The fused Euler scan and its hand-written backward against the plain loop."""
     torch.manual_seed(steps)
     cell = GRUODECell(3, 6, steps=steps).double()
@@ -89,8 +89,13 @@ def test_fused_scan_equals_autograd_loop(steps, per_step_dt, with_resets_and_pad
     x.requires_grad_(True)
     h0.requires_grad_(True)
     kwargs = dict(h0=h0)
-    if with_resets_and_padding:
+    inputs = [x, h0]
+    if resets != "none":
         kwargs.update(is_init=is_init, valid=valid)
+    if resets == "resets_to_stored":
+        h_reset = torch.randn(5, 12, 6, dtype=torch.float64, requires_grad=True)
+        kwargs.update(h_reset=h_reset)
+        inputs.append(h_reset)
     dt = dt if per_step_dt else 0.1
     weight = torch.randn(5, 12, 6, dtype=torch.float64)
     results = []
@@ -98,7 +103,7 @@ def test_fused_scan_equals_autograd_loop(steps, per_step_dt, with_resets_and_pad
         cell.fused = fused
         assert cell.uses_fused_scan is fused
         out = cell.forward_sequence(x, dt, **kwargs)
-        grads = torch.autograd.grad((out * weight).sum(), [x, h0, *cell.parameters()])
+        grads = torch.autograd.grad((out * weight).sum(), [*inputs, *cell.parameters()])
         results.append((out, grads))
     (out_f, grads_f), (out_l, grads_l) = results
     torch.testing.assert_close(out_f, out_l, atol=1e-12, rtol=1e-10)
@@ -341,7 +346,7 @@ def test_no_grad_scan_equals_the_scan_that_saves_for_backward(per_step_dt, steps
     cell = GRUODECell(3, 6, steps=steps).double()
     x, dt, is_init, valid, h0 = random_sequence()
     dt = dt if per_step_dt else 0.1
-    kwargs = dict(h0=h0, is_init=is_init, valid=valid)
+    kwargs = dict(h0=h0, is_init=is_init, valid=valid, h_reset=torch.randn(5, 12, 6).double())
     with_graph = cell.forward_sequence(x, dt, **kwargs)
     assert with_graph.requires_grad
     with torch.no_grad():

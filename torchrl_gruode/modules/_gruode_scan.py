@@ -29,6 +29,9 @@ class GRUODEEulerScan(torch.autograd.Function):
         h0: the state before the first step, ``[B, H]``.
         keep: ``[T, B, 1]`` float, 0 where the state is reset before the step
             (``is_init``), else 1; or ``None`` for no resets.
+        add: ``[T, B, H]``, the state a reset starts from, zero where ``keep`` is 1
+            (the state before step ``t`` is ``keep_t h_{t-1} + add_t``); or ``None``
+            for resets to zero. Needs ``keep``.
         valid: ``[T, B, 1]`` bool, False on padded steps (the state is carried
             unchanged); or ``None``.
         hs: the Euler step size ``dt / steps``: a float or ``[T, B, 1]``.
@@ -44,7 +47,7 @@ class GRUODEEulerScan(torch.autograd.Function):
         >>> import torch
         >>> cell, l1, l2 = torch.nn.GRUCell(3, 4), torch.nn.Linear(4, 4), torch.nn.Linear(4, 4)
         >>> xw = torch.nn.functional.linear(torch.randn(5, 2, 3), cell.weight_ih, cell.bias_ih)
-        >>> out = GRUODEEulerScan.apply(xw, torch.zeros(2, 4), None, None, 0.1, 1, cell.weight_hh,
+        >>> out = GRUODEEulerScan.apply(xw, torch.zeros(2, 4), None, None, None, 0.1, 1, cell.weight_hh,
         ...                             cell.bias_hh, l1.weight, l1.bias, l2.weight, l2.bias)[0]
         >>> out.shape
         torch.Size([5, 2, 4])
@@ -55,29 +58,30 @@ class GRUODEEulerScan(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
-        return _scan_saving(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2)
+    def forward(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
+        return _scan_saving(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2)
 
     @staticmethod
     def setup_context(ctx, inputs, output):
-        xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2 = inputs
+        xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2 = inputs
         out, gh_all, rz_all, n_all, ys, us, hp_all = output
         ctx.mark_non_differentiable(gh_all, rz_all, n_all, ys, us, hp_all)
         scalar_h = not isinstance(hs, Tensor)
         ctx.steps = steps
         ctx.hs = hs if scalar_h else None
+        ctx.grad_add = add is not None
         ctx.save_for_backward(
             h0, out, gh_all, rz_all, n_all, ys, us, hp_all if keep is not None else None,
             keep, valid, None if scalar_h else hs, w_hh, w1, w2,
         )  # fmt: skip
 
     @staticmethod
-    def vmap(info, in_dims, xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
+    def vmap(info, in_dims, xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
         """``torch.vmap`` rule: a batch over data folds into the scan's batch (one fused
         scan); a batch over weights (an ensemble) runs one scan per member."""
-        data = (xw, h0, keep, valid, hs)
+        data = (xw, h0, keep, add, valid, hs)
         weights = (w_hh, b_hh, w1, b1, w2, b2)
-        d_dims, w_dims = in_dims[:5], in_dims[6:]
+        d_dims, w_dims = in_dims[:6], in_dims[7:]
         N = info.batch_size
         if all(d is None for d in w_dims):
             # every data input gets the vmapped dim in front of its batch dim (dim 1 of
@@ -94,7 +98,7 @@ class GRUODEEulerScan(torch.autograd.Function):
                 return outs, (None,) * len(outs)
             B = h0.shape[0] if d_dims[1] is None else h0.movedim(d_dims[1], 0).shape[1]
             folded = [fold(xw, d_dims[0], 1), fold(h0, d_dims[1], 0), fold(keep, d_dims[2], 1),
-                      fold(valid, d_dims[3], 1), fold(hs, d_dims[4], 1)]  # fmt: skip
+                      fold(add, d_dims[3], 1), fold(valid, d_dims[4], 1), fold(hs, d_dims[5], 1)]  # fmt: skip
             outs = GRUODEEulerScan.apply(*folded, steps, *weights)
             out, gh_all, rz_all, n_all, ys, us, hp_all = outs
 
@@ -107,7 +111,7 @@ class GRUODEEulerScan(torch.autograd.Function):
                 return (*results, unfold(hp_all, 1)), (1, 1, 1, 1, 2, 2, 1)
             return (*results, hp_all), (1, 1, 1, 1, 2, 2, None)
         # an ensemble of weights: one scan per member, stacked
-        args = (xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2)
+        args = (xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2)
 
         def member(i):
             return [a if d is None or not isinstance(a, Tensor) else a.select(d, i)
@@ -123,41 +127,43 @@ class GRUODEEulerScan(torch.autograd.Function):
         # transforms (vmap of grad) the backward is itself a function with a vmap rule.
         saved = ctx.saved_tensors
         if torch._C._are_functorch_transforms_active():
-            grads = _ScanBackward.apply(ctx.steps, ctx.hs, grad_out, *saved)
+            grads = _ScanBackward.apply(ctx.steps, ctx.hs, ctx.grad_add, grad_out, *saved)
         else:
             with torch.no_grad():
-                grads = _scan_backward(ctx.steps, ctx.hs, grad_out, *saved)
-        grad_xw, grad_h0, *weight_grads = grads
-        return (grad_xw, grad_h0, None, None, None, None, *weight_grads)
+                grads = _scan_backward(ctx.steps, ctx.hs, ctx.grad_add, grad_out, *saved)
+        grad_xw, grad_h0, grad_add, *weight_grads = grads
+        grad_add = grad_add if ctx.grad_add else None
+        return (grad_xw, grad_h0, None, grad_add, None, None, None, *weight_grads)
 
 
 class _ScanBackward(torch.autograd.Function):
     """:func:`_scan_backward` as a function ``torch.vmap`` can batch (one scan per member)."""
 
     @staticmethod
-    def forward(steps, hs, grad_out, *saved):
+    def forward(steps, hs, grad_add, grad_out, *saved):
         with torch.no_grad():
-            return _scan_backward(steps, hs, grad_out, *saved)
+            return _scan_backward(steps, hs, grad_add, grad_out, *saved)
 
     @staticmethod
     def setup_context(ctx, inputs, output):
         pass
 
     @staticmethod
-    def vmap(info, in_dims, steps, hs, grad_out, *saved):
+    def vmap(info, in_dims, steps, hs, grad_add, grad_out, *saved):
         args = (grad_out, *saved)
-        dims = in_dims[2:]
+        dims = in_dims[3:]
         per = []
         for i in range(info.batch_size):
             member = [a if d is None or a is None else a.select(d, i) for a, d in zip(args, dims)]
-            per.append(_ScanBackward.apply(steps, hs, *member))
+            per.append(_ScanBackward.apply(steps, hs, grad_add, *member))
         outs = tuple(torch.stack(list(o), 0) for o in zip(*per))
         return outs, (0,) * len(outs)
 
 
-def _scan_backward(steps, hs, grad_out, *saved):
+def _scan_backward(steps, hs, grad_add, grad_out, *saved):
     """The backward of :class:`GRUODEEulerScan` (see the module docstring): the gradients
-    of ``xw, h0, w_hh, b_hh, w1, b1, w2, b2``."""
+    of ``xw, h0, add, w_hh, b_hh, w1, b1, w2, b2`` (that of ``add`` empty unless
+    ``grad_add``)."""
     (h0, out, gh_all, rz_all, n_all, ys, us, hp_all, keep, valid, hs_t, w_hh, w1, w2) = saved
     scalar_h = hs_t is None
     T, B, H = out.shape
@@ -189,6 +195,8 @@ def _scan_backward(steps, hs, grad_out, *saved):
     keep_l = keep.unbind(0) if keep is not None else None
     valid_l = valid.unbind(0) if valid is not None else None
     hs_l = None if scalar_h else hs_t.unbind(0)
+    grad_add_all = out.new_empty(T, B, H) if grad_add else out.new_empty(0)
+    ga_l = grad_add_all.unbind(0) if grad_add else None
     g = torch.zeros_like(h0)
     for t in range(T - 1, -1, -1):
         dy_t, dpre_t, c_u_t = dys_l[t], dpre_l[t], c_u_l[t]
@@ -212,6 +220,8 @@ def _scan_backward(steps, hs, grad_out, *saved):
         torch.mul(gy.unsqueeze(1), f1_l[t], out=w_t[:, : 2 * H].view(B, 2, H))
         torch.mul(dn.unsqueeze(1), f2_l[t], out=w_t[:, 2 * H :].view(B, 2, H))
         g = torch.addmm(w_t[:, :H], w_t[:, H:], w_hh_zrn)
+        if grad_add:
+            ga_l[t].copy_(g)  # hp_t = keep_t h_{t-1} + add_t
         if keep is not None:
             g = g * keep_l[t]
         if valid is not None:
@@ -236,12 +246,12 @@ def _scan_backward(steps, hs, grad_out, *saved):
     # the input projections' gradient: [dL/da_r | dL/da_z | dL/da_n] in GRU order
     grad_xw = torch.cat([work[..., 2 * H : 3 * H], work[..., H : 2 * H], dn_all], -1)
     return (
-        grad_xw, grad_h0, grad_w_hh, grad_b_hh, grad_w1, grad_b1, grad_w2, grad_b2,
+        grad_xw, grad_h0, grad_add_all, grad_w_hh, grad_b_hh, grad_w1, grad_b1, grad_w2, grad_b2,
     )  # fmt: skip
 
 
 
-def _scan_saving(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
+def _scan_saving(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
     """The forward of :class:`GRUODEEulerScan`: the states and what its backward reads.
 
     Returns ``(out, gh_all, rz_all, n_all, ys, us, hp_all)``; ``hp_all`` (the state
@@ -267,12 +277,15 @@ def _scan_saving(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
     ys_l, us_l = ys.unbind(0), us.unbind(0)
     hp_l = hp_all.unbind(0) if keep is not None else None
     keep_l = keep.unbind(0) if keep is not None else None
+    add_l = add.unbind(0) if add is not None else None
     valid_l = valid.unbind(0) if valid is not None else None
     hs_l = None if scalar_h else hs.unbind(0)
     tmp = xw.new_empty(B, H) if valid is not None else None
     h = h0
     for t in range(T):
         hp = h if keep is None else torch.mul(h, keep_l[t], out=hp_l[t])
+        if add is not None:
+            hp.add_(add_l[t])
         torch.addmm(b_hh, hp, w_hh_t, out=gh_l[t])
         torch.add(x_rz[t], gh_rz[t], out=rz_l[t]).sigmoid_()
         n = torch.addcmul(x_n[t], r_l[t], gh_n[t], out=n_l[t]).tanh_()
@@ -295,7 +308,7 @@ def _scan_saving(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
     return out, gh_all, rz_all, n_all, ys, us, hp_all
 
 
-def _scan_no_grad(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
+def _scan_no_grad(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
     """The forward of :class:`GRUODEEulerScan` keeping nothing for a backward pass.
 
     One small workspace per quantity, reused every step (it stays in cache), and
@@ -312,6 +325,8 @@ def _scan_no_grad(xw, h0, keep, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
     h = h0
     for t in range(T):
         hp = h if keep is None else h * keep[t]
+        if add is not None:
+            hp = hp + add[t]
         torch.addmm(b_hh, hp, w_hh_t, out=gh)
         xt = xw_l[t]
         torch.add(xt[:, : 2 * H], gh[:, : 2 * H], out=rz).sigmoid_()
@@ -342,6 +357,7 @@ def gruode_euler_scan(
     gru_cell: torch.nn.GRUCell,
     lin1: torch.nn.Linear,
     lin2: torch.nn.Linear,
+    add: Tensor | None = None,
 ) -> Tensor:
     """Functional entry point of :class:`GRUODEEulerScan` taking the modules' weights.
 
@@ -358,8 +374,8 @@ def gruode_euler_scan(
     weights = (w_hh, b_hh, lin1.weight, lin1.bias, lin2.weight, lin2.bias)
     transformed = torch._C._are_functorch_transforms_active()
     needs_grad = torch.is_grad_enabled() and any(
-        isinstance(t, Tensor) and t.requires_grad for t in (xw, h0, hs, *weights)
+        isinstance(t, Tensor) and t.requires_grad for t in (xw, h0, hs, add, *weights)
     )
     if not (needs_grad or transformed):  # target and acting passes: nothing to save
-        return _scan_no_grad(xw, h0, keep, valid, hs, steps, *weights)
-    return GRUODEEulerScan.apply(xw, h0, keep, valid, hs, steps, *weights)[0]
+        return _scan_no_grad(xw, h0, keep, add, valid, hs, steps, *weights)
+    return GRUODEEulerScan.apply(xw, h0, keep, add, valid, hs, steps, *weights)[0]

@@ -234,6 +234,7 @@ class GRUODECell(nn.Module):
         is_init: Tensor | None = None,
         valid: Tensor | None = None,
         check: bool = True,
+        h_reset: Tensor | None = None,
     ) -> Tensor:
         """Run ``T`` steps over ``x`` of shape ``[B, T, input_size]``.
 
@@ -245,6 +246,9 @@ class GRUODECell(nn.Module):
                 step where it is True (the first step included).
             valid: ``[B, T]`` or ``[B, T, 1]`` bool; False marks padded steps,
                 which leave the state unchanged.
+            h_reset: ``[B, T, H]``, the state a reset at step ``t`` starts from
+                (zeros if ``None``; TorchRL's recurrent modules read the stored
+                state there).
             check: validate ``dt`` (finite, >= 0; skipped where traced by
                 ``torch.compile`` or transformed by ``torch.func``, whose graphs cannot
                 branch on values).
@@ -287,23 +291,29 @@ class GRUODECell(nn.Module):
         if isinstance(dt, Tensor):
             dt = dt.expand(B, T, 1)
         dt_requires_grad = isinstance(dt, Tensor) and dt.requires_grad
+        if h_reset is not None:
+            _check_last_dim("h_reset", h_reset, self.hidden_size)
+            if is_init is None:
+                h_reset = None
         if self.uses_fused_scan and not dt_requires_grad:
-            return self._fused_sequence(x, dt, h0, is_init, valid)
-        return self._loop_sequence(x, dt, h0, is_init, valid)
+            return self._fused_sequence(x, dt, h0, is_init, valid, h_reset)
+        return self._loop_sequence(x, dt, h0, is_init, valid, h_reset)
 
-    def _fused_sequence(self, x, dt, h0, is_init, valid) -> Tensor:
+    def _fused_sequence(self, x, dt, h0, is_init, valid, h_reset=None) -> Tensor:
         cell = self.gru_cell
         xw = nn.functional.linear(x.transpose(0, 1), cell.weight_ih, cell.bias_ih).contiguous()
         traced = _traced()  # then no shortcut may branch on values: masks always apply
         if is_init is not None:
             if traced or bool(is_init[:, 0].any()):
-                h0 = torch.where(is_init[:, 0], 0.0, h0)
+                h0 = torch.where(is_init[:, 0], 0.0 if h_reset is None else h_reset[:, 0], h0)
             # resets after the first step cost work in every step: skip them when absent
             is_init = is_init[:, 1:] if traced or bool(is_init[:, 1:].any()) else None
-        keep = None
+        keep = add = None
         if is_init is not None:
             keep = torch.cat([torch.ones_like(is_init[:, :1]), ~is_init], 1)
             keep = keep.transpose(0, 1).to(x.dtype).contiguous()
+            if h_reset is not None:  # hp_t = keep_t h_{t-1} + (1 - keep_t) h_reset_t
+                add = (h_reset.transpose(0, 1) * (1 - keep)).contiguous()
         if valid is not None and not traced and bool(valid.all()):
             valid = None
         valid_tm = None if valid is None else valid.transpose(0, 1).contiguous()
@@ -313,15 +323,16 @@ class GRUODECell(nn.Module):
             hs = dt / self.steps
         out = gruode_euler_scan(
             xw, h0.contiguous(), keep, valid_tm, hs, self.steps,
-            cell, self.ode_func.lin1, self.ode_func.lin2,
+            cell, self.ode_func.lin1, self.ode_func.lin2, add=add,
         )  # fmt: skip
         return out.transpose(0, 1)
 
-    def _loop_sequence(self, x, dt, h0, is_init, valid) -> Tensor:
+    def _loop_sequence(self, x, dt, h0, is_init, valid, h_reset=None) -> Tensor:
         h = h0
         outs = []
         for t in range(x.shape[1]):
-            hp = h if is_init is None else torch.where(is_init[:, t], 0.0, h)
+            reset = 0.0 if h_reset is None else h_reset[:, t]
+            hp = h if is_init is None else torch.where(is_init[:, t], reset, h)
             dt_t = dt[:, t] if isinstance(dt, Tensor) else dt
             h_new = self(x[:, t], hp, dt_t)
             if valid is not None:
@@ -361,10 +372,10 @@ class GRUODEModule(TensorDictModuleBase):
       - ``"zero"``: zero, the paper's setting (the agents and recipes pass it).
 
       Without an ``is_init`` key each row is one sequence from its first step (as
-      when a loss selects only some keys). Inside the sequence the state is reset
-      to zero at every ``is_init`` (where
-      ``GRUModule`` reads the stored state instead: the same when the state came
-      from a primer, which stores zeros at resets). Every step's state is written
+      when a loss selects only some keys). Inside the sequence, at every
+      ``is_init`` the state restarts from the stored state of that step (zero
+      where a primer wrote it at an episode start; ``GRUModule`` does the same),
+      or from zero with ``initial_state="zero"``. Every step's state is written
       to ``("next", state)``.
     * **Padding**: where ``mask_key`` (``("collector", "mask")`` by default, as the
       ``SliceSampler`` pads short episodes) is present and False, the step leaves
@@ -725,15 +736,16 @@ class GRUODEModule(TensorDictModuleBase):
         H, L = self.hidden_size, self.num_layers
         x = x.reshape(B, T, x.shape[-1])
         is_init = is_init.reshape(B, T, 1)
-        h0 = [None] * L
+        h0 = h_reset = [None] * L
         if self.initial_state == "stored":
             stored = tensordict.get(self.state_key, None)
             if stored is None:
                 self._missing_state(is_init[:, 0])
             else:
                 self._check_state(stored, shape)
-                first = stored.reshape(B, T, L, H)[:, 0]
-                h0 = list(first.unbind(1))
+                stored = stored.reshape(B, T, L, H)
+                h0 = list(stored[:, 0].unbind(1))
+                h_reset = list(stored.unbind(2))  # each reset starts from the stored state
             # the stored state is the state at the start: the first step does not reset it
             is_init = torch.cat([torch.zeros_like(is_init[:, :1]), is_init[:, 1:]], 1)
         if isinstance(dt, Tensor):
@@ -742,7 +754,9 @@ class GRUODEModule(TensorDictModuleBase):
             valid = valid.reshape(B, T, 1)
         inp, states = x, []
         for i, cell in enumerate(self.cells):
-            hs = cell.forward_sequence(inp, dt, h0=h0[i], is_init=is_init, valid=valid, check=i == 0)
+            hs = cell.forward_sequence(
+                inp, dt, h0=h0[i], is_init=is_init, valid=valid, check=i == 0, h_reset=h_reset[i]
+            )
             states.append(hs)
             inp = hs if self.dropout is None or i == L - 1 else self.dropout(hs)
         out = states[-1].reshape(*shape, H)
