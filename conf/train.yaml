@@ -17,7 +17,7 @@ defaults:
 
 seed: 0
 device: cpu
-resume: false          # continue from <run dir>/checkpoints if one is there
+resume: false          # true: continue from <run dir>/checkpoints (error if none); auto: if there is one
 compile: false         # torch.compile the loss computation
 progress: true         # progress bar
 
@@ -50,6 +50,9 @@ checkpoint:
   keep: 1
 
 log_every_updates: 100
+
+guard:
+  skip_nonfinite: 0    # updates in a row with a non-finite loss/gradient dropped before stopping
 
 hydra:
   run:
