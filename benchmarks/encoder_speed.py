@@ -1,14 +1,16 @@
 """Encoder speed: GRUODEModule (recurrent mode) against torch.nn.GRU, and acting latency.
 
 Prints, from one run, the median forward+backward time over [64 sequences, 64
-steps] (hidden 128, input 64, Euler 1 step) of ``GRUODEModule`` in recurrent
-mode and of ``torch.nn.GRU`` on the same shape, their ratio (target <= 1.15),
-for the module's default constant ``dt`` (the paper's regular tasks) and, on a
-second line, for an interval read per step (``dt_key``, irregular tasks),
-and the per-step acting latency of ``GRUODEModule`` in sequential mode at batch
-1 (target <= 100 microseconds). Timings are medians of interleaved repeats.
+steps] (hidden 128, input 64) of ``GRUODEModule`` in recurrent mode and of
+``torch.nn.GRU`` on the same shape, their ratio (target <= 1.15 at one Euler
+step), for the constant ``dt`` (the paper's regular tasks) and, on a second
+line, for an interval read per step (``dt_key``, irregular tasks), and the
+per-step acting latency of ``GRUODEModule`` in sequential mode at batch 1
+(target <= 100 microseconds), for each number of Euler sub-steps given by
+``--ode-steps`` (``--steps`` is the sequence length). Timings are medians of
+interleaved repeats, all in one run.
 
-    python benchmarks/encoder_speed.py [--repeats 30] [--device cpu]
+    python benchmarks/encoder_speed.py [--ode-steps 1 3] [--repeats 30] [--device cpu]
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--ode-steps", type=int, nargs="+", default=[1, 3],
+                        help="Euler sub-steps per interval to time (the paper's code: 3)")
     args = parser.parse_args()
     device = torch.device(args.device)
     torch.manual_seed(0)
@@ -53,9 +57,13 @@ def main() -> None:
 
     # The paper's regular tasks: the constant dt = 0.1 (the module's default). Irregular
     # tasks: the interval read per step from "dt" (dt_key), here drawn from U(0, 0.1].
-    gruode = GRUODEModule(I, H, in_key="x", out_key="h").to(device)
-    gruode_dt = GRUODEModule(I, H, in_key="x", out_key="h", dt_key="dt").to(device)
-    gruode_dt.load_state_dict(gruode.state_dict())
+    modules = {}
+    for k in args.ode_steps:
+        const = GRUODEModule(I, H, in_key="x", out_key="h", steps=k, initial_state="zero")
+        per_step = GRUODEModule(I, H, in_key="x", out_key="h", dt_key="dt", steps=k,
+                                initial_state="zero")  # fmt: skip
+        per_step.load_state_dict(const.state_dict())
+        modules[k] = (const.to(device), per_step.to(device))
     gru = torch.nn.GRU(I, H, batch_first=True).to(device)
     x = torch.randn(B, T, I, device=device, requires_grad=True)
     data = TensorDict(
@@ -77,7 +85,10 @@ def main() -> None:
         out, _ = gru(x)
         out.sum().backward()
 
-    runs = {"const": lambda: run_module(gruode), "dt": lambda: run_module(gruode_dt), "gru": run_gru}
+    runs = {"gru": run_gru}
+    for k, (const, per_step) in modules.items():
+        runs[f"const{k}"] = lambda m=const: run_module(m)
+        runs[f"dt{k}"] = lambda m=per_step: run_module(m)
     for _ in range(args.warmup):
         for fn in runs.values():
             fn()
@@ -90,33 +101,38 @@ def main() -> None:
         {
             "x": torch.randn(1, I, device=device),
             "is_init": torch.zeros(1, 1, dtype=torch.bool, device=device),
-            "recurrent_state": torch.zeros(1, H, device=device),
+            "recurrent_state": torch.zeros(1, 1, H, device=device),
         },
         batch_size=[1],
     )
-    lat = []
+    lat = {k: [] for k in modules}
     with torch.no_grad():
-        for _ in range(50):
-            gruode(step)
+        for const, _ in modules.values():
+            for _ in range(50):
+                const(step)
         for _ in range(max(200, args.repeats * 10)):
-            lat.append(timed(lambda: gruode(step), device))
+            for k, (const, _) in modules.items():
+                lat[k].append(timed(lambda m=const: m(step), device))
 
     med = {name: statistics.median(ts) * 1e3 for name, ts in times.items()}
-    print(f"device={device} shape=[{B} seq, {T} steps] input={I} hidden={H} euler x1")
-    labels = {
-        "const": "GRUODEModule, constant dt ",
-        "dt": "GRUODEModule, per-step dt ",
-        "gru": "torch.nn.GRU              ",
-    }
-    for name, label in labels.items():
+    print(f"device={device} shape=[{B} seq, {T} steps] input={I} hidden={H} "
+          f"threads={torch.get_num_threads()}")  # fmt: skip
+
+    def line(name, label):
         ts = times[name]
-        print(
-            f"{label} fwd+bwd: median {med[name]:.2f} ms "
-            f"(min {min(ts) * 1e3:.2f}, max {max(ts) * 1e3:.2f})"
-        )
-    print(f"ratio gruode/gru = {med['const'] / med['gru']:.3f}  (target <= 1.15)")
-    print(f"ratio gruode(per-step dt)/gru = {med['dt'] / med['gru']:.3f}")
-    print(f"acting latency (sequential, batch 1): median {statistics.median(lat) * 1e6:.1f} us  (target <= 100)")
+        print(f"{label:27s} fwd+bwd: median {med[name]:.2f} ms "
+              f"(min {min(ts) * 1e3:.2f}, max {max(ts) * 1e3:.2f})")  # fmt: skip
+
+    line("gru", "torch.nn.GRU")
+    for k in modules:
+        print(f"-- euler x{k} (dt / {k} per sub-step)")
+        line(f"const{k}", "GRUODEModule, constant dt")
+        line(f"dt{k}", "GRUODEModule, per-step dt")
+        target = "  (target <= 1.15)" if k == 1 else ""
+        print(f"ratio gruode/gru = {med[f'const{k}'] / med['gru']:.3f}{target}")
+        print(f"ratio gruode(per-step dt)/gru = {med[f'dt{k}'] / med['gru']:.3f}")
+        print(f"acting latency (sequential, batch 1): median "
+              f"{statistics.median(lat[k]) * 1e6:.1f} us  (target <= 100)")  # fmt: skip
 
 
 if __name__ == "__main__":
