@@ -36,8 +36,11 @@ def make_logger(
     if backend == "none":
         return None
     log_dir = str(log_dir)
-    if backend == "wandb":
-        return get_logger(
-            "wandb", logger_name=log_dir, experiment_name=exp_name, offline=offline, project=project
-        )
-    return get_logger(backend, logger_name=log_dir, experiment_name=exp_name)
+    kwargs = dict(offline=offline, project=project) if backend == "wandb" else {}
+    try:
+        return get_logger(backend, logger_name=log_dir, experiment_name=exp_name, **kwargs)
+    except ImportError as err:  # tensorboard / wandb are the optional [log] extra
+        raise ImportError(
+            f"logger={backend!r} needs {err.name or backend}, which is not installed: "
+            f'pip install -e ".[log]" (or pick logger=csv)'
+        ) from err
