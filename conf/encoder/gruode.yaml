@@ -2,7 +2,7 @@
 name: gruode
 core: gruode
 inputs: oar            # o: observation, a: previous action, r: previous reward, d: dt (Table 8)
-hidden_size: 128
+hidden_size: 128       # each env's task family (conf/task_family/) sets this and the embeddings
 context_size: 64
 features: params       # how actor/critic read the context: params | mean | sample
 method: euler          # euler | midpoint | heun | rk4 | dopri5
@@ -16,7 +16,7 @@ kl_weight: 0.5         # lambda
 kl_prior: previous     # previous | standard
 kl_reduction: sum      # sum over time | mean
 target_encoders: true  # target critic (TD3: and actor) keep a Polyak copy of their encoder
-observation_embedding: 32
+observation_embedding: 32   # 0 for action or reward: that input is not fed
 action_embedding: 16
 reward_embedding: 16
 frame_stack: 1         # env modifier
