@@ -2,7 +2,9 @@
 # CartPole-P, -V, -F and their irregular versions: the settings of the code the paper runs
 # (the authors' configs/, as pomdp-baselines'; ../shared/REFERENCE.md section 5; their
 # cart-pole is discrete, with SAC-discrete; ours is the continuous one of the paper's Table 1).
-# Episode length 1000.
+# Episode length 1000. The authors count rollouts (episodes), we count frames: an episode
+# that fails early is shorter than 1000 steps, so 5 random rollouts are far fewer frames than
+# frames.init_random below, and an update phase comes every 1000 frames, not after each episode.
 optim:
   gamma: 0.9
   num_cells: [128, 128]
