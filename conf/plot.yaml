@@ -1,4 +1,4 @@
-# recipes/plot.py: learning curves / final-return bars and the final-return table of runs.
+# recipes/plot.py: learning curves (+ final-return bars), statistics and results tables of runs.
 #   python recipes/plot.py runs=multirun/20260101-120000 out_dir=docs/results/classic
 #   python recipes/plot.py runs=[multirun/a,multirun/b] mode=bars out_dir=docs/results/irregular
 # A path holding = or , (a multirun subfolder) is quoted: 'runs="multirun/x/encoder=gru,seed=1"'
@@ -7,14 +7,33 @@ defaults:
   - _self_
 
 runs: ???              # a folder or a list: run folders, multirun folders, anything above them
-out_dir: plots         # figure (PNG + PDF), results.md and results.csv go here
-mode: curves           # curves: eval return vs frames | bars: final returns per variant (Figure 6)
-name: null             # the figure's file stem; null: the mode (curves.png, bars.png)
-tasks: null            # rows / panels to show, in this order; null: all, sorted
+out_dir: plots         # figures (PNG + PDF), results.md, results.csv, comparisons.csv go here
+mode: curves           # curves: curves.png | bars: curves.png and bars.png (final returns, Figure 6)
+name: null             # the mode's figure's file stem; null: the mode (curves.png, bars.png)
+tasks: null            # panels / rows to show, in this order; null: all, in the paper's order
 labels: null           # variants to show, in this order; null: all (gruode, gru, lstm, mlp, ... first)
-label_keys: []         # dotted config keys added to the variant label, e.g. [algo.name]
+label_keys: []         # dotted config keys added to the variant, e.g. [encoder.target_encoders]
+names: {}              # raw variant -> its label in words, over the built-in rule (gruode: GRU-ODE)
+k: 5                   # last_k: the mean of each seed's last k evaluations
+compare: null          # pairs [a, b] compared (a - b) where a task has both; null: the defaults
+                       # (gruode-gru, gruode+dt - gruode, gruode+dt - gru+dt, gruode+dt - gru, gru+dt - gru)
+level: 0.95            # confidence level of the bootstrap CIs (the curves' band and the differences)
+n_boot: 10000          # bootstrap resamples of the differences
+seed: 0                # the bootstrap's seed
+clip: {}               # task -> [lo, hi]: the band's clip range, over the built-in return ranges
 precision: 1           # decimals in results.md
-bold_best: true        # bold the best mean of each row
+bold_best: false       # bold each task's best mean per metric
+at_frames: null        # e.g. [2000,9000,12000,15000]: also at_frames.md/.csv, each seed's eval there
+at_window: null        # e.g. [12000,15000]: and the mean of each seed's evaluations in that range
+reference: null        # name(s) of entries of `references` to draw as markers, e.g. pomdp-baselines-lstm-td3
+references:            # published points: task, frames, returns, a legend label (marker, color optional)
+  pomdp-baselines-lstm-td3:   # pomdp-baselines example.ipynb, one run (REFERENCE.md section 3)
+    task: Pendulum-V
+    frames: [2000, 9000, 12000, 31000]
+    returns: [-1689.0, -172.0, -139.0, -183.5]
+    label: LSTM-TD3, pomdp-baselines (published, 1 run)
+    marker: D
+    color: black
 
 hydra:
   run:

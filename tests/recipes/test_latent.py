@@ -1,4 +1,4 @@
-"""recipes/latent.py: the probe against closed cases, then the whole recipe on a tiny real run."""
+"""recipes/latent.py: the whole recipe on a tiny real run (the probe: tests/analysis/)."""
 
 from __future__ import annotations
 
@@ -26,61 +26,7 @@ latent = load_recipe("latent")
 FAST_UMAP = {"n_neighbors": 5, "n_epochs": 50, "compatibility_layout": True}
 
 
-# --------------------------------------------------------------------------- closed cases
-def synthetic(n_episodes=10, steps=60, dim=6, noise=0.0, seed=0):
-    rng = np.random.default_rng(seed)
-    z = rng.normal(size=(n_episodes * steps, dim)) * rng.uniform(0.1, 10.0, size=dim)
-    weight = rng.normal(size=(dim, 2))
-    y = z @ weight + np.array([3.0, -1.0]) + noise * rng.normal(size=(len(z), 2))
-    return z, y, np.repeat(np.arange(n_episodes), steps)
-
-
-def test_probe_recovers_a_known_linear_relation():
-    z, y, episode = synthetic(noise=0.01)
-    out = latent.probe(z, y, episode, alpha=1e-3, seed=0)
-    assert len(out["r2"]) == 2 and all(r > 0.999 for r in out["r2"])
-    assert len(out["train_episodes"]) == 7 and len(out["test_episodes"]) == 3
-    assert not set(out["train_episodes"]) & set(out["test_episodes"])
-    held_out = np.isin(episode, out["test_episodes"])
-    np.testing.assert_array_equal(out["test_mask"], held_out)  # split by episode, not by step
-
-
-def test_probe_of_an_unrelated_target_scores_about_zero():
-    z, _, episode = synthetic(seed=1)
-    y = np.random.default_rng(2).normal(size=len(z))
-    out = latent.probe(z, y, episode, alpha=1.0, seed=0)
-    assert abs(out["r2"][0]) < 0.1
-
-
-def test_ridge_and_r2_match_scikit_learn():
-    sklearn = pytest.importorskip("sklearn")
-    from sklearn.linear_model import Ridge
-    from sklearn.metrics import r2_score
-    from sklearn.pipeline import make_pipeline
-    from sklearn.preprocessing import StandardScaler
-
-    assert sklearn.__version__
-    z, y, _ = synthetic(noise=2.0)
-    for alpha in (0.0, 1.0, 100.0):
-        ours = latent.ridge_predict(latent.ridge_fit(z, y, alpha), z)
-        ref = make_pipeline(StandardScaler(), Ridge(alpha=alpha)).fit(z, y).predict(z)
-        np.testing.assert_allclose(ours, ref, rtol=1e-7, atol=1e-7)
-        np.testing.assert_allclose(
-            latent.r2_score(y, ours), r2_score(y, ref, multioutput="raw_values")
-        )
-
-
-def test_hidden_quantities_of_the_classic_tasks():
-    assert latent.hidden_names("Pendulum-P") == ["theta_dot"]
-    assert latent.hidden_names("Pendulum-V") == ["theta"]
-    assert latent.hidden_names("CartPole-P") == ["x_dot"]
-    assert latent.hidden_names("CartPole-V") == ["x"]
-    assert latent.hidden_names("CartPole-V", ["theta", 0]) == ["theta", "x"]
-    with pytest.raises(ValueError, match="unknown hidden quantity"):
-        latent.hidden_names("CartPole-P", "omega")
-    theta = np.array([0.3, -2.9, 3.1])
-    states = np.stack([np.cos(theta), np.sin(theta), np.ones(3)], -1)
-    np.testing.assert_allclose(latent.hidden_values(states, "Pendulum-V", ["theta"])[:, 0], theta)
+# The probe, the controls and the hidden quantities are tested in tests/analysis/test_probe.py.
 
 
 # --------------------------------------------------------------------------- the recipe
@@ -95,8 +41,14 @@ def test_recipe_on_a_tiny_run(tiny_runs, tmp_path):
     assert saved["r2"] == {"theta_dot": saved["probe_r2"]} and saved["hidden"] == ["theta_dot"]
     assert saved["frames"] == 400 and saved["task"] == "Pendulum-P" and saved["encoder"] == "gruode"
     assert len(saved["train_episodes"]) == 3 and len(saved["test_episodes"]) == 1
+    # the controls, on the same split: Pendulum-P observes (cos, sin), so the angle's finite
+    # difference is one of them, and it knows theta_dot almost exactly (the physics, not memory)
+    assert set(saved["controls"]) == {"o_t", "o_t - o_(t-1)", "[o_t, o_(t-1)]",
+                                      "[o_t, a_(t-1), r_t]", "dtheta_t"}  # fmt: skip
+    assert saved["controls"]["dtheta_t"]["theta_dot"] > 0.95
     data = np.load(tmp_path / "latent.npz")
     assert data["z"].shape == (4 * 200, 4)  # context_size 4, 200 steps per episode
+    assert data["observation"].shape == (4 * 200, 2)  # (cos, sin)
     np.testing.assert_array_equal(data["hidden"][:, 0], data["state"][:, 2])  # theta_dot
     assert sorted(set(data["episode"].tolist())) == [0, 1, 2, 3]
     # the deterministic policy, seeded env: the same checkpoint and seed give the same numbers
@@ -115,12 +67,18 @@ def test_recipe_config_prints_the_probe_r2(tiny_runs, tmp_path, capsys):
             f"out_dir={tmp_path}",
         ])  # fmt: skip
     value = latent.run(cfg)
-    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("probe_r2")]
+    printed = capsys.readouterr().out.splitlines()
+    lines = [line for line in printed if line.startswith("probe_r2")]
+    controls = [line for line in printed if line.startswith("control_r2[")]
     saved = json.loads((tmp_path / "latent.json").read_text())
     assert value == saved["probe_r2"] == pytest.approx(np.mean(list(saved["r2"].values())))
     assert lines[-1] == f"probe_r2={saved['probe_r2']:.4f}"
     assert lines[:2] == [f"probe_r2[{k}]={v:.4f}" for k, v in saved["r2"].items()]
     assert saved["hidden"] == ["theta_dot", "theta"] and saved["encoder"] == "gru"
+    assert len(controls) == len(saved["controls"]) == 5
+    assert controls[0] == "control_r2[o_t]=" + ", ".join(
+        f"{k}: {v:.4f}" for k, v in saved["controls"]["o_t"].items()
+    )
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "latent.json", "latent.npz", "latent.pdf", "latent.png",
     ]  # fmt: skip

@@ -1,4 +1,4 @@
-"""recipes/plot.py on tiny real runs: curves, bars, and a final-return table that is right."""
+"""recipes/plot.py on tiny real runs and on fake run folders: figures, tables, peer mode."""
 
 from __future__ import annotations
 
@@ -12,6 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hydra import compose, initialize_config_dir
+
+from torchrl_gruode.analysis import write_fake_run
 
 ROOT = Path(__file__).resolve().parents[2]
 ENCODERS, SEEDS = ("gruode", "gru"), (0, 1)  # what the tiny_runs fixture (conftest.py) made
@@ -29,40 +32,37 @@ def load_recipe(name: str):
 plot = load_recipe("plot")
 
 
-def final_mean_std(summaries, encoder):
-    values = np.array([summaries[encoder, s]["final_eval"]["mean"] for s in SEEDS])
-    return values.mean(), values.std()
+def config(*overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose("plot", overrides=list(overrides))
 
 
-def test_curves_and_table_match_the_runs_summaries(tiny_runs, tmp_path):
-    out = plot.make_plots(tiny_runs["root"], tmp_path, mode="curves")
+def test_curves_and_tables_match_the_runs_summaries(tiny_runs, tmp_path):
+    out = plot.report(config(f'runs="{tiny_runs["root"]}"', f"out_dir={tmp_path}"))
     assert out["runs"] == len(ENCODERS) * len(SEEDS)
-    for name in ("curves.png", "curves.pdf", "results.md", "results.csv"):
+    for name in ("curves.png", "curves.pdf", "results.md", "results.csv", "comparisons.csv"):
         assert (tmp_path / name).stat().st_size > 0, name
     assert (tmp_path / "curves.png").read_bytes()[:4] == b"\x89PNG"
-
-    lines = out["table"].splitlines()
-    assert lines[0] == "| Task | gruode | gru |"  # paper order, Table 6 layout
-    assert len(lines) == 3 and lines[2].startswith("| Pendulum-P | ")
-    cells = [c.strip().strip("*") for c in lines[2].strip("|").split("|")[1:]]
-    rows = {r["label"]: r for r in csv.DictReader(open(tmp_path / "results.csv"))}
-    for encoder, cell in zip(ENCODERS, cells):
-        mean, std = final_mean_std(tiny_runs["summaries"], encoder)
-        assert cell == f"{mean:.1f} ± {std:.1f}"
-        assert float(rows[encoder]["mean"]) == pytest.approx(mean, rel=1e-9)
-        assert float(rows[encoder]["std"]) == pytest.approx(std, rel=1e-9, abs=1e-9)
-        assert rows[encoder]["n"] == str(len(SEEDS)) and rows[encoder]["task"] == "Pendulum-P"
-    assert (tmp_path / "results.md").read_text().startswith(out["table"])
+    rows = {r["variant"]: r for r in csv.DictReader(open(tmp_path / "results.csv"))}
+    md = (tmp_path / "results.md").read_text()
+    for encoder, words in zip(ENCODERS, ("GRU-ODE", "GRU")):
+        final = np.array([tiny_runs["summaries"][encoder, s]["final_eval"]["mean"] for s in SEEDS])
+        row = rows[encoder]
+        assert float(row["final_mean"]) == pytest.approx(final.mean(), rel=1e-9)
+        assert float(row["final_std"]) == pytest.approx(final.std(ddof=1), rel=1e-9, abs=1e-9)
+        assert row["seeds"] == "0 1" and row["task"] == "Pendulum-P"
+        assert f"| Pendulum-P | {words} | 0, 1 |" in md
+        assert f"{final.mean():.1f} ± {final.std(ddof=1):.1f} |" in md
+    assert "GRU-ODE − GRU" in md and md == out["text"]
 
 
-def test_mean_curve_is_the_mean_over_seeds_of_the_csv_logs(tiny_runs):
-    runs = [plot.load_run(tiny_runs["runs"]["gru", s]) for s in SEEDS]
-    frames, mean, std = plot.mean_curve(runs)
+def test_the_mean_curve_is_the_mean_over_seeds_of_the_csv_logs(tiny_runs):
+    from torchrl_gruode.analysis import align_curves, load_run
+
+    frames, values = align_curves([load_run(tiny_runs["runs"]["gru", s]) for s in SEEDS])
     history = [tiny_runs["summaries"]["gru", s]["history"]["eval"] for s in SEEDS]
     assert frames.tolist() == [h["frames"] for h in history[0]] == [200, 400]
-    per_seed = np.array([[h["mean"] for h in hist] for hist in history])
-    np.testing.assert_allclose(mean, per_seed.mean(0))
-    np.testing.assert_allclose(std, per_seed.std(0))
+    np.testing.assert_allclose(values, [[h["mean"] for h in hist] for hist in history])
 
 
 def test_bars_group_variants_by_their_config_not_their_folder(tiny_runs, tmp_path):
@@ -75,41 +75,20 @@ def test_bars_group_variants_by_their_config_not_their_folder(tiny_runs, tmp_pat
     info["config"]["env"]["options"] = {"dt_sampling": "uniform", "delta": 0.05}
     (fake / "run_info.json").write_text(json.dumps(info))
 
-    out = plot.make_plots([tiny_runs["sweep"], fake.parent], tmp_path / "bars", mode="bars")
-    assert (tmp_path / "bars" / "bars.png").stat().st_size > 0
-    assert (tmp_path / "bars" / "bars.pdf").stat().st_size > 0
-    assert set(out["final"]) == {
+    out = plot.report(config(f'runs=["{tiny_runs["sweep"]}","{fake.parent}"]', "mode=bars",
+                             f"out_dir={tmp_path / 'bars'}"))  # fmt: skip
+    for name in ("bars.png", "bars.pdf", "curves.png", "curves.pdf"):
+        assert (tmp_path / "bars" / name).stat().st_size > 0
+    assert set(out["summary"]) == {
         ("Pendulum-P", "gruode"), ("Pendulum-P", "gru"), ("Pendulum-P-irregular", "gru+dt"),
     }  # fmt: skip
-    lines = out["table"].splitlines()
-    assert lines[0] == "| Task | gruode | gru | gru+dt |"
-    assert lines[2].startswith("| Pendulum-P | ") and lines[2].endswith(" | - |")
-    assert lines[3].startswith("| Pendulum-P-irregular | - | - | ")
-    assert "(n=1)" in lines[3]  # seed counts differ between cells, so each cell shows its own
-    only = plot.make_plots(fake.parent, tmp_path / "one", mode="bars", labels=["gru+dt"])
-    assert only["final"]["Pendulum-P-irregular", "gru+dt"]["values"] == [
+    assert "| Pendulum-P-irregular | GRU, dt as input | 0 |" in out["text"]
+    assert "(n=1)" in out["text"]  # one seed: no std
+    only = plot.report(config(f'runs="{fake.parent}"', "mode=bars", "labels=[gru+dt]",
+                              f"out_dir={tmp_path / 'one'}"))  # fmt: skip
+    assert only["summary"]["Pendulum-P-irregular", "gru+dt"]["final"]["values"] == [
         tiny_runs["summaries"]["gru", 0]["final_eval"]["mean"]
     ]
-
-
-def test_label_rules():
-    enc = {"name": "gru", "inputs": "oar", "use_env_dt": False}
-    assert plot.variant_label({"encoder": enc}) == "gru"
-    assert plot.variant_label({"encoder": {**enc, "use_env_dt": True}}) == "gru+dt"
-    assert plot.variant_label({"encoder": {**enc, "inputs": "oard"}}) == "gru+dt"
-    assert plot.task_label({"env": {"name": "CartPole-V", "options": {"dt_sampling": None}}}) == (
-        "CartPole-V"
-    )
-    assert plot.order_labels(["mlp", "gru+dt", "gruode+dt", "gru"]) == [
-        "gruode+dt", "gru", "gru+dt", "mlp",
-    ]  # fmt: skip
-
-
-def test_resumed_run_logs_keep_the_last_value_of_a_step(tmp_path):
-    path = tmp_path / "return.csv"
-    path.write_text("200,-5.0\n400,-4.0\n400,-3.0\n600,-2.0\n")
-    steps, values = plot.read_scalar_csv(path)
-    assert steps.tolist() == [200, 400, 600] and values.tolist() == [-5.0, -3.0, -2.0]
 
 
 def test_command_line_writes_only_its_outputs(tiny_runs, tmp_path):
@@ -121,19 +100,58 @@ def test_command_line_writes_only_its_outputs(tiny_runs, tmp_path):
         cwd=work, capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr
-    assert out.stdout.splitlines()[0] == "| Task | gruode | gru |"
-    mean, std = final_mean_std(tiny_runs["summaries"], "gruode")
-    assert f"{mean:.2f} ± {std:.2f}" in out.stdout
+    assert (
+        out.stdout.splitlines()[0] == "| Task | Variant | Seeds | AUC | Last 5 | Final | Commit |"
+    )
+    final = np.array([tiny_runs["summaries"]["gruode", s]["final_eval"]["mean"] for s in SEEDS])
+    assert f"{final.mean():.2f} ± {final.std(ddof=1):.2f}" in out.stdout
     assert sorted(p.name for p in work.iterdir()) == ["figs"]  # no Hydra folders or logs
     names = sorted(p.name for p in (work / "figs").iterdir())
-    assert names == ["final.pdf", "final.png", "results.csv", "results.md"]
+    assert names == ["comparisons.csv", "curves.pdf", "curves.png", "final.pdf", "final.png",
+                     "results.csv", "results.md"]  # fmt: skip
+
+
+def test_peer_mode_reference_points_and_returns_at_frames(tmp_path):
+    runs = tmp_path / "peer" / "runs" / "Pendulum-V"
+    frames = list(range(1000, 16000, 1000))
+    for i, (folder, enc, algo) in enumerate((("lstm-td3", "lstm", "td3"), ("gru-td3", "gru", "td3"),
+                                             ("gruode-td3", "gruode", "td3"),
+                                             ("gruode-sac", "gruode", "sac"))):  # fmt: skip
+        for seed in range(2):
+            returns = [-1500.0 + 100 * k + 10 * i + seed for k in range(len(frames))]
+            write_fake_run(runs / folder / f"seed{seed}", task="Pendulum-V", encoder=enc,
+                           algo=algo, seed=seed, frames=frames, returns=returns)  # fmt: skip
+    out = plot.report(
+        config(
+            f"runs={runs.parent}",
+            f"out_dir={tmp_path / 'out'}",
+            "reference=pomdp-baselines-lstm-td3",
+            "at_frames=[2000,9000,12000,15000]",
+            "at_window=[12000,15000]",
+        )
+    )
+    assert {v for _, v in out["summary"]} == {"lstm-td3", "gru-td3", "gruode-td3", "gruode-sac"}
+    at = out["at_frames"]["Pendulum-V", "gru-td3"]
+    assert at["at"][9000]["per_seed"] == [-1500.0 + 800 + 10, -1500.0 + 800 + 11]
+    window = [np.mean([-1500.0 + 100 * k + 10 + s for k in (11, 12, 13, 14)]) for s in range(2)]
+    assert at["window"]["per_seed"] == pytest.approx(window)
+    table = (tmp_path / "out" / "at_frames.md").read_text()
+    assert "| Pendulum-V | GRU, TD3 | 0, 1 |" in table and "mean of evals 12000-15000" in table
+    row = next(r for r in csv.DictReader(open(tmp_path / "out" / "at_frames.csv"))
+               if r["variant"] == "lstm-td3" and r["frames"] == "12000-15000")  # fmt: skip
+    assert float(row["std"]) == pytest.approx(np.std([-1500.0 + 1250, -1500.0 + 1251], ddof=1))
+    assert (tmp_path / "out" / "curves.png").stat().st_size > 0
+    with pytest.raises(ValueError, match="unknown reference='nope'"):
+        plot.report(config(f"runs={runs.parent}", f"out_dir={tmp_path / 'x'}", "reference=nope"))
 
 
 def test_no_runs_is_an_error(tmp_path):
     with pytest.raises(FileNotFoundError, match="no run with an evaluation"):
-        plot.make_plots(tmp_path, tmp_path / "out")
+        plot.report(config(f"runs={tmp_path}", f"out_dir={tmp_path / 'out'}"))
     with pytest.raises(FileNotFoundError, match="no such run"):
-        plot.find_runs(tmp_path / "missing")
+        plot.report(config(f"runs={tmp_path / 'missing'}"))
+    with pytest.raises(ValueError, match="mode must be"):
+        plot.report(config(f"runs={tmp_path}", "mode=violin"))
 
 
 def test_fixture_made_what_these_tests_assume(tiny_runs):

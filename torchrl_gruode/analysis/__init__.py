@@ -67,6 +67,7 @@ from torchrl_gruode.analysis.runs import (
 )
 from torchrl_gruode.analysis.statistics import (
     METRICS,
+    align_curves,
     bootstrap_band,
     bootstrap_diff_ci,
     compare,
@@ -92,6 +93,7 @@ from torchrl_gruode.analysis.tables import (
 __all__ = [
     "METRICS",
     "PALETTE",
+    "align_curves",
     "at_frames_csv",
     "at_frames_table",
     "bars_figure",

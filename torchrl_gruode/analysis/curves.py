@@ -348,8 +348,14 @@ def bars_figure(
             ax.set_ylabel(ylabel or f"{METRICS[metric]} (mean ± std, ddof=1)")
         ax.axhline(0.0, color="k", lw=0.5)
         ax.grid(axis="y", alpha=0.3)
-    fig.legend(list(handles.values()), [variant_name(v, names) for v in handles],
-               loc="lower center", ncol=min(len(handles), 4), fontsize=8, frameon=False)
+    fig.legend(
+        list(handles.values()),
+        [variant_name(v, names) for v in handles],
+        loc="lower center",
+        ncol=min(len(handles), 4),
+        fontsize=8,
+        frameon=False,
+    )
     fig.tight_layout(rect=(0, 0.1, 1, 1))
     return fig
 

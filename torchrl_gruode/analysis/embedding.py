@@ -18,7 +18,9 @@ import numpy as np
 __all__ = ["latent_figure", "project"]
 
 
-def project(z: np.ndarray, *, method: str = "umap", seed: int = 0, **umap_kwargs: Any) -> np.ndarray:
+def project(
+    z: np.ndarray, *, method: str = "umap", seed: int = 0, **umap_kwargs: Any
+) -> np.ndarray:
     """A 2-D projection of ``z [N, C]``: UMAP (``umap-learn``, seeded) or ``pca``.
 
     ``umap_kwargs`` go to ``umap.UMAP`` (``n_neighbors`` is capped at ``len(z) - 1``;
@@ -27,7 +29,7 @@ def project(z: np.ndarray, *, method: str = "umap", seed: int = 0, **umap_kwargs
 
     Examples:
         >>> z = np.random.default_rng(0).normal(size=(40, 3))
-        >>> project(z, method="pca").shape  # method="umap": see tests/analysis/test_embedding.py
+        >>> project(z, method="pca").shape  # method="umap": tests/recipes/test_latent.py
         (40, 2)
         >>> project(z, method="tsne")
         Traceback (most recent call last):

@@ -299,9 +299,7 @@ def results_markdown(
     return "\n".join(text) + "\n"
 
 
-def results_csv(
-    summary: Mapping[tuple[str, str], Mapping[str, Any]], path: str | Path
-) -> Path:
+def results_csv(summary: Mapping[tuple[str, str], Mapping[str, Any]], path: str | Path) -> Path:
     """One line per (task, variant): seeds, commits and each metric's mean, std, values.
 
     Examples:

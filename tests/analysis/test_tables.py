@@ -1,0 +1,66 @@
+"""analysis.tables: results.md and the CSVs carry exactly the statistics, seeds and commits."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from torchrl_gruode.analysis import load_runs, summarize, write_fake_run
+from torchrl_gruode.analysis import tables as T
+
+
+@pytest.fixture
+def summary(tmp_path):
+    rng = np.random.default_rng(0)
+    frames = [1000 * i for i in range(1, 9)]
+    commits = {0: "1" * 40, 1: "1" * 40, 2: None}
+    for variant in ("gruode", "gru"):
+        for seed in range(3):
+            write_fake_run(tmp_path / variant / f"seed{seed}", task="Pendulum-V", encoder=variant,
+                           seed=seed, frames=frames, returns=rng.normal(-500, 100, 8).tolist(),
+                           commit=commits[seed] if variant == "gruode" else "2" * 40)  # fmt: skip
+    return summarize(load_runs(tmp_path), k=5)
+
+
+def test_results_table_rows_name_seeds_commits_and_the_summary_numbers(summary):
+    lines = T.results_table(summary, precision=2).splitlines()
+    assert lines[0] == "| Task | Variant | Seeds | AUC | Last 5 | Final | Commit |"
+    gruode = [c.strip() for c in lines[2].strip("|").split("|")]
+    gru = [c.strip() for c in lines[3].strip("|").split("|")]
+    assert gruode[:3] == ["Pendulum-V", "GRU-ODE", "0, 1, 2"]
+    assert gruode[-1] == "1111111111 (seeds 0, 1); unrecorded (seed 2)"
+    assert gru[1] == "GRU" and gru[-1] == "2222222222"
+    for row, variant in ((gruode, "gruode"), (gru, "gru")):
+        for cell, metric in zip(row[3:6], ("auc", "last_k", "final")):
+            values = summary["Pendulum-V", variant][metric]["values"]
+            assert cell == f"{np.mean(values):.2f} ± {np.std(values, ddof=1):.2f}"
+
+
+def test_comparisons_and_markdown(summary):
+    rows = T.comparisons(summary, n_boot=2000)
+    assert [(r["a"], r["b"]) for r in rows] == [("gruode", "gru")]  # the only pair present
+    final = rows[0]["metrics"]["final"]
+    a = summary["Pendulum-V", "gruode"]["final"]["values"]
+    b = summary["Pendulum-V", "gru"]["final"]["values"]
+    assert final["diff"] == pytest.approx(np.mean(a) - np.mean(b))
+    assert final["ci"][0] < final["diff"] < final["ci"][1]
+    text = T.results_markdown(summary, rows, n_boot=2000)
+    assert "ddof=1" in text and "bootstrap CI" in text and "Welch" in text
+    lo, hi = final["ci"]
+    assert f"{final['diff']:.1f} [{lo:.1f}, {hi:.1f}], p={final['p']:.3f}" in text
+    with pytest.raises(ValueError, match="two variants"):
+        T.comparisons(summary, [("gruode",)])
+
+
+def test_csvs_round_trip(summary, tmp_path):
+    path = T.results_csv(summary, tmp_path / "results.csv")
+    rows = {r["variant"]: r for r in csv.DictReader(open(path))}
+    cell = summary["Pendulum-V", "gru"]
+    assert float(rows["gru"]["final_std"]) == pytest.approx(cell["final"]["std"], rel=1e-12)
+    assert [float(v) for v in rows["gru"]["auc_values"].split()] == cell["auc"]["values"]
+    assert rows["gruode"]["commits"].split() == ["1" * 40, "1" * 40, "unrecorded"]
+    path = T.comparisons_csv(T.comparisons(summary, n_boot=500), tmp_path / "c.csv")
+    metrics = [r["metric"] for r in csv.DictReader(open(path))]
+    assert metrics == ["auc", "last_k", "final"]
