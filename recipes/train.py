@@ -10,6 +10,7 @@ optimiser, then the loop: collect, store, update, evaluate, checkpoint.
 
 from __future__ import annotations
 
+import functools
 import json
 import sys
 import time
@@ -27,8 +28,6 @@ from torchrl_gruode.envs import env_info
 from torchrl_gruode.training import (
     Updater,
     evaluate,
-    latest_checkpoint,
-    load_checkpoint,
     make_logger,
     make_optimizer,
     make_replay_buffer,
@@ -38,7 +37,11 @@ from torchrl_gruode.training import (
 )
 from torchrl_gruode.training.checkpoint import rng_state, set_rng_state
 from torchrl_gruode.training.config import agent_kwargs, env_spec
+from torchrl_gruode.training.guard import NonFiniteGuard
+from torchrl_gruode.training.resume import keep_learning_rates, resume_checkpoint, truncate_logs
 from torchrl_gruode.training.run_info import write_run_info
+from torchrl_gruode.training.signals import Interrupted, StopOnSignal
+from torchrl_gruode.training.validate import validate_config
 
 
 def train(cfg: DictConfig, run_dir: str | Path) -> dict:
@@ -59,50 +62,57 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
         >>> train(cfg, tempfile.mkdtemp())["frames"]
         200
     """
-    run_dir = Path(run_dir)
+    validate_config(cfg)  # ranges, before anything is built
+    run_dir, ckpt_dir = Path(run_dir), Path(run_dir) / "checkpoints"
+    env_name, env_options = env_spec(cfg)
+    eval_name, eval_options = env_spec(cfg, evaluation=True)
+    buffer = make_replay_buffer(
+        size=cfg.buffer.size, num_slices=cfg.buffer.num_slices, slice_len=cfg.buffer.slice_len,
+        burn_in=cfg.encoder.burn_in, max_episode_steps=env_info(env_name)["max_steps"],
+    )  # fmt: skip
+    # --- resume: the checkpoint is read and its config compared before any env is built
+    state = resume_checkpoint(cfg, ckpt_dir, buffer)  # None: a fresh start
     torch.manual_seed(cfg.seed)
 
     # --- env and agent (bad names and values fail here, before any training)
-    env_name, env_options = env_spec(cfg)
     env = make_task_env(env_name, seed=cfg.seed, **env_options)
     obs_size = env.observation_spec["observation"].shape[-1]
     act_size = env.action_spec.shape[-1]
     agent = make_agent(obs_size, act_size, action_spec=env.action_spec, **agent_kwargs(cfg))
     for primer in agent.primers:
         env.append_transform(primer.clone())
-    eval_name, eval_options = env_spec(cfg, evaluation=True)
     eval_env = make_task_env(eval_name, seed=cfg.seed + 10_000, agent=agent, **eval_options)
     max_steps = env_info(eval_name)["max_steps"]
     write_run_info(run_dir, cfg, env_ids={"train": env_name, "eval": eval_name}, options=env_options)
 
-    # --- buffer, optimiser, update step, logger
-    buffer = make_replay_buffer(
-        size=cfg.buffer.size, num_slices=cfg.buffer.num_slices,
-        slice_len=cfg.buffer.slice_len, burn_in=cfg.encoder.burn_in,
-    )  # fmt: skip
+    # --- optimiser, update step (guarded against non-finite values), logger
+    guard = NonFiniteGuard(skip=cfg.guard.skip_nonfinite)
+    guard.watch(agent.loss)
     keys = stored_keys(agent)
     optimizer = make_optimizer(
         agent, lr=cfg.optim.lr, encoder_lr=cfg.optim.encoder_lr, alpha_lr=cfg.optim.alpha_lr
     )
+    guard.watch_optimizer(optimizer)
     updater = Updater(
         agent, optimizer, tau=cfg.optim.tau, grad_clip=cfg.optim.grad_clip,
         policy_delay=cfg.algo.policy_delay, compile=cfg.compile,
     )  # fmt: skip
-    logger = make_logger(cfg.logger.backend, run_dir, "logs", **_logger_options(cfg))
 
-    # --- resume
-    ckpt_dir = run_dir / "checkpoints"
-    frames, last_eval, last_ckpt, state = 0, 0, 0, None
+    frames, last_eval, last_ckpt = 0, 0, 0
     history = {"eval": [], "losses": []}
-    if cfg.resume and latest_checkpoint(ckpt_dir) is not None:
-        state, path = load_checkpoint(ckpt_dir, buffer)
+    if state is not None:
         agent.loss.load_state_dict(state["loss"])
-        optimizer.load_state_dict(state["optimizer"])
+        for name, (old, new) in keep_learning_rates(optimizer, state["optimizer"]).items():
+            print(f"learning rate of {name}: {old} (checkpoint) -> {new} (config)")
         frames, last_eval, last_ckpt = state["frames"], state["last_eval"], state["last_ckpt"]
         updater.num_updates = state["updates"]
         history = state["history"]
         set_rng_state(state["rng"])
-        print(f"resumed from {path} at {frames} frames, {updater.num_updates} updates")
+        print(f"resumed at {frames} frames, {updater.num_updates} updates")
+    final_eval_again = frames >= cfg.frames.total and (not history["eval"] or last_eval != frames)
+    # rows logged after the checkpoint are logged again: cut them (no duplicates)
+    truncate_logs(run_dir / "logs", frames, redo=("scalars/eval/",) if final_eval_again else ())
+    logger = make_logger(cfg.logger.backend, run_dir, "logs", **_logger_options(cfg))
     env.set_seed(cfg.seed + frames)
 
     # --- collector: random actions first, then the policy
@@ -117,45 +127,55 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
         bar = tqdm(total=int(cfg.frames.total), initial=frames, disable=not cfg.progress, file=sys.stdout)
         start, start_frames, start_updates = time.perf_counter(), frames, updater.num_updates
         last_return = float("nan")
-        for data in collector:
-            frames += data.numel()
-            buffer.extend(data.select(*keys, strict=False))
-            done = data.get(("next", "done")).squeeze(-1)
-            if done.any():
-                # compact_obs drops ("next", "episode_reward"): add the last reward back
-                episode_returns = (data.get("episode_reward") + data.get(("next", "reward")))[done]
-                last_return = float(episode_returns[-1])
-                _log(logger, {"train/episode_return": episode_returns.mean()}, frames)
+        save = functools.partial(_checkpoint, ckpt_dir, cfg, agent, optimizer, updater, buffer, collector,
+                                 guard=guard)  # fmt: skip
+        with StopOnSignal() as stop:
+            for data in collector:
+                frames += data.numel()
+                buffer.extend(data.select(*keys, strict=False))
+                done = data.get(("next", "done")).squeeze(-1)
+                if done.any():
+                    # compact_obs drops ("next", "episode_reward"): add the last reward back
+                    episode_returns = (data.get("episode_reward") + data.get(("next", "reward")))[done]
+                    last_return = float(episode_returns[-1])
+                    _log(logger, {"train/episode_return": episode_returns.mean()}, frames)
 
-            if frames >= cfg.frames.init_random:
-                n_updates = round(data.numel() * cfg.updates_per_frame)
-                for _ in range(n_updates):
-                    metrics = updater.step(buffer.sample())
-                    if updater.num_updates % cfg.log_every_updates == 0:
-                        _log(logger, {f"train/{k}": v for k, v in metrics.items()}, frames)
-                        history["losses"].append({k: float(v) for k, v in metrics.items()})
+                guard.frames = frames
+                if frames >= cfg.frames.init_random:
+                    n_updates = round(data.numel() * cfg.updates_per_frame)
+                    for _ in range(n_updates):
+                        if stop.requested:
+                            break
+                        metrics = guard.step(updater.step, buffer.sample())  # None: skipped
+                        if metrics is not None and updater.num_updates % cfg.log_every_updates == 0:
+                            _log(logger, {f"train/{k}": v for k, v in metrics.items()}, frames)
+                            history["losses"].append({k: float(v) for k, v in metrics.items()})
+                if stop.requested:  # SIGINT/SIGTERM: checkpoint what was done, then exit 130/143
+                    path = save({"frames": frames, "last_eval": last_eval, "last_ckpt": frames}, history)
+                    print(f"stopped at {frames} frames, {updater.num_updates} updates: checkpoint {path}")
+                    collector.shutdown()
+                    raise Interrupted(stop.signum)
 
-            if frames - last_eval >= cfg.eval.every_frames:
-                last_eval = frames
-                history["eval"].append(_evaluate(agent, eval_env, cfg, max_steps, logger, frames))
-            if frames - last_ckpt >= cfg.checkpoint.every_frames or frames >= cfg.frames.total:
-                last_ckpt = frames
-                counters = {"frames": frames, "last_eval": last_eval, "last_ckpt": last_ckpt}
-                _checkpoint(ckpt_dir, cfg, agent, optimizer, updater, buffer, collector, counters, history)
-                if frames < cfg.frames.total:
-                    # A fresh, seeded episode after each checkpoint, so that a resumed run
-                    # (which cannot restore the env's runtime state) replays exactly.
-                    env.set_seed(cfg.seed + frames)
-                    collector.reset()
+                if frames - last_eval >= cfg.eval.every_frames:
+                    last_eval = frames
+                    history["eval"].append(_evaluate(agent, eval_env, cfg, max_steps, logger, frames))
+                if frames - last_ckpt >= cfg.checkpoint.every_frames or frames >= cfg.frames.total:
+                    last_ckpt = frames
+                    save({"frames": frames, "last_eval": last_eval, "last_ckpt": last_ckpt}, history)
+                    if frames < cfg.frames.total:
+                        # A fresh, seeded episode after each checkpoint, so that a resumed run
+                        # (which cannot restore the env's runtime state) replays exactly.
+                        env.set_seed(cfg.seed + frames)
+                        collector.reset()
 
-            elapsed = time.perf_counter() - start
-            bar.update(data.numel())
-            bar.set_postfix(
-                fps=f"{(frames - start_frames) / elapsed:.0f}",
-                ups=f"{(updater.num_updates - start_updates) / elapsed:.1f}",
-                ret=f"{last_return:.1f}",
-                eval=f"{history['eval'][-1]['mean']:.1f}" if history["eval"] else "-",
-            )
+                elapsed = time.perf_counter() - start
+                bar.update(data.numel())
+                bar.set_postfix(
+                    fps=f"{(frames - start_frames) / elapsed:.0f}",
+                    ups=f"{(updater.num_updates - start_updates) / elapsed:.1f}",
+                    ret=f"{last_return:.1f}",
+                    eval=f"{history['eval'][-1]['mean']:.1f}" if history["eval"] else "-",
+                )
         collector.shutdown()
         bar.close()
     if not history["eval"] or last_eval != frames:
@@ -190,8 +210,13 @@ def _evaluate(agent, eval_env, cfg, max_steps: int, logger, frames: int) -> dict
     return result
 
 
-def _checkpoint(ckpt_dir, cfg, agent, optimizer, updater, buffer, collector, counters, history) -> None:
-    """Everything a resumed run needs, written atomically (see ``save_checkpoint``)."""
+def _checkpoint(ckpt_dir, cfg, agent, optimizer, updater, buffer, collector, counters, history, *, guard):
+    """Everything a resumed run needs, written atomically (see ``save_checkpoint``); its folder.
+
+    The parameters are checked first: a non-finite one stops the run, so the
+    last finite checkpoint is never rotated out.
+    """
+    guard.check_parameters(agent.loss)
     state = {
         "loss": agent.loss.state_dict(),  # networks, targets, entropy coefficient
         "collector": collector.state_dict(),
@@ -203,7 +228,7 @@ def _checkpoint(ckpt_dir, cfg, agent, optimizer, updater, buffer, collector, cou
         "config": OmegaConf.to_container(cfg, resolve=True),
     }
     name = f"step_{counters['frames']:010d}"
-    save_checkpoint(ckpt_dir, name, state, buffer, keep=cfg.checkpoint.keep)
+    return save_checkpoint(ckpt_dir, name, state, buffer, keep=cfg.checkpoint.keep)
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="train")

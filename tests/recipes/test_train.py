@@ -104,11 +104,14 @@ def test_checkpoint_is_complete_and_atomic(tmp_path):
     ckpt = tmp_path / "checkpoints"
     name = (ckpt / "latest").read_text()
     assert not [p for p in ckpt.iterdir() if p.name.startswith(".") and p.name != ".latest.tmp"]
-    state = torch.load(ckpt / name / "state.pt", weights_only=False)
+    state = torch.load(ckpt / name / "state.pt", weights_only=True)  # plain tensors and containers
     assert {"loss", "optimizer", "frames", "updates", "rng", "config"} <= set(state)
     assert any(k.startswith("target_critic_encoder_params") for k in state["loss"])
     assert any(k.startswith("target_actor_encoder_params") for k in state["loss"])
-    assert (ckpt / name / "buffer").is_dir()
+    buffer = ckpt / name / "buffer"
+    assert sorted(p.name for p in buffer.iterdir()) == ["buffer.pt", "meta.json"]  # no pickle
+    saved = torch.load(buffer / "buffer.pt", weights_only=True)
+    assert all(v.shape[0] == 300 for v in saved["storage"].values())  # the filled part only
 
 
 def test_evaluate_recipe_on_an_untrained_agent(tmp_path):
@@ -177,8 +180,8 @@ def test_slice_start_and_stability_options_train(tmp_path, overrides):
     last = summary["history"]["losses"][-1]
     assert all(torch.isfinite(torch.tensor(v)) for v in last.values())
     if "encoder.initial_state=stored" in overrides:  # both encoders' states were recorded
-        storage = next((tmp_path / "checkpoints").glob("step_*")) / "buffer" / "storage"
-        assert (storage / "actor_state.memmap").exists() and (storage / "critic_state.memmap").exists()
+        meta = next((tmp_path / "checkpoints").glob("step_*")) / "buffer" / "meta.json"
+        assert {"actor_state", "critic_state"} <= set(json.loads(meta.read_text())["keys"])
     if "optim.grad_clip=1.0" in overrides:
-        state = torch.load(next((tmp_path / "checkpoints").glob("step_*")) / "state.pt", weights_only=False)
+        state = torch.load(next((tmp_path / "checkpoints").glob("step_*")) / "state.pt", weights_only=True)
         assert [g["lr"] for g in state["optimizer"]["param_groups"] if g["name"] == "encoders"] == [1e-4]

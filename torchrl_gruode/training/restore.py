@@ -5,15 +5,19 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import torch
 from omegaconf import OmegaConf
 
 from torchrl_gruode.agents import Agent, make_agent
 from torchrl_gruode.training.builders import make_task_env
-from torchrl_gruode.training.checkpoint import latest_checkpoint
+from torchrl_gruode.training.checkpoint import (
+    CheckpointError,
+    latest_checkpoint,
+    list_checkpoints,
+    safe_load,
+)
 from torchrl_gruode.training.config import agent_kwargs, env_spec
 
-__all__ = ["find_checkpoint", "load_agent"]
+__all__ = ["find_checkpoint", "read_state", "load_agent"]
 
 
 def find_checkpoint(path: str | Path) -> Path:
@@ -32,12 +36,38 @@ def find_checkpoint(path: str | Path) -> Path:
     if (path / "state.pt").is_file():
         return path / "state.pt"
     for root in (path / "checkpoints", path):
-        if (root / "latest").is_file():
-            return latest_checkpoint(root) / "state.pt"
+        if (root / "latest").is_file() or list_checkpoints(root):
+            latest = latest_checkpoint(root)
+            if latest is not None and (latest / "state.pt").is_file():
+                return latest / "state.pt"
+            kept = [p / "state.pt" for p in reversed(list_checkpoints(root)) if (p / "state.pt").is_file()]
+            if kept:
+                return kept[0]
     raise FileNotFoundError(
         f"no checkpoint at ckpt_path={str(path)!r}: expected a run folder (with "
         "checkpoints/latest), a checkpoints folder, a checkpoint folder or a state.pt"
     )
+
+
+def read_state(state_path: str | Path) -> dict[str, Any]:
+    """A checkpoint's ``state.pt``, read with ``weights_only=True`` (a file that would run code is refused).
+
+    Raises:
+        CheckpointError: missing, empty, truncated, garbage or refused, or without a config.
+
+    Examples:
+        >>> import tempfile
+        >>> path = Path(tempfile.mkdtemp()) / "state.pt"
+        >>> _ = path.write_bytes(b"garbage")
+        >>> read_state(path)  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        torchrl_gruode.training.checkpoint.CheckpointError: cannot read checkpoint file ...: it is truncated, corrupt or not a plain-tensor checkpoint ...
+    """
+    state = safe_load(Path(state_path), "checkpoint file")
+    if not isinstance(state, dict) or not isinstance(state.get("config"), dict) or "loss" not in state:
+        raise CheckpointError(f"{state_path} is not a training checkpoint (no 'config' and 'loss' entries)")
+    return state
 
 
 def load_agent(
@@ -50,7 +80,7 @@ def load_agent(
     (e.g. ``expose_state=True``, ``task_index=3``).
 
     Examples:
-        >>> import tempfile
+        >>> import tempfile, torch
         >>> from hydra import compose, initialize_config_dir
         >>> with initialize_config_dir(config_dir=str(Path("conf").resolve()), version_base="1.3"):
         ...     cfg = compose("train", overrides=["env=Pendulum-P", "encoder.hidden_size=8"])
@@ -65,7 +95,7 @@ def load_agent(
         >>> env.reset()["state"].shape
         torch.Size([3])
     """
-    state = torch.load(state_path, weights_only=False, map_location="cpu")
+    state = read_state(state_path)
     cfg = OmegaConf.create(state["config"])
     cfg.device = "cpu"
     name, options = env_spec(cfg, evaluation=evaluation)

@@ -1,0 +1,167 @@
+"""Range checks of the recipe configs, run right after Hydra composes them, before any env is built.
+
+One table per recipe (:data:`TRAIN_RULES`, :data:`EVALUATE_RULES`): a rule is a
+dotted key, a check and the allowed range in words, so a new rule is one line.
+Keys absent from a config are skipped (a config group may not define them);
+``null`` values are skipped too (``optim.encoder_lr: null`` means "same as lr").
+A list value (``optim.num_cells``) is checked entry by entry.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from omegaconf import DictConfig, ListConfig, OmegaConf
+
+__all__ = ["Rule", "TRAIN_RULES", "EVALUATE_RULES", "validate_config"]
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A range rule: ``check(value)`` must hold for the value at ``key``; ``allowed`` says what does.
+
+    Examples:
+        >>> rule = Rule("seed", lambda v: v >= 0, ">= 0")
+        >>> rule.check(3)
+        True
+    """
+
+    key: str
+    check: Callable[[Any], bool]
+    allowed: str
+
+
+def _number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _integer(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def positive(key: str) -> Rule:
+    """A number ``> 0``."""
+    return Rule(key, lambda v: _number(v) and v > 0, "a finite number > 0")
+
+
+def non_negative(key: str) -> Rule:
+    """A number ``>= 0``."""
+    return Rule(key, lambda v: _number(v) and v >= 0, "a finite number >= 0")
+
+
+def int_at_least(key: str, low: int) -> Rule:
+    """An integer ``>= low``."""
+    return Rule(key, lambda v: _integer(v) and v >= low, f"an integer >= {low}")
+
+
+def in_unit_interval(key: str) -> Rule:
+    """A number in ``(0, 1]``."""
+    return Rule(key, lambda v: _number(v) and 0 < v <= 1, "a number in (0, 1]")
+
+
+def one_of(key: str, choices: Sequence) -> Rule:
+    """One of ``choices`` (compared with ``==``; booleans are not integers here)."""
+    return Rule(
+        key,
+        lambda v: any(v == c and type(v) is type(c) for c in choices),
+        f"one of {list(choices)}",
+    )
+
+
+#: The rules of ``conf/train.yaml`` (and its groups). One line per rule.
+TRAIN_RULES: tuple[Rule, ...] = (
+    int_at_least("seed", 0),
+    one_of("resume", [False, True, "auto"]),
+    int_at_least("frames.total", 1),
+    int_at_least("frames.per_batch", 1),
+    int_at_least("frames.init_random", 0),
+    int_at_least("frames.rollouts_per_iter", 1),
+    non_negative("updates_per_frame"),
+    int_at_least("buffer.size", 1),
+    int_at_least("buffer.num_slices", 1),
+    Rule("buffer.slice_len", lambda v: _integer(v) and (v >= 1 or v == -1),
+         "an integer >= 1, or -1 for whole episodes"),  # fmt: skip
+    positive("optim.lr"),
+    positive("optim.encoder_lr"),
+    positive("optim.alpha_lr"),
+    in_unit_interval("optim.tau"),
+    in_unit_interval("optim.gamma"),
+    positive("optim.grad_clip"),
+    int_at_least("optim.num_cells", 1),
+    positive("algo.alpha_init"),
+    int_at_least("algo.policy_delay", 1),
+    non_negative("algo.exploration_noise"),
+    non_negative("algo.policy_noise"),
+    non_negative("algo.noise_clip"),
+    int_at_least("encoder.hidden_size", 1),
+    int_at_least("encoder.context_size", 1),
+    int_at_least("encoder.observation_embedding", 0),
+    int_at_least("encoder.action_embedding", 0),
+    int_at_least("encoder.reward_embedding", 0),
+    int_at_least("encoder.steps", 1),
+    non_negative("encoder.dt"),
+    int_at_least("encoder.burn_in", 0),
+    int_at_least("encoder.frame_stack", 1),
+    non_negative("encoder.kl_weight"),
+    int_at_least("eval.episodes", 1),
+    int_at_least("eval.every_frames", 1),
+    int_at_least("checkpoint.every_frames", 1),
+    int_at_least("checkpoint.keep", 1),
+    int_at_least("log_every_updates", 1),
+    int_at_least("guard.skip_nonfinite", 0),
+)
+
+#: The rules of ``conf/evaluate.yaml``.
+EVALUATE_RULES: tuple[Rule, ...] = (
+    int_at_least("episodes", 1),
+    int_at_least("seed", 0),
+    one_of("task_set", ["train", "eval"]),
+)
+
+
+def _lookup(cfg, key: str):
+    """``(found, value)`` of a dotted key, without resolving what is not asked for."""
+    node = cfg
+    for part in key.split("."):
+        if isinstance(node, (DictConfig, dict)) and part in node:
+            node = node[part]
+        else:
+            return False, None
+    return True, node
+
+
+def validate_config(cfg, rules: Sequence[Rule] = TRAIN_RULES) -> None:
+    """Check every rule whose key is in ``cfg``; raise on the first value out of range.
+
+    Raises:
+        ValueError: naming the key, the value and the allowed range.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> validate_config(OmegaConf.create({"optim": {"gamma": 0.9, "num_cells": [8, 8]}}))
+        >>> validate_config(OmegaConf.create({"optim": {"gamma": 1.5}}))
+        Traceback (most recent call last):
+        ...
+        ValueError: optim.gamma=1.5 is out of range: expected a number in (0, 1]
+        >>> validate_config(OmegaConf.create({"optim": {"num_cells": [8, 0]}}))
+        Traceback (most recent call last):
+        ...
+        ValueError: optim.num_cells[1]=0 is out of range: expected an integer >= 1
+    """
+    for rule in rules:
+        found, value = _lookup(cfg, rule.key)
+        if not found or value is None:
+            continue
+        if isinstance(value, (ListConfig, list, tuple)):
+            values = OmegaConf.to_container(value) if isinstance(value, ListConfig) else list(value)
+            if not values:
+                raise ValueError(f"{rule.key}=[] is out of range: expected a non-empty list")
+            items = [(f"{rule.key}[{i}]", v) for i, v in enumerate(values)]
+        else:
+            items = [(rule.key, value)]
+        for name, item in items:
+            if not rule.check(item):
+                raise ValueError(f"{name}={item!r} is out of range: expected {rule.allowed}")
