@@ -16,7 +16,8 @@ label_keys: []         # dotted config keys added to the variant, e.g. [encoder.
 names: {}              # raw variant -> its label in words, over the built-in rule (gruode: GRU-ODE)
 k: 5                   # last_k: the mean of each seed's last k evaluations
 compare: null          # pairs [a, b] compared (a - b) where a task has both; null: the defaults
-                       # (gruode-gru, gruode+dt - gruode, gruode+dt - gru+dt, gruode+dt - gru, gru+dt - gru)
+                       # (torchrl_gruode.analysis.tables.DEFAULT_PAIRS: gruode - gru, gruode+dt - gruode, ...;
+                       # a task with two variants and no default pair: those two)
 level: 0.95            # confidence level of the bootstrap CIs (the curves' band and the differences)
 n_boot: 10000          # bootstrap resamples of the differences
 seed: 0                # the bootstrap's seed

@@ -59,7 +59,7 @@ def report(cfg: DictConfig) -> dict[str, Any]:
     names, out = c["names"] or {}, Path(c["out_dir"])
     summary = A.summarize(runs, k=c["k"])
     stats = {"level": c["level"], "n_boot": c["n_boot"], "seed": c["seed"]}
-    rows = A.comparisons(summary, c["compare"] or A.tables.DEFAULT_PAIRS, tasks=tasks, **stats)
+    rows = A.comparisons(summary, c["compare"], tasks=tasks, **stats)
     fig = A.curves_figure(runs, tasks=tasks, variants=variants, names=names, reference=refs,
                           clip=c["clip"], level=c["level"], seed=c["seed"])  # fmt: skip
     stem = c["name"] or c["mode"]

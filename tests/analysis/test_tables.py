@@ -64,3 +64,12 @@ def test_csvs_round_trip(summary, tmp_path):
     path = T.comparisons_csv(T.comparisons(summary, n_boot=500), tmp_path / "c.csv")
     metrics = [r["metric"] for r in csv.DictReader(open(path))]
     assert metrics == ["auc", "last_k", "final"]
+
+
+def test_an_ablations_two_arms_are_compared_without_naming_them():
+    from torchrl_gruode.analysis.statistics import describe
+
+    s = {("T", v): {m: describe(x) for m in ("auc", "last_k", "final")}
+         for v, x in (("gruode k=True", [2.0, 3.0]), ("gruode k=False", [0.0, 1.0]))}  # fmt: skip
+    assert [(r["a"], r["b"]) for r in T.comparisons(s)] == [("gruode k=False", "gruode k=True")]
+    assert T.comparisons(s, [("gruode", "gru")]) == []  # explicit pairs: no fallback

@@ -72,8 +72,10 @@ PALETTE: dict[str, str] = {
     "mlp-td3": "#c7c7c7",
 }
 #: Colours for variants :data:`PALETTE` does not name (picked by a hash of the name).
-_SPARE = ("#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94", "#f7b6d2",
-          "#dbdb8d", "#9edae5", "#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173")  # fmt: skip
+_SPARE = (
+    "#393b79", "#e6550d", "#31a354", "#843c39", "#7b4173", "#3182bd", "#8c6d31", "#637939",
+    "#636363", "#d6616b", "#ce6dbd", "#6baed6", "#fd8d3c", "#74c476",
+)  # fmt: skip
 
 #: Encoders and algorithms in words.
 VARIANT_NAMES: dict[str, str] = {
@@ -125,14 +127,14 @@ def variant_name(variant: str, names: Mapping[str, str] | None = None) -> str:
     ``names`` maps raw variants to words first (``conf/plot.yaml``'s ``names``). The rule:
     the encoder in words; ``+dt``: ``, observed dt`` for GRU-ODE (it integrates over the
     interval), ``, dt as input`` otherwise; ``-<algo>``: ``, <ALGO>``; a ``key=value``
-    suffix: the key's last part in words (``encoder.target_encoders=False`` ->
-    ``target encoders False``).
+    suffix: the key's last part in words, booleans as on/off
+    (``encoder.target_encoders=False`` -> ``target encoders off``).
 
     Examples:
         >>> [variant_name(v) for v in ("gruode", "gruode+dt", "gru+dt", "mlp", "lstm-td3")]
         ['GRU-ODE', 'GRU-ODE, observed dt', 'GRU, dt as input', 'memoryless MLP', 'LSTM, TD3']
         >>> variant_name("gruode encoder.target_encoders=False")
-        'GRU-ODE, target encoders False'
+        'GRU-ODE, target encoders off'
         >>> variant_name("gru", {"gru": "my GRU"})
         'my GRU'
     """
@@ -148,6 +150,7 @@ def variant_name(variant: str, names: Mapping[str, str] | None = None) -> str:
         words += ", " + VARIANT_NAMES.get(algo, algo)
     for item in keys:
         key, _, value = item.partition("=")
+        value = {"True": "on", "False": "off"}.get(value, value)
         words += f", {key.split('.')[-1].replace('_', ' ')} {value}"
     return words
 

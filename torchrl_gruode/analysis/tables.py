@@ -50,10 +50,16 @@ __all__ = [
 #: Pairs compared by default (first minus second), where a task has both.
 DEFAULT_PAIRS = (
     ("gruode", "gru"),
+    ("gruode", "lstm"),
+    ("gru", "lstm"),
     ("gruode+dt", "gruode"),
     ("gruode+dt", "gru+dt"),
     ("gruode+dt", "gru"),
     ("gru+dt", "gru"),
+    ("gruode-td3", "gru-td3"),
+    ("gruode-td3", "lstm-td3"),
+    ("gru-td3", "lstm-td3"),
+    ("gruode-sac", "gruode-td3"),
 )
 _HEAD = {"auc": "AUC", "last_k": "Last {k}", "final": "Final"}
 
@@ -153,7 +159,7 @@ def results_table(
 
 def comparisons(
     summary: Mapping[tuple[str, str], Mapping[str, Any]],
-    pairs: Sequence[Sequence[str]] = DEFAULT_PAIRS,
+    pairs: Sequence[Sequence[str]] | None = None,
     *,
     tasks: Sequence[str] | None = None,
     level: float = 0.95,
@@ -162,6 +168,8 @@ def comparisons(
 ) -> list[dict[str, Any]]:
     """:func:`~torchrl_gruode.analysis.statistics.compare` of each pair on each task having both.
 
+    ``pairs=None``: :data:`DEFAULT_PAIRS`, and a task with exactly two variants none of
+    them pairs is compared as its two variants in table order (an ablation's two arms).
     Returns a list of ``{"task", "a", "b", "metrics": compare(...)}`` in task order.
 
     Examples:
@@ -171,12 +179,16 @@ def comparisons(
         >>> [(c["task"], c["a"], c["b"], c["metrics"]["final"]["diff"]) for c in comparisons(s)]
         [('T', 'gruode', 'gru', 2.0)]
     """
-    for pair in pairs:
+    for pair in pairs or ():
         if len(pair) != 2:
             raise ValueError(f"each pair must name two variants, got {list(pair)!r}")
     out = []
     for task in order_tasks({t for t, _ in summary}, tasks) if tasks is None else tasks:
-        for a, b in pairs:
+        have = order_variants({v for t, v in summary if t == task})
+        chosen = [(a, b) for a, b in (pairs or DEFAULT_PAIRS) if a in have and b in have]
+        if pairs is None and not chosen and len(have) == 2:
+            chosen = [tuple(have)]
+        for a, b in chosen:
             if (task, a) in summary and (task, b) in summary:
                 metrics = compare(summary, task, a, b, level=level, n_boot=n_boot, seed=seed)
                 out.append({"task": task, "a": a, "b": b, "metrics": metrics})
