@@ -347,6 +347,81 @@ def _scan_no_grad(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b
     return out
 
 
+
+# ---------------------------------------------------------------- torch.compile
+# The same scan as two custom operators: torch.compile treats each as one opaque
+# node (a graph with no per-step ops: it compiles in seconds, without graph breaks),
+# with the hand-written backward registered as its gradient.
+
+_Opt = Tensor | None
+
+
+@torch.library.custom_op("torchrl_gruode::gruode_scan", mutates_args=())
+def _scan_op(
+    xw: Tensor, h0: Tensor, keep: _Opt, add: _Opt, valid: _Opt, hs: float, hs_t: _Opt,
+    steps: int, w_hh: Tensor, b_hh: Tensor, w1: Tensor, b1: Tensor, w2: Tensor, b2: Tensor,
+) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:  # fmt: skip
+    h = hs if hs_t is None else hs_t
+    return _scan_saving(xw, h0, keep, add, valid, h, steps, w_hh, b_hh, w1, b1, w2, b2)
+
+
+@_scan_op.register_fake
+def _(xw, h0, keep, add, valid, hs, hs_t, steps, w_hh, b_hh, w1, b1, w2, b2):
+    T, B, H3 = xw.shape
+    H, Hh = H3 // 3, w1.shape[0]
+    return (
+        xw.new_empty(T, B, H), xw.new_empty(T, B, H3), xw.new_empty(T, B, 2 * H),
+        xw.new_empty(T, B, H), xw.new_empty(T, steps, B, H), xw.new_empty(T, steps, B, Hh),
+        xw.new_empty(T, B, H) if keep is not None else xw.new_empty(0),
+    )  # fmt: skip
+
+
+@torch.library.custom_op("torchrl_gruode::gruode_scan_backward", mutates_args=())
+def _scan_backward_op(
+    steps: int, hs: float, grad_add: bool, grad_out: Tensor, h0: Tensor, out: Tensor,
+    gh_all: Tensor, rz_all: Tensor, n_all: Tensor, ys: Tensor, us: Tensor, hp_all: _Opt,
+    keep: _Opt, valid: _Opt, hs_t: _Opt, w_hh: Tensor, w1: Tensor, w2: Tensor,
+) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor, Tensor]:  # fmt: skip
+    saved = (h0, out, gh_all, rz_all, n_all, ys, us, hp_all, keep, valid, hs_t, w_hh, w1, w2)
+    with torch.no_grad():
+        return _scan_backward(steps, hs, grad_add, grad_out.contiguous(), *saved)
+
+
+@_scan_backward_op.register_fake
+def _(steps, hs, grad_add, grad_out, h0, out, gh_all, rz_all, n_all, ys, us, hp_all, keep,
+      valid, hs_t, w_hh, w1, w2):  # fmt: skip
+    T, B, H = out.shape
+    Hh = w1.shape[0]
+    return (
+        out.new_empty(T, B, 3 * H), torch.empty_like(h0),
+        out.new_empty(T, B, H) if grad_add else out.new_empty(0),
+        torch.empty_like(w_hh), w_hh.new_empty(3 * H), torch.empty_like(w1), w1.new_empty(Hh),
+        torch.empty_like(w2), w2.new_empty(H),
+    )  # fmt: skip
+
+
+def _scan_op_setup_context(ctx, inputs, output):
+    xw, h0, keep, add, valid, hs, hs_t, steps, w_hh, b_hh, w1, b1, w2, b2 = inputs
+    out, gh_all, rz_all, n_all, ys, us, hp_all = output
+    ctx.steps, ctx.hs, ctx.grad_add = steps, hs, add is not None
+    ctx.save_for_backward(
+        h0, out, gh_all, rz_all, n_all, ys, us, hp_all if keep is not None else None,
+        keep, valid, hs_t, w_hh, w1, w2,
+    )  # fmt: skip
+
+
+def _scan_op_backward(ctx, grad_out, *_):
+    saved = ctx.saved_tensors
+    grad_xw, grad_h0, grad_add, *weight_grads = _scan_backward_op(
+        ctx.steps, ctx.hs, ctx.grad_add, grad_out, *saved
+    )
+    grad_add = grad_add if ctx.grad_add else None
+    return (grad_xw, grad_h0, None, grad_add, None, None, None, None, *weight_grads)
+
+
+_scan_op.register_autograd(_scan_op_backward, setup_context=_scan_op_setup_context)
+
+
 def gruode_euler_scan(
     xw: Tensor,
     h0: Tensor,
@@ -372,6 +447,9 @@ def gruode_euler_scan(
     if b_hh is None:  # bias=False: the same scan with zero biases
         b_hh = w_hh.new_zeros(w_hh.shape[0])
     weights = (w_hh, b_hh, lin1.weight, lin1.bias, lin2.weight, lin2.bias)
+    if torch.compiler.is_compiling():  # one opaque node for the compiler (see above)
+        hs_f, hs_t = (0.0, hs) if isinstance(hs, Tensor) else (float(hs), None)
+        return _scan_op(xw, h0, keep, add, valid, hs_f, hs_t, steps, *weights)[0]
     transformed = torch._C._are_functorch_transforms_active()
     needs_grad = torch.is_grad_enabled() and any(
         isinstance(t, Tensor) and t.requires_grad for t in (xw, h0, hs, add, *weights)

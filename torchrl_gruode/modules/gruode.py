@@ -10,6 +10,7 @@ Eq. 3 and Algorithm 1). :class:`GRUODECell` is the math on plain tensors;
 from __future__ import annotations
 
 import warnings
+from contextlib import nullcontext
 from typing import Literal
 
 import torch
@@ -705,7 +706,9 @@ class GRUODEModule(TensorDictModuleBase):
             h = x.new_zeros(*batch, *self.state_shape)
         else:
             self._check_state(h, batch)
-        with single_thread(batch.numel() == 1):  # batch 1: see _threads.py
+        # batch 1: one thread (see _threads.py); a compiled graph cannot switch threads
+        threads = nullcontext() if _traced() else single_thread(batch.numel() == 1)
+        with threads:
             h_prev = h
             layers = h.unsqueeze(-2) if self.flat_state else h
             reset = is_init.unsqueeze(-1)  # [..., 1, 1] against [..., layers, H]
