@@ -10,7 +10,10 @@ per-step acting latency of ``GRUODEModule`` in sequential mode at batch 1
 ``--ode-steps`` (``--steps`` is the sequence length). Timings are medians of
 interleaved repeats, all in one run.
 
-    python benchmarks/encoder_speed.py [--ode-steps 1 3] [--repeats 30] [--device cpu]
+``--compile`` adds the constant-dt module under ``torch.compile`` (one graph,
+compiled once before timing; the compile time is printed) next to eager.
+
+    python benchmarks/encoder_speed.py [--ode-steps 1 3] [--compile] [--repeats 30] [--device cpu]
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--ode-steps", type=int, nargs="+", default=[1, 3],
                         help="Euler sub-steps per interval to time (the paper's code: 3)")
+    parser.add_argument("--compile", action="store_true", help="also time torch.compile")
     args = parser.parse_args()
     device = torch.device(args.device)
     torch.manual_seed(0)
@@ -81,6 +85,20 @@ def main() -> None:
             out = module(data.copy())["h"]
         out.sum().backward()
 
+    def forward_h(module, x, dt, is_init):
+        td = TensorDict({"x": x, "dt": dt, "is_init": is_init}, batch_size=[B, T])
+        with set_recurrent_mode(True):
+            return module(td)["h"]
+
+    compiled, compile_s = {}, {}
+    if args.compile:
+        for k, (const, _) in modules.items():
+            fn = torch.compile(lambda x, dt, i, m=const: forward_h(m, x, dt, i), fullgraph=True)
+            start = time.perf_counter()
+            fn(data["x"], data["dt"], data["is_init"]).sum().backward()
+            compile_s[k] = time.perf_counter() - start
+            compiled[k] = fn
+
     def run_gru():
         out, _ = gru(x)
         out.sum().backward()
@@ -89,6 +107,8 @@ def main() -> None:
     for k, (const, per_step) in modules.items():
         runs[f"const{k}"] = lambda m=const: run_module(m)
         runs[f"dt{k}"] = lambda m=per_step: run_module(m)
+        if k in compiled:
+            runs[f"comp{k}"] = lambda f=compiled[k]: f(data["x"], data["dt"], data["is_init"]).sum().backward()
     for _ in range(args.warmup):
         for fn in runs.values():
             fn()
@@ -130,6 +150,10 @@ def main() -> None:
         line(f"dt{k}", "GRUODEModule, per-step dt")
         target = "  (target <= 1.15)" if k == 1 else ""
         print(f"ratio gruode/gru = {med[f'const{k}'] / med['gru']:.3f}{target}")
+        if k in compiled:
+            line(f"comp{k}", "compiled, constant dt")
+            print(f"ratio compiled/eager = {med[f'comp{k}'] / med[f'const{k}']:.3f}  "
+                  f"(first compile {compile_s[k]:.1f} s)")  # fmt: skip
         print(f"ratio gruode(per-step dt)/gru = {med[f'dt{k}'] / med['gru']:.3f}")
         print(f"acting latency (sequential, batch 1): median "
               f"{statistics.median(lat[k]) * 1e6:.1f} us  (target <= 100)")  # fmt: skip
