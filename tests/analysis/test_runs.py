@@ -75,6 +75,9 @@ def test_mixed_algorithms_split_the_variants_like_the_peer_folders(tmp_path):
             frames=[1000],
             returns=[-1.0],
         )
+    assert [r["variant"] for r in R.load_runs(tmp_path / "Pendulum-V" / "lstm-td3")] == [
+        "lstm-td3"
+    ]  # TD3 alone is named too
     runs = R.load_runs(tmp_path)
     assert {r["path"].parent.name: r["variant"] for r in runs} == {
         name: name for name in ("lstm-td3", "gru-td3", "gruode-td3", "gruode-sac")

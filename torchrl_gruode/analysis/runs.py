@@ -63,6 +63,8 @@ TASK_ORDER = (
 #: Encoder order of tables and legends (then any other variant alphabetically).
 VARIANT_ORDER = ("gruode", "gru", "lstm", "mlp", "framestack", "oracle")
 UNRECORDED = "unrecorded"
+#: The algorithm variants are not suffixed with (see :func:`load_runs`).
+DEFAULT_ALGO = "sac"
 
 
 # --------------------------------------------------------------------------- files
@@ -190,7 +192,7 @@ def variant_label(config: dict, label_keys: Sequence[str] = ()) -> str:
     ``encoder.name``; ``+dt`` when the encoder reads the env's interval
     (``encoder.use_env_dt`` true or ``"d"`` in ``encoder.inputs``); then
     `` key=value`` for each dotted key of ``label_keys``. (:func:`load_runs` appends
-    ``-<algo.name>`` when the runs it loads use more than one algorithm.)
+    ``-<algo.name>`` when a run it loads uses another algorithm than SAC.)
 
     Examples:
         >>> cfg = {"encoder": {"name": "gru", "inputs": "oard", "use_env_dt": False},
@@ -310,9 +312,9 @@ def load_runs(
 ) -> list[dict[str, Any]]:
     """:func:`load_run` of every run :func:`find_runs` finds (runs without eval left out).
 
-    When the runs use more than one algorithm (``algo.name``), each variant gets
-    ``-<algo>`` appended (``gruode-td3``, ``gruode-sac``) so that the algorithms are not
-    pooled.
+    When any run uses an algorithm (``algo.name``) other than the default SAC, each
+    variant gets ``-<algo>`` appended (``gruode-td3``, ``gruode-sac``), so that
+    algorithms are never pooled and a TD3 run is named as such.
 
     Examples:
         >>> import tempfile
@@ -322,12 +324,14 @@ def load_runs(
         ...                        seed=0, frames=[1000], returns=[-500.0])
         >>> sorted(r["variant"] for r in load_runs(root))
         ['gruode-sac', 'gruode-td3']
+        >>> [r["variant"] for r in load_runs(root / "sac")]
+        ['gruode']
         >>> load_runs(tempfile.mkdtemp())
         []
     """
     runs = [load_run(p, label_keys) for p in find_runs(paths)]
     runs = [r for r in runs if r is not None]
-    if len({r["algo"] for r in runs}) > 1:
+    if {r["algo"] for r in runs} - {DEFAULT_ALGO}:
         for r in runs:
             r["variant"] = f"{r['variant']}-{r['algo']}"
     return runs
