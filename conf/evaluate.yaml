@@ -1,4 +1,9 @@
-# recipes/evaluate.py: evaluate a checkpoint.
+# recipes/evaluate.py: evaluate a checkpoint. The env, sizes and algorithm come from the
+# checkpoint's config; keys not listed here are refused (e.g. +env.name=...).
+defaults:
+  - override hydra/job_logging: stdout   # no evaluate.log in the current directory
+  - _self_
+
 ckpt_path: ???       # a run folder (its checkpoints/latest is used) or a checkpoint folder
 episodes: 10
 seed: 123
@@ -6,7 +11,7 @@ task_set: eval       # meta-RL tasks: eval (held-out) or train
 all_tasks: false     # meta-RL: one episode per task of task_set instead of random draws
 deterministic: true
 video: false         # also save the first episode as a GIF (Pendulum, PyBullet, MuJoCo tasks)
-out: null            # where to write evaluation.json (default: next to the checkpoint)
+out: null            # where to write evaluation.json (default: the run folder, above checkpoints/)
 
 hydra:
   run:

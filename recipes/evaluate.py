@@ -7,7 +7,10 @@ runs ``episodes`` deterministic episodes at batch size 1 (the recurrent state
 starts at zero every episode; on meta-RL tasks a task's rollouts share one
 episode, so the state is carried across them; ``all_tasks=true`` plays every
 held-out task once), prints the mean and std of the return and writes them,
-with the package versions and exact env ids, to ``evaluation.json``.
+with the package versions and exact env ids, to ``evaluation.json`` in the run
+folder (the folder above ``checkpoints/``, where rotation never deletes it) or
+to ``out``. Nothing is written to the current directory. The checkpoint is read
+with ``weights_only=True``: a file that would run code is refused.
 """
 
 from __future__ import annotations
@@ -23,8 +26,12 @@ from torchrl_gruode.envs import env_info
 from torchrl_gruode.envs.meta import half_cheetah_dir_task_set, semicircle_task_set, wind_task_set
 from torchrl_gruode.training import evaluate
 from torchrl_gruode.training.config import env_spec
-from torchrl_gruode.training.restore import find_checkpoint, load_agent
+from torchrl_gruode.training.restore import find_checkpoint, load_agent, read_state
 from torchrl_gruode.training.run_info import package_versions
+from torchrl_gruode.training.validate import EVALUATE_RULES, validate_config
+
+#: The keys of conf/evaluate.yaml; the env, sizes and algorithm come from the checkpoint.
+KEYS = ("ckpt_path", "episodes", "seed", "task_set", "all_tasks", "deterministic", "video", "out")
 
 TASK_SETS = {"SemiCircle": semicircle_task_set, "Wind": wind_task_set, "HalfCheetahDir": half_cheetah_dir_task_set}
 
@@ -41,8 +48,15 @@ def run(cfg: DictConfig) -> dict:
         ...
         FileNotFoundError: no checkpoint at ckpt_path='no/such/run'...
     """
+    unknown = sorted(set(cfg) - set(KEYS))
+    if unknown:
+        raise ValueError(
+            f"evaluate.py takes no {unknown} key: the env, sizes and algorithm come from the "
+            f"checkpoint's config, which cannot be changed here; its keys are {list(KEYS)}"
+        )
+    validate_config(cfg, EVALUATE_RULES)
     ckpt = find_checkpoint(cfg.ckpt_path)
-    state_cfg = OmegaConf.create(torch.load(ckpt, weights_only=False)["config"])
+    state_cfg = OmegaConf.create(read_state(ckpt)["config"])
     name, options = env_spec(state_cfg, evaluation=True)
     meta, max_steps = env_info(name)["meta"], env_info(name)["max_steps"]
     overrides = {"task_set": cfg.task_set} if meta else {}
@@ -69,7 +83,7 @@ def run(cfg: DictConfig) -> dict:
         "returns": returns,
         "versions": package_versions(),
     }
-    out = Path(cfg.out) if cfg.out else ckpt.parent / "evaluation.json"
+    out = Path(cfg.out) if cfg.out else run_folder(ckpt) / "evaluation.json"
     if cfg.video:
         result["video"] = str(save_video(ckpt, out.with_suffix(".gif"), seed=cfg.seed, **overrides))
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -77,6 +91,21 @@ def run(cfg: DictConfig) -> dict:
     print(f"{name}: return {result['mean']:.2f} +- {result['std']:.2f} over {len(returns)} episodes")
     print(f"wrote {out}")
     return result
+
+
+def run_folder(ckpt: Path) -> Path:
+    """The run folder of a checkpoint's ``state.pt``: above ``checkpoints/``, else its own folder.
+
+    Examples:
+        >>> run_folder(Path("outputs/run/checkpoints/step_0000001000/state.pt")).as_posix()
+        'outputs/run'
+        >>> run_folder(Path("elsewhere/state.pt")).as_posix()
+        'elsewhere'
+    """
+    ckpt = Path(ckpt)
+    if ckpt.parent.parent.name == "checkpoints":
+        return ckpt.parent.parent.parent
+    return ckpt.parent
 
 
 def save_video(ckpt: Path, path: Path, *, seed: int, **env_options) -> Path:
@@ -87,7 +116,7 @@ def save_video(ckpt: Path, path: Path, *, seed: int, **env_options) -> Path:
         >>> save_video(Path("no/such/state.pt"), Path(tempfile.mkdtemp()) / "x.gif", seed=0)
         Traceback (most recent call last):
         ...
-        FileNotFoundError: [Errno 2] No such file or directory: 'no/such/state.pt'
+        torchrl_gruode.training.checkpoint.CheckpointError: checkpoint file no/such/state.pt is missing
     """
     from PIL import Image
     from torchrl.envs import ExplorationType, set_exploration_type
