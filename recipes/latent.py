@@ -22,7 +22,6 @@ memoryless-context control is this recipe on an ``encoder=mlp`` run). Writes
 from __future__ import annotations
 
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -46,63 +45,44 @@ def analyse(ckpt_path: str | Path, **options: Any) -> dict[str, Any]:
         ...
         FileNotFoundError: no checkpoint at ckpt_path='no/such/run'...
     """
-    o = {**OmegaConf.to_container(OmegaConf.load(Path(__file__).parents[1] / "conf" / "latent.yaml")),
-         **options}  # fmt: skip
+    defaults = OmegaConf.load(Path(__file__).parents[1] / "conf" / "latent.yaml")
+    o = {**OmegaConf.to_container(defaults), **options}
     state_path = find_checkpoint(ckpt_path)
     ckpt_dir = state_path.parent
     run_dir = ckpt_dir.parent.parent if ckpt_dir.parent.name == "checkpoints" else None
     torch.manual_seed(o["seed"])
     agent, env, cfg, state = load_agent(state_path, seed=o["seed"], expose_state=True)
     task, encoder = str(cfg.env.name), str(cfg.encoder.name)
-    names = A.hidden_names(task, o["hidden"])
     max_steps = int(o["max_steps"] or env_info(task)["max_steps"])
     data = A.collect(agent.policy, env, episodes=o["episodes"], max_steps=max_steps,
                      context_key=o["context_key"])  # fmt: skip
-    y, split = (
-        A.hidden_values(data["state"], task, names),
-        {"train_fraction": o["train_fraction"], "alpha": o["ridge_alpha"], "seed": o["seed"]},
-    )
-    result = A.probe(data["z"], y, data["episode"], **split)
-    controls = A.probe_features(A.control_features(
-        data["observation"], data["episode"], task=task, previous_action=data["previous_action"],
-        reward=data["reward"]), y, data["episode"], **split) if o["controls"] else {}  # fmt: skip
-    n = len(data["z"])
-    rng = np.random.default_rng(o["seed"])
-    keep = np.sort(rng.choice(n, o["max_points"], replace=False)) if n > o["max_points"] else (
-        np.arange(n))  # fmt: skip
+    p = A.probe_rollouts(data, task, o["hidden"], controls=o["controls"], seed=o["seed"],
+                         train_fraction=o["train_fraction"], alpha=o["ridge_alpha"])  # fmt: skip
+    keep = A.subsample(len(data["z"]), o["max_points"], o["seed"])
     embedding = A.project(data["z"][keep], method=o["projection"], seed=o["seed"],
                           **(o["umap"] or {}))  # fmt: skip
     out_dir = Path(o["out_dir"] or (run_dir / "latent" / ckpt_dir.name if run_dir else
                                     ckpt_dir / "latent"))  # fmt: skip
     title = f"{task} / {encoder} / seed {cfg.seed} / {state.get('frames', '?')} frames"
-    fig = A.latent_figure(embedding, y[keep], names, result, y, title=title,
+    fig = A.latent_figure(embedding, p["y"][keep], p["hidden"], p["result"], p["y"], title=title,
                           projection=o["projection"], color_scale=o["color_scale"],
-                          controls=controls)  # fmt: skip
+                          controls={c: list(v.values()) for c, v in p["controls"].items()})  # fmt: skip
     files = A.save_figure(fig, out_dir, o["name"])
-    r2 = {k: float(v) for k, v in zip(names, result["r2"])}
-    finite = [v for v in r2.values() if math.isfinite(v)]
     summary = {
         "ckpt": str(state_path), "run_dir": str(run_dir) if run_dir else None,
         "frames": state.get("frames"), "task": task, "env": task, "encoder": encoder,
-        "seed": cfg.seed, "context_key": o["context_key"], "hidden": names,
-        "probe_r2": float(np.mean(finite)) if finite else float("nan"), "r2": r2,
-        "r2_train": {k: float(v) for k, v in zip(names, result["r2_train"])},
-        "controls": {c: dict(zip(names, v)) for c, v in controls.items()},
-        "train_episodes": result["train_episodes"], "test_episodes": result["test_episodes"],
-        "episodes": o["episodes"], "steps": n, "episode_returns": data["returns"],
+        "seed": cfg.seed, "context_key": o["context_key"],
+        **{k: p[k] for k in ("hidden", "probe_r2", "r2", "r2_train", "controls")},
+        "train_episodes": p["result"]["train_episodes"],
+        "test_episodes": p["result"]["test_episodes"],
+        "episodes": o["episodes"], "steps": len(data["z"]), "episode_returns": data["returns"],
         "settings": {k: o[k] for k in ("train_fraction", "ridge_alpha", "projection", "umap",
                                        "max_points", "color_scale")} | {
             "analysis_seed": o["seed"], "max_steps": max_steps},
     }  # fmt: skip
     (out_dir / f"{o['name']}.json").write_text(json.dumps(summary, indent=1))
-    np.savez_compressed(
-        out_dir / f"{o['name']}.npz",
-        z=data["z"],
-        state=data["state"],
-        episode=data["episode"],
-        hidden=y,
-        observation=data["observation"],
-    )
+    np.savez_compressed(out_dir / f"{o['name']}.npz", hidden=p["y"],
+                        **{k: data[k] for k in ("z", "state", "episode", "observation")})  # fmt: skip
     summary["files"] = [*map(str, files), str(out_dir / f"{o['name']}.json"),
                         str(out_dir / f"{o['name']}.npz")]  # fmt: skip
     return summary
@@ -113,9 +93,7 @@ def run(cfg: DictConfig) -> float:
     c = OmegaConf.to_container(cfg, resolve=True)
     summary = analyse(c.pop("ckpt_path"), **c)
     for control, values in summary["controls"].items():
-        print(
-            "control_r2[" + control + "]=" + ", ".join(f"{k}: {v:.4f}" for k, v in values.items())
-        )
+        print(f"control_r2[{control}]=" + ", ".join(f"{k}: {v:.4f}" for k, v in values.items()))
     if len(summary["r2"]) > 1:
         for key, value in summary["r2"].items():
             print(f"probe_r2[{key}]={value:.4f}")

@@ -39,13 +39,14 @@ from torchrl_gruode.analysis.curves import (
     variant_color,
     variant_name,
 )
-from torchrl_gruode.analysis.embedding import latent_figure, project
+from torchrl_gruode.analysis.embedding import latent_figure, project, subsample
 from torchrl_gruode.analysis.probe import (
     control_features,
     hidden_names,
     hidden_values,
     probe,
     probe_features,
+    probe_rollouts,
     r2_score,
     ridge_fit,
     ridge_predict,
@@ -120,6 +121,7 @@ __all__ = [
     "order_variants",
     "probe",
     "probe_features",
+    "probe_rollouts",
     "project",
     "r2_score",
     "read_scalar_csv",
@@ -135,6 +137,7 @@ __all__ = [
     "select_runs",
     "save_figure",
     "split_episodes",
+    "subsample",
     "summarize",
     "task_label",
     "variant_color",

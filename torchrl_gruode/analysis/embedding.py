@@ -15,7 +15,19 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["latent_figure", "project"]
+__all__ = ["latent_figure", "project", "subsample"]
+
+
+def subsample(n: int, max_points: int, seed: int = 0) -> np.ndarray:
+    """Sorted indices of at most ``max_points`` of ``n`` rows, a seeded draw without replacement.
+
+    Examples:
+        >>> subsample(5, 10).tolist(), len(subsample(1000, 10, seed=1))
+        ([0, 1, 2, 3, 4], 10)
+    """
+    if n <= max_points:
+        return np.arange(n)
+    return np.sort(np.random.default_rng(seed).choice(n, max_points, replace=False))
 
 
 def project(

@@ -35,6 +35,7 @@ __all__ = [
     "lag",
     "probe",
     "probe_features",
+    "probe_rollouts",
     "r2_score",
     "ridge_fit",
     "ridge_predict",
@@ -203,6 +204,64 @@ def probe_features(
         (1.0, True)
     """
     return {name: probe(x, y, episode, **kwargs)["r2"] for name, x in features.items()}
+
+
+def probe_rollouts(
+    data: Mapping[str, Any],
+    task: str,
+    hidden: str | int | Sequence[str | int] | None = None,
+    *,
+    controls: bool = True,
+    train_fraction: float = 0.7,
+    alpha: float = 1.0,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """The probe of recorded contexts and, on the same split, of the controls.
+
+    Args:
+        data: :func:`~torchrl_gruode.analysis.rollouts.collect`'s output (``z``, ``state``,
+            ``observation``, ``previous_action``, ``reward``, ``episode``).
+        task: the env name; hidden: the quantities (:func:`hidden_names`).
+
+    Returns:
+        ``hidden`` (names), ``y`` (their values), ``result`` (:func:`probe` on ``z``),
+        ``r2`` / ``r2_train`` (name -> R²), ``probe_r2`` (the mean of the finite held-out
+        R²), ``controls`` (control -> name -> held-out R²; empty with ``controls=False``).
+
+    Examples:
+        >>> rng = np.random.default_rng(0)
+        >>> theta = rng.uniform(-3, 3, size=(400, 1)); dot = rng.normal(size=(400, 1))
+        >>> data = {"z": np.concatenate([dot, rng.normal(size=(400, 2))], -1),
+        ...         "state": np.concatenate([np.cos(theta), np.sin(theta), dot], -1),
+        ...         "observation": np.concatenate([np.cos(theta), np.sin(theta)], -1),
+        ...         "previous_action": np.zeros((400, 1)), "reward": np.zeros((400, 1)),
+        ...         "episode": np.repeat(np.arange(4), 100)}
+        >>> out = probe_rollouts(data, "Pendulum-P", alpha=1e-6)
+        >>> out["hidden"], round(out["probe_r2"], 6), bool(out["controls"]["o_t"]["theta_dot"] < 0.1)
+        (['theta_dot'], 1.0, True)
+    """
+    names = hidden_names(task, hidden)
+    y = hidden_values(np.asarray(data["state"]), task, names)
+    split = {"train_fraction": train_fraction, "alpha": alpha, "seed": seed}
+    result = probe(data["z"], y, data["episode"], **split)
+    found: dict[str, list[float]] = {}
+    if controls:
+        features = control_features(
+            data["observation"], data["episode"], task=task,
+            previous_action=data.get("previous_action"), reward=data.get("reward"),
+        )  # fmt: skip
+        found = probe_features(features, y, data["episode"], **split)
+    r2 = {k: float(v) for k, v in zip(names, result["r2"])}
+    finite = [v for v in r2.values() if np.isfinite(v)]
+    return {
+        "hidden": names,
+        "y": y,
+        "result": result,
+        "r2": r2,
+        "r2_train": {k: float(v) for k, v in zip(names, result["r2_train"])},
+        "probe_r2": float(np.mean(finite)) if finite else float("nan"),
+        "controls": {c: {k: float(v) for k, v in zip(names, r)} for c, r in found.items()},
+    }
 
 
 # --------------------------------------------------------------------------- controls
