@@ -47,7 +47,7 @@ def test_same_actions_and_states_as_the_full_policy(algo, encoder, mode, backend
 @pytest.mark.parametrize(
     "kwargs",
     [dict(inputs="o"), dict(inputs="or", features="mean"), dict(inputs="oard", dt_key="dt"),
-     dict(dt_key="dt", steps=3), dict(method="rk4")],
+     dict(dt_key="dt", steps=3), dict(steps=3), dict(method="rk4")],
 )  # fmt: skip
 def test_options_are_mirrored(kwargs, backend):
     torch.manual_seed(0)

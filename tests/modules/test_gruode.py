@@ -352,3 +352,67 @@ def test_no_grad_scan_equals_the_scan_that_saves_for_backward(per_step_dt, steps
     with torch.no_grad():
         lean = cell.forward_sequence(x, dt, **kwargs)
     torch.testing.assert_close(lean, with_graph.detach(), atol=0, rtol=0)
+
+
+# ------------------------------------------------------ shapes and saved settings
+
+
+@pytest.mark.parametrize("bad", [(5, 3), (6,), (2, 1)])
+def test_dt_of_the_wrong_shape_names_the_expected_shape(bad):
+    """dt of shape [B, 5, 3], [B, 3], [B, H], ... where [*batch, 1] is expected."""
+    module = make_module()
+    step = sequence_td()[:, 0].clone()
+    step["recurrent_state"] = torch.zeros(5, 1, 6, dtype=torch.float64)
+    step["dt"] = torch.rand(5, *bad, dtype=torch.float64)
+    with pytest.raises(ValueError, match=r"of shape \[5, 1\] \(the batch shape plus a trailing 1\)"):
+        module(step)
+    data = sequence_td()
+    data["dt"] = torch.rand(5, 12, *bad, dtype=torch.float64)
+    with pytest.raises(ValueError, match=r"of shape \[5, 12, 1\]"), set_recurrent_mode(True):
+        module(data)
+    x = torch.randn(5, 12, 3, dtype=torch.float64)
+    with pytest.raises(ValueError, match=r"expected dt of shape \[5, 12, 1\]"):
+        module.cell.forward_sequence(x, torch.rand(5, 12, *bad, dtype=torch.float64))
+    with pytest.raises(ValueError, match=r"expected dt of shape \[5, 1\]"):
+        module.cell(x[:, 0], torch.zeros(5, 6).double(), torch.rand(5, *bad).double())
+
+
+def test_state_of_the_wrong_shape_names_the_expected_shape():
+    module = make_module()
+    step = sequence_td()[:, 0].clone()
+    step["recurrent_state"] = torch.zeros(5, 6, dtype=torch.float64)  # [H], not [layers, H]
+    with pytest.raises(ValueError, match=r"state 'recurrent_state' of shape \[5, 1, 6\]"):
+        module(step)
+
+
+def test_solver_settings_are_saved_and_checked_on_load():
+    a = make_module(steps=3, dt=0.05)
+    for kwargs, match in [(dict(steps=1, dt=0.05), "steps=3"), (dict(steps=3, dt=0.1), "dt=0.05"),
+                          (dict(steps=3, dt=0.05, method="rk4"), "method='euler'")]:  # fmt: skip
+        with pytest.raises(ValueError, match=match):
+            make_module(**kwargs).load_state_dict(a.state_dict())
+    b = make_module(steps=3, dt=0.05)
+    b.load_state_dict(a.state_dict())  # same settings: loads
+    old = {k: v for k, v in a.state_dict().items() if not k.endswith("_extra_state")}
+    b.load_state_dict(old)  # saved before the settings were stored: loads unchecked
+    assert a.state_dict()["cell._extra_state"] == {"method": "euler", "steps": 3}
+
+
+def test_stacked_layers_feed_each_other_and_dropout_only_in_training():
+    torch.manual_seed(0)
+    module = GRUODEModule(3, 6, 2, dropout=0.5, in_key="x", out_key="h", dt_key="dt").double()
+    data = sequence_td()
+    with set_recurrent_mode(True):
+        module.eval()
+        out = module(data.clone())
+        a, b = out["h"], module(data.clone())["h"]
+    torch.testing.assert_close(a, b)  # eval: no dropout
+    lower = module.cell.forward_sequence(data["x"], data["dt"], is_init=data["is_init"],
+                                         valid=data["collector", "mask"].unsqueeze(-1))  # fmt: skip
+    upper = module.upper_cells[0].forward_sequence(lower, data["dt"], is_init=data["is_init"],
+                                                   valid=data["collector", "mask"].unsqueeze(-1))  # fmt: skip
+    torch.testing.assert_close(out["next", "recurrent_state"][..., 0, :], lower)
+    torch.testing.assert_close(a, upper)
+    module.train()
+    with set_recurrent_mode(True):
+        assert not torch.allclose(module(data.clone())["h"], a)  # dropout between the layers

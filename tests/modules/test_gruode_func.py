@@ -124,7 +124,7 @@ def batch():
                  "reward": torch.randn(B, T, 1, generator=g),
                  "done": torch.zeros(B, T, 1, dtype=torch.bool),
                  "terminated": torch.zeros(B, T, 1, dtype=torch.bool),
-                 "is_init": torch.zeros(B, T, 1, dtype=torch.bool)},
+                 "is_init": is_init.clone()},  # slice starts are resets for the next step too
     }, [B, T])  # fmt: skip
 
 

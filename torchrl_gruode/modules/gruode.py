@@ -73,12 +73,9 @@ def _traced(t: Tensor | float | None = None) -> bool:
     return torch._C._are_functorch_transforms_active()
 
 
-def _check_dt_shape(dt: Tensor, expected: tuple[int, ...], where: str) -> None:
-    if tuple(dt.shape) != tuple(expected):
-        raise ValueError(
-            f"{where} expected dt of shape {list(expected)} (the batch shape plus a trailing 1), "
-            f"got shape {list(dt.shape)}"
-        )
+def _broadcasts(shape: tuple[int, ...], to: tuple[int, ...]) -> bool:
+    """Whether ``shape`` broadcasts to ``to`` (without growing it)."""
+    return len(shape) <= len(to) and all(s in (1, t) for s, t in zip(reversed(shape), reversed(to)))
 
 
 def _check_last_dim(name: str, tensor: Tensor, expected: int) -> None:
@@ -195,7 +192,7 @@ class GRUODECell(nn.Module):
         _check_last_dim("h", h, self.hidden_size)
         batch = h.shape[:-1]
         if isinstance(dt, Tensor) and dt.dim() and (
-            dt.shape[-1] != 1 or torch.broadcast_shapes(dt.shape[:-1], batch) != batch
+            dt.shape[-1] != 1 or not _broadcasts(dt.shape[:-1], batch)
         ):
             raise ValueError(
                 f"GRUODECell expected dt of shape {[*batch, 1]} (one interval per sample; "
@@ -276,7 +273,7 @@ class GRUODECell(nn.Module):
         _check_last_dim("x", x, self.input_size)
         B, T, _ = x.shape
         if isinstance(dt, Tensor) and dt.dim():
-            if dt.shape[-1] != 1 or torch.broadcast_shapes(dt.shape[:-1], (B, T)) != (B, T):
+            if dt.shape[-1] != 1 or not _broadcasts(dt.shape[:-1], (B, T)):
                 raise ValueError(
                     f"forward_sequence expected dt of shape [{B}, {T}, 1] (one interval per "
                     f"step; a float for all), got shape {list(dt.shape)}"
