@@ -20,7 +20,6 @@ def synthetic(n_episodes=10, steps=60, dim=6, noise=0.0, seed=0):
 
 
 def test_ridge_and_r2_match_scikit_learn():
-    pytest.importorskip("sklearn")
     from sklearn.linear_model import Ridge
     from sklearn.metrics import r2_score
     from sklearn.pipeline import make_pipeline

@@ -7,11 +7,10 @@ import statistics as pystats
 
 import numpy as np
 import pytest
+import scipy.special as scipy_special  # scipy comes with scikit-learn (the test extra)
+import scipy.stats as scipy_stats
 
 from torchrl_gruode.analysis import statistics as S
-
-scipy_stats = pytest.importorskip("scipy.stats")
-scipy_special = pytest.importorskip("scipy.special")
 
 
 def test_normalised_auc_is_the_time_average_of_the_piecewise_linear_curve():
