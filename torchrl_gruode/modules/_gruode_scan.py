@@ -13,6 +13,14 @@ The math is exactly :class:`~torchrl_gruode.modules.gruode.GRUODECell` with the 
 ``tests/modules/test_gruode.py`` checks outputs and every gradient against the
 plain autograd loop. Only the sequence path uses it; single steps use
 ``torch.nn.GRUCell``.
+
+Transforms: :class:`GRUODEEulerScan` is a ``setup_context``-style function with a
+``vmap`` rule (a batch over data folds into the scan's batch; a batch over weights,
+as TorchRL's ensembles of critics, runs one scan per member), and its backward is
+itself vmappable, so ``torch.func.grad``, ``vmap`` and ``vmap(grad)`` work. Under
+``torch.compile`` the scan and its backward are two custom operators
+(``torchrl_gruode::gruode_scan``, ``::gruode_scan_backward``): one opaque node in
+the graph, so compile time does not grow with the sequence length.
 """
 
 from __future__ import annotations
