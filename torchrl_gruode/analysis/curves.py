@@ -287,8 +287,8 @@ def curves_figure(
         ax.grid(alpha=0.3)
     counts = {v: sorted({len(m) for (_, vv), m in groups.items() if vv == v}) for v in variants}
     labels = [
-        f"{variant_name(k, names)} ({'/'.join(map(str, counts[k]))} seeds)"
-        if not k.startswith("ref:") else k[4:]
+        f"{variant_name(k, names)} ({'/'.join(map(str, counts[k]))} seed"
+        f"{'' if counts[k] == [1] else 's'})" if not k.startswith("ref:") else k[4:]
         for k in handles
     ]  # fmt: skip
     fig.legend(list(handles.values()), labels, loc="lower center", ncol=min(len(labels), 4),
