@@ -96,6 +96,10 @@ def resume_checkpoint(cfg, ckpt_dir: str | Path, buffer=None) -> dict[str, Any] 
     if not should_resume(cfg.resume, ckpt_dir):
         return None
     state, path = load_checkpoint(ckpt_dir, buffer)
+    for newer in list_checkpoints(ckpt_dir):  # unreadable ones, skipped: set aside, never rotated in
+        if newer.name > path.name:
+            newer.rename(newer.with_name(f".{newer.name}.unreadable"))
+            print(f"set the unreadable checkpoint {newer.name} aside as .{newer.name}.unreadable")
     missing = [key for key in STATE_KEYS if key not in state]
     if missing:
         raise CheckpointError(f"{path / 'state.pt'} is not a training checkpoint: it lacks {missing}")
