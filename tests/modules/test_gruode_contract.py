@@ -129,6 +129,24 @@ def test_keys_default_and_is_init_appended():
     assert m.in_keys == ["a", ("n", "s"), "is_init"]
 
 
+@pytest.mark.parametrize("default", [False, True, None])
+def test_recurrent_mode_follows_the_context_manager_over_the_default(default):
+    m = GRUODEModule(I, H, in_key="x", out_key="h", default_recurrent_mode=default)
+    assert m.recurrent_mode is bool(default)
+    with set_recurrent_mode(True):
+        assert m.recurrent_mode
+        with set_recurrent_mode("sequential"):
+            assert not m.recurrent_mode
+            with set_recurrent_mode("recurrent"):
+                assert m.recurrent_mode
+        assert m.recurrent_mode
+    assert m.recurrent_mode is bool(default)
+    with pytest.raises(KeyError, match="is_init"), set_recurrent_mode(False):
+        m(TensorDict({"x": torch.randn(I)}, []))  # sequential mode needs the resets
+    with pytest.raises(ValueError, match="time dimension"), set_recurrent_mode(True):
+        m(TensorDict({"x": torch.randn(I), "is_init": torch.ones(1, dtype=torch.bool)}, []))
+
+
 def test_python_based_and_device_arguments():
     gru, ode = pair(python_based=True)
     assert ode.python_based and not ode.cell.uses_fused_scan

@@ -162,3 +162,27 @@ def test_vmap_losses_with_a_recurrent_gruode_critic(kind):
             assert a is None and b is None
         else:
             torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-6)
+
+
+@pytest.mark.parametrize("python_based", [False, True])
+def test_vmap_over_tensordict_params_as_torchrl_ensembles_do(python_based):
+    """``TensorDict.from_module(...).expand(2)`` + ``to_module`` under vmap (TorchRL's pattern)."""
+    torch.manual_seed(0)
+    embed = TensorDictModule(nn.Linear(4, 4), ["observation"], ["embed"])
+    core = GRUODEModule(4, 5, in_key="embed", out_key="features", python_based=python_based)
+    head = TensorDictModule(nn.Linear(5, 3), ["features"], ["out"])
+    model = TensorDictSequential(embed, core, head)
+    is_init = torch.zeros(6, 7, 1, dtype=torch.bool).bernoulli_(0.2)
+    is_init[:, 0] = True  # sequences that start at a reset: no stored state needed
+    data = TensorDict({"observation": torch.randn(6, 7, 4), "is_init": is_init}, [6, 7])
+    params = TensorDict.from_module(model)
+    stacked = torch.stack([params.apply(lambda p, k=k: p + 0.1 * k) for k in range(2)]).contiguous()
+
+    def call(data, params):
+        with set_recurrent_mode(True), params.to_module(model):
+            return model(data.copy())["out"]
+
+    out = vmap(call, (None, 0))(data, stacked)
+    assert out.shape == (2, 6, 7, 3)
+    for k in range(2):
+        torch.testing.assert_close(out[k], call(data, stacked[k]), atol=1e-6, rtol=1e-5)

@@ -686,6 +686,11 @@ class GRUODEModule(TensorDictModuleBase):
         x = self._get(tensordict, self.input_key, "")
         valid = None if self.mask_key is None else tensordict.get(self.mask_key, None)
         if self.recurrent_mode:
+            if tensordict.ndim == 0:
+                raise ValueError(
+                    "GRUODEModule in recurrent mode needs a tensordict with a time dimension "
+                    "(the last batch dim); got batch_size=[]"
+                )
             is_init = tensordict.get("is_init", None)
             if is_init is None:  # each row is one sequence (e.g. a loss's own selection)
                 shape = (*tensordict.shape, 1)
