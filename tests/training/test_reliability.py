@@ -400,7 +400,9 @@ def test_a_damaged_latest_checkpoint_falls_back_to_the_previous_one(tmp_path, fi
             assert (ckpts / f".{latest.name}.unreadable").is_dir()  # set aside, never rotated in
             assert [p.name for p in list_checkpoints(ckpts)] == ["step_0000000200", "step_0000000300"]
         else:
-            assert checkpoint.load_checkpoint(ckpts)[0]["frames"] == 200
+            buffer = builders.make_replay_buffer(size=10000, num_slices=4, slice_len=8)
+            assert checkpoint.load_checkpoint(ckpts, buffer)[0]["frames"] == 200
+            assert len(buffer) == 200  # filled from the older checkpoint
     # with nothing to fall back to, a clear error
     for ckpt in list_checkpoints(run_dir / "checkpoints"):
         (ckpt / "state.pt").write_bytes(b"")
