@@ -363,10 +363,9 @@ class GRUODEModule(TensorDictModuleBase):
       - ``"stored"`` (default, as ``GRUModule``): the stored ``state`` of the first
         step (zeros if the key is absent, with the warning above unless every
         first step is a reset); the first step's ``is_init`` does not reset it
-        (TorchRL's ``SliceSampler`` marks every slice start ``is_init``, yet the
-        stored state is the state there; at a true episode start it is the
-        primer's zero). So unshifted and shifted GAE agree and
-        ``BurnInTransform`` works.
+        (the stored state is the state there even where a sampler marks a slice
+        start ``is_init``; at a true episode start it is the primer's zero). So
+        unshifted and shifted GAE agree and ``BurnInTransform`` works.
       - ``"zero"``: zero, the paper's setting (the agents and recipes pass it).
 
       Without an ``is_init`` key each row is one sequence from its first step (as
