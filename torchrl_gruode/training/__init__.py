@@ -8,11 +8,25 @@ from torchrl_gruode.training.builders import (
     stored_keys,
     task_name,
 )
-from torchrl_gruode.training.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from torchrl_gruode.training.checkpoint import (
+    CheckpointError,
+    latest_checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
 from torchrl_gruode.training.evaluation import evaluate
+from torchrl_gruode.training.guard import NonFiniteError, NonFiniteGuard
 from torchrl_gruode.training.logger import make_logger
+from torchrl_gruode.training.resume import resume_checkpoint, truncate_logs
+from torchrl_gruode.training.signals import Interrupted, StopOnSignal
+from torchrl_gruode.training.validate import validate_config
 
 __all__ = [
+    "CheckpointError",
+    "Interrupted",
+    "NonFiniteError",
+    "NonFiniteGuard",
+    "StopOnSignal",
     "Updater",
     "evaluate",
     "latest_checkpoint",
@@ -21,7 +35,10 @@ __all__ = [
     "make_optimizer",
     "make_replay_buffer",
     "make_task_env",
+    "resume_checkpoint",
     "save_checkpoint",
     "stored_keys",
     "task_name",
+    "truncate_logs",
+    "validate_config",
 ]

@@ -50,6 +50,13 @@ __all__ = [
 
 LATEST = "latest"
 BUFFER_FORMAT = 1
+#: numpy arrays of plain dtypes, which checkpoints written before the JSON-safe RNG state hold
+_NUMPY_ARRAYS = [
+    getattr(np, "_core", None) and np._core.multiarray._reconstruct or np.core.multiarray._reconstruct,
+    np.ndarray,
+    np.dtype,
+    type(np.dtype(np.uint32)),
+]
 
 
 class CheckpointError(RuntimeError):
@@ -93,8 +100,10 @@ def set_rng_state(state: dict[str, Any]) -> None:
     """
     torch.set_rng_state(state["torch"])
     npy = state["numpy"]
-    keys = npy["keys"].numpy().astype(np.uint32)
-    np.random.set_state((npy["name"], keys, npy["pos"], npy["has_gauss"], npy["cached_gaussian"]))
+    if isinstance(npy, dict):
+        keys = npy["keys"].numpy().astype(np.uint32)
+        npy = (npy["name"], keys, npy["pos"], npy["has_gauss"], npy["cached_gaussian"])
+    np.random.set_state(npy)  # (a tuple in checkpoints written before the dict)
     version, internal, gauss = state["python"]
     random.setstate((version, tuple(internal), gauss))
 
@@ -141,7 +150,8 @@ def safe_load(path: str | Path, what: str = "file") -> Any:
     if path.stat().st_size == 0:
         raise CheckpointError(f"{what} {path} is empty (0 bytes)")
     try:
-        return torch.load(path, weights_only=True, map_location="cpu")
+        with torch.serialization.safe_globals(_NUMPY_ARRAYS):  # plain arrays (older checkpoints)
+            return torch.load(path, weights_only=True, map_location="cpu")
     except Exception as err:  # noqa: BLE001 - truncated zip, garbage, refused pickle, ...
         text = str(err)
         lines = [ln.strip() for ln in text.splitlines() if ln.strip().startswith("Unsupported")]
@@ -217,6 +227,11 @@ def load_buffer(buffer, path: str | Path) -> int:
     """
     path = Path(path)
     meta_path = path / "meta.json"
+    if not meta_path.is_file() and (path / "storage").is_dir():
+        raise CheckpointError(
+            f"replay buffer {path} is TorchRL's dump (a checkpoint from before the pickle-free "
+            "format); it is not read, since loading it would unpickle prefetch.pkl"
+        )
     if not meta_path.is_file():
         raise CheckpointError(f"replay buffer {path} is missing (no meta.json): cannot resume without it")
     try:

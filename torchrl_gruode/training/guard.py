@@ -118,7 +118,15 @@ class NonFiniteGuard:
         optimizer.register_step_pre_hook(pre_step)
 
     def step(self, update: Callable[[TensorDictBase], TensorDictBase], batch: TensorDictBase):
-        """``update(batch)``'s metrics, or None when the update was non-finite and skipped."""
+        """``update(batch)``'s metrics, or None when the update was non-finite and skipped.
+
+        Examples:
+            >>> guard = NonFiniteGuard(skip=1)
+            >>> guard.step(lambda batch: guard._fail("non-finite loss_x=nan"), None)
+            skipped a non-finite update at frame 0: non-finite loss_x=nan (1 in a row, at most 1)
+            >>> guard.step(lambda batch: "metrics", None), guard.in_a_row
+            ('metrics', 0)
+        """
         try:
             metrics = update(batch)
         except _Skip as skipped:

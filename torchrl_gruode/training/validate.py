@@ -16,7 +16,10 @@ from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-__all__ = ["Rule", "TRAIN_RULES", "EVALUATE_RULES", "validate_config"]
+__all__ = [
+    "Rule", "TRAIN_RULES", "EVALUATE_RULES", "validate_config",
+    "positive", "non_negative", "int_at_least", "in_unit_interval", "one_of",
+]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -43,27 +46,53 @@ def _integer(value) -> bool:
 
 
 def positive(key: str) -> Rule:
-    """A number ``> 0``."""
+    """A number ``> 0``.
+
+    Examples:
+        >>> positive("optim.lr").check(0.0)
+        False
+    """
     return Rule(key, lambda v: _number(v) and v > 0, "a finite number > 0")
 
 
 def non_negative(key: str) -> Rule:
-    """A number ``>= 0``."""
+    """A number ``>= 0``.
+
+    Examples:
+        >>> non_negative("encoder.kl_weight").check(0)
+        True
+    """
     return Rule(key, lambda v: _number(v) and v >= 0, "a finite number >= 0")
 
 
 def int_at_least(key: str, low: int) -> Rule:
-    """An integer ``>= low``."""
+    """An integer ``>= low`` (a float such as ``1.5`` or ``1e3`` is refused).
+
+    Examples:
+        >>> rule = int_at_least("frames.total", 1)
+        >>> rule.check(1), rule.check(0), rule.check(1.5)
+        (True, False, False)
+    """
     return Rule(key, lambda v: _integer(v) and v >= low, f"an integer >= {low}")
 
 
 def in_unit_interval(key: str) -> Rule:
-    """A number in ``(0, 1]``."""
+    """A number in ``(0, 1]``.
+
+    Examples:
+        >>> in_unit_interval("optim.gamma").check(1), in_unit_interval("optim.gamma").check(0)
+        (True, False)
+    """
     return Rule(key, lambda v: _number(v) and 0 < v <= 1, "a number in (0, 1]")
 
 
 def one_of(key: str, choices: Sequence) -> Rule:
-    """One of ``choices`` (compared with ``==``; booleans are not integers here)."""
+    """One of ``choices`` (compared with ``==``; booleans are not integers here).
+
+    Examples:
+        >>> one_of("resume", [False, True, "auto"]).check("auto"), one_of("resume", [True]).check(1)
+        (True, False)
+    """
     return Rule(
         key,
         lambda v: any(v == c and type(v) is type(c) for c in choices),
