@@ -2,10 +2,12 @@
 
     python recipes/train.py env=WalkerBLT-P experiment=pybullet
     python recipes/train.py -m seed=0,1,2 encoder=gruode,gru env=Pendulum-V
-    python recipes/train.py resume=true hydra.run.dir=<an earlier run folder>
+    python recipes/train.py resume=true hydra.run.dir=<an earlier run folder>   # or resume=auto
 
-Reads top to bottom: env, agent (encoders, heads, loss), collector, buffer,
-optimiser, then the loop: collect, store, update, evaluate, checkpoint.
+Reads top to bottom: config checks, buffer and resumed checkpoint, env, agent
+(encoders, heads, loss), optimiser, collector, then the loop: collect, store,
+update, evaluate, checkpoint. Non-finite values stop the run (training/guard.py);
+SIGINT/SIGTERM stop it after the current update with a checkpoint (training/signals.py).
 """
 
 from __future__ import annotations
