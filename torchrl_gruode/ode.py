@@ -220,6 +220,9 @@ def check_steps(steps: int) -> int:
 def check_dt(dt: float | Tensor) -> float | Tensor:
     """Validate an interval: finite and >= 0 (a float or every entry of a tensor).
 
+    A tensor is not checked while ``torch.compile`` traces or a ``torch.func``
+    transform runs (the check would branch on its values).
+
     Examples:
         >>> check_dt(0.1)
         0.1
@@ -229,6 +232,8 @@ def check_dt(dt: float | Tensor) -> float | Tensor:
         ValueError: dt must be finite and >= 0, got dt=-1.0
     """
     if isinstance(dt, Tensor):
+        if torch.compiler.is_compiling() or torch._C._are_functorch_transforms_active():
+            return dt  # a traced graph cannot branch on values: checked in eager calls
         if dt.device.type == "cpu" and dt.dtype in (torch.float32, torch.float64):
             a = dt.detach().numpy()  # one NumPy pass: cheaper than five small torch ops
             ok = bool(((a >= 0) & (a < math.inf)).all())  # NaN fails both comparisons

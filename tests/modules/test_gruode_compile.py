@@ -85,10 +85,11 @@ def _reset_dynamo():
 
 def test_sequential_mode_compiles_to_one_graph_without_recompiling():
     torch.manual_seed(0)
-    module = GRUODEModule(I, H, num_layers=2, in_key="x", out_key="h")
+    module = GRUODEModule(I, H, num_layers=2, in_key="x", out_key="h", dt_key="dt")
 
     def step(x, is_init, state):
-        td = TensorDict({"x": x, "is_init": is_init, "recurrent_state": state}, [B])
+        dt = torch.full((B, 1), 0.1)
+        td = TensorDict({"x": x, "dt": dt, "is_init": is_init, "recurrent_state": state}, [B])
         out = module(td)
         return out["h"], out["next", "recurrent_state"]
 

@@ -186,3 +186,14 @@ def test_vmap_over_tensordict_params_as_torchrl_ensembles_do(python_based):
     assert out.shape == (2, 6, 7, 3)
     for k in range(2):
         torch.testing.assert_close(out[k], call(data, stacked[k]), atol=1e-6, rtol=1e-5)
+
+
+def test_sequential_mode_under_vmap_with_per_step_dt():
+    torch.manual_seed(0)
+    module = GRUODEModule(3, 5, 2, in_key="x", out_key="h", dt_key="dt")
+    x, dt, is_init, _ = inputs(N=3)
+    td = TensorDict({"x": x[:, :, 0].float(), "dt": dt[:, :, 0].float(), "is_init": is_init[:, :, 0],
+                     "recurrent_state": torch.randn(3, 2, 2, 5)}, [3, 2])  # fmt: skip
+    out = vmap(lambda t: module(t.copy()))(td)
+    ref = torch.stack([module(td[i].clone()) for i in range(3)])
+    torch.testing.assert_close(out["next", "recurrent_state"], ref["next", "recurrent_state"])

@@ -711,18 +711,22 @@ class GRUODEModule(TensorDictModuleBase):
         threads = nullcontext() if _traced() else single_thread(batch.numel() == 1)
         with threads:
             h_prev = h
-            layers = h.unsqueeze(-2) if self.flat_state else h
-            reset = is_init.unsqueeze(-1)  # [..., 1, 1] against [..., layers, H]
-            layers = torch.where(reset, 0.0, layers)
-            inp, new = x, []
-            for i, cell in enumerate(self.cells):
-                y = cell(inp, layers[..., i, :], dt)
-                new.append(y)
-                inp = y if self.dropout is None or i == self.num_layers - 1 else self.dropout(y)
-            h = new[0] if self.flat_state else torch.stack(new, -2)
+            if self.num_layers == 1:  # the common case, without stacking
+                h0 = h if self.flat_state else h[..., 0, :]
+                y = self.cell(x, torch.where(is_init, 0.0, h0), dt)
+                h = y if self.flat_state else y.unsqueeze(-2)
+            else:
+                layers = torch.where(is_init.unsqueeze(-1), 0.0, h)  # [..., 1, 1] on [..., L, H]
+                inp, new = x, []
+                for i, cell in enumerate(self.cells):
+                    y = cell(inp, layers[..., i, :], dt)
+                    new.append(y)
+                    last = i == self.num_layers - 1
+                    inp = y if self.dropout is None or last else self.dropout(y)
+                h = torch.stack(new, -2)
             if valid is not None:  # a padded step carries the state unchanged
                 h = torch.where(valid.reshape(*batch, *([1] * len(self.state_shape))), h, h_prev)
-            y = h if self.flat_state else h[..., -1, :]  # the output: the last layer's state
+                y = h if self.flat_state else h[..., -1, :]  # the output: the last layer's state
         tensordict.set(self.out_keys[0], y)
         tensordict.set(self.out_keys[1], h)
         return tensordict
