@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,11 @@ def find_checkpoint(path: str | Path) -> Path:
                 return latest / "state.pt"
             kept = [p / "state.pt" for p in reversed(list_checkpoints(root)) if (p / "state.pt").is_file()]
             if kept:
+                warnings.warn(
+                    f"the checkpoint pointer {root / 'latest'} names {latest}, which has no "
+                    f"state.pt; using the newest kept checkpoint {kept[0].parent} instead",
+                    stacklevel=2,
+                )
                 return kept[0]
     raise FileNotFoundError(
         f"no checkpoint at ckpt_path={str(path)!r}: expected a run folder (with "
