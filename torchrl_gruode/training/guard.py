@@ -85,8 +85,8 @@ class NonFiniteGuard:
         if self.in_a_row > self.skip:
             raise NonFiniteError(
                 f"{what} at frame {self.frames}; stopped after {self.in_a_row} non-finite update(s) "
-                f"in a row (guard.skip_nonfinite={self.skip} may be skipped); no checkpoint was "
-                "written after it, the last finite one is kept"
+                f"in a row (guard.skip_nonfinite={self.skip} may be skipped); no checkpoint is "
+                "written with it (the last finite one, if any, is kept)"
             )
         self.skipped += 1
         raise _Skip(what)
