@@ -112,6 +112,8 @@ def test_checkpoint_is_complete_and_atomic(tmp_path):
     assert sorted(p.name for p in buffer.iterdir()) == ["buffer.pt", "meta.json"]  # no pickle
     saved = torch.load(buffer / "buffer.pt", weights_only=True)
     assert all(v.shape[0] == 300 for v in saved["storage"].values())  # the filled part only
+    data_bytes = sum(v.numel() * v.element_size() for v in saved["storage"].values())
+    assert (buffer / "buffer.pt").stat().st_size < data_bytes + 20_000  # not the 10k capacity
 
 
 def test_evaluate_recipe_on_an_untrained_agent(tmp_path):

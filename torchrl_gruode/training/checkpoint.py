@@ -193,7 +193,8 @@ def save_buffer(buffer, path: str | Path) -> Path:
     meta: dict[str, Any] = {"format": BUFFER_FORMAT, "len": n, "capacity": int(storage.max_size)}
     if n:
         data = storage.get(slice(0, n))
-        tensors = {_flat_key(k): v.contiguous() for k, v in data.items(True, True)}
+        # clone: a slice is a view, and torch.save would write the whole storage under it
+        tensors = {_flat_key(k): v.clone() for k, v in data.items(True, True)}
         _save_file({"storage": tensors, "writer": buffer.writer.state_dict()}, path / "buffer.pt")
         meta["keys"] = {k: {"shape": list(v.shape), "dtype": str(v.dtype)} for k, v in tensors.items()}
         meta["bytes"] = (path / "buffer.pt").stat().st_size
