@@ -45,7 +45,7 @@ run() {  # $1: family, $2: label (folder), $3...: overrides
     # a second instance of this script (on the other core) skips what this one runs
     mkdir -p runs/repro/locks
     mkdir "runs/repro/locks/${dir//\//_}" 2>/dev/null || continue
-    python recipes/train.py experiment="${EXPERIMENT:-cpu_classic}" "$@" seed="$seed" hydra.run.dir="$dir" resume=true
+    python recipes/train.py experiment="${EXPERIMENT:-cpu_classic}" "$@" seed="$seed" hydra.run.dir="$dir" resume=auto
     commit_run "$dir" "$dest"
   done
 }
