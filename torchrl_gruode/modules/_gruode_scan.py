@@ -25,8 +25,49 @@ the graph, so compile time does not grow with the sequence length.
 
 from __future__ import annotations
 
+import contextlib
+import functools
+
 import torch
 from torch import Tensor
+
+
+def _mm(a: Tensor, b: Tensor, dtype: torch.dtype | None = None) -> Tensor:
+    """``a @ b`` in ``dtype`` (default ``b``'s): the lower-precision product of the
+    mixed mode (bf16 weights, fp32 state), the plain one when the dtypes agree."""
+    dtype = b.dtype if dtype is None else dtype
+    if a.dtype == dtype and b.dtype == dtype:
+        return torch.mm(a, b)
+    return torch.mm(a.to(dtype), b.to(dtype))
+
+
+def _addmm(c: Tensor, a: Tensor, w: Tensor, out: Tensor | None = None) -> Tensor:
+    """``c + a @ w`` into ``out``: one ``addmm`` when all share a dtype; with
+    lower-precision weights ``w`` the product runs in ``w``'s dtype and the sum in
+    ``c``'s (the state's accumulation stays in its own precision)."""
+    if a.dtype == w.dtype == c.dtype:
+        return torch.addmm(c, a, w, out=out)
+    prod = torch.mm(a.to(w.dtype), w)
+    return torch.add(c, prod, out=out) if out is not None else torch.add(c, prod)
+
+
+def _autocast_off(fn):
+    """Run ``fn`` with autocast disabled: the scan picks its dtypes itself (the
+    matmul operands' dtype is that of the weights it is given), and autocast has
+    no rule for the ``out=`` variants it uses."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with contextlib.ExitStack() as stack:
+            for device in _AUTOCAST_DEVICES:
+                if torch.is_autocast_enabled(device):
+                    stack.enter_context(torch.autocast(device, enabled=False))
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+_AUTOCAST_DEVICES = ("cpu", "cuda")
 
 
 class GRUODEEulerScan(torch.autograd.Function):
@@ -168,6 +209,7 @@ class _ScanBackward(torch.autograd.Function):
         return outs, (0,) * len(outs)
 
 
+@_autocast_off
 def _scan_backward(steps, hs, grad_add, grad_out, *saved):
     """The backward of :class:`GRUODEEulerScan` (see the module docstring): the gradients
     of ``xw, h0, add, w_hh, b_hh, w1, b1, w2, b2`` (that of ``add`` empty unless
@@ -218,16 +260,16 @@ def _scan_backward(steps, hs, grad_add, grad_out, *saved):
             gy = g if go_l is not None else last.copy_(g)
         for k in range(steps - 1, -1, -1):
             if scalar_h:
-                du = torch.mm(gy, w2s)
+                du = _mm(gy, w2s)
             else:
-                du = torch.mm(torch.mul(gy, hs_l[t]), w2)
+                du = _mm(torch.mul(gy, hs_l[t]), w2)
             dp = torch.mul(du, c_u_t[k], out=dpre_t[k])
-            gy = torch.addmm(gy, dp, w1, out=dy_t[k - 1] if k > 0 else None)
+            gy = _addmm(gy, dp, w1, out=dy_t[k - 1] if k > 0 else None)
         w_t = work_l[t]
         dn = torch.mul(gy, c_n_l[t], out=dn_l[t])
         torch.mul(gy.unsqueeze(1), f1_l[t], out=w_t[:, : 2 * H].view(B, 2, H))
         torch.mul(dn.unsqueeze(1), f2_l[t], out=w_t[:, 2 * H :].view(B, 2, H))
-        g = torch.addmm(w_t[:, :H], w_t[:, H:], w_hh_zrn)
+        g = _addmm(w_t[:, :H], w_t[:, H:], w_hh_zrn)
         if grad_add:
             ga_l[t].copy_(g)  # hp_t = keep_t h_{t-1} + add_t
         if keep is not None:
@@ -236,20 +278,20 @@ def _scan_backward(steps, hs, grad_add, grad_out, *saved):
             g = g + g_skip
     grad_h0 = g
     dgh_zrn = work.view(T * B, 4 * H)[:, H:]
-    gw = dgh_zrn.t().mm(hp_all.reshape(T * B, H))
+    gw = _mm(dgh_zrn.t(), hp_all.reshape(T * B, H), w_hh.dtype)
     gb = dgh_zrn.sum(0)
     grad_w_hh = torch.cat([gw[H : 2 * H], gw[:H], gw[2 * H :]], 0)
     grad_b_hh = torch.cat([gb[H : 2 * H], gb[:H], gb[2 * H :]], 0)
     dpre_flat = dpre.reshape(-1, dpre.shape[-1])
-    grad_w1 = dpre_flat.t().mm(ys.reshape(-1, H))
+    grad_w1 = _mm(dpre_flat.t(), ys.reshape(-1, H), w1.dtype)
     grad_b1 = dpre_flat.sum(0)
     if scalar_h:
         da_flat = dys.reshape(-1, H)
-        grad_w2 = da_flat.t().mm(us.reshape(-1, us.shape[-1])).mul_(hs)
+        grad_w2 = _mm(da_flat.t(), us.reshape(-1, us.shape[-1]), w2.dtype).mul_(hs)
         grad_b2 = da_flat.sum(0).mul_(hs)
     else:
         da_flat = (dys * hs_t.unsqueeze(1)).reshape(-1, H)
-        grad_w2 = da_flat.t().mm(us.reshape(-1, us.shape[-1]))
+        grad_w2 = _mm(da_flat.t(), us.reshape(-1, us.shape[-1]), w2.dtype)
         grad_b2 = da_flat.sum(0)
     # the input projections' gradient: [dL/da_r | dL/da_z | dL/da_n] in GRU order
     grad_xw = torch.cat([work[..., 2 * H : 3 * H], work[..., H : 2 * H], dn_all], -1)
@@ -259,6 +301,7 @@ def _scan_backward(steps, hs, grad_add, grad_out, *saved):
 
 
 
+@_autocast_off
 def _scan_saving(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
     """The forward of :class:`GRUODEEulerScan`: the states and what its backward reads.
 
@@ -294,14 +337,14 @@ def _scan_saving(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2
         hp = h if keep is None else torch.mul(h, keep_l[t], out=hp_l[t])
         if add is not None:
             hp.add_(add_l[t])
-        torch.addmm(b_hh, hp, w_hh_t, out=gh_l[t])
+        _addmm(b_hh, hp, w_hh_t, out=gh_l[t])
         torch.add(x_rz[t], gh_rz[t], out=rz_l[t]).sigmoid_()
         n = torch.addcmul(x_n[t], r_l[t], gh_n[t], out=n_l[t]).tanh_()
         yt, ut = ys_l[t], us_l[t]
         y = torch.lerp(n, hp, z_l[t], out=yt[0])
         for k in range(steps):
-            u = torch.addmm(b1, y, w1_t, out=ut[k]).tanh_()
-            f = torch.addmm(b2, u, w2_t)
+            u = _addmm(b1, y, w1_t, out=ut[k]).tanh_()
+            f = _addmm(b2, u, w2_t)
             if k < steps - 1:
                 dest = yt[k + 1]
             else:  # the last sub-step writes the output, unless padding may overrule it
@@ -316,6 +359,7 @@ def _scan_saving(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2
     return out, gh_all, rz_all, n_all, ys, us, hp_all
 
 
+@_autocast_off
 def _scan_no_grad(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
     """The forward of :class:`GRUODEEulerScan` keeping nothing for a backward pass.
 
@@ -335,14 +379,14 @@ def _scan_no_grad(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b
         hp = h if keep is None else h * keep[t]
         if add is not None:
             hp = hp + add[t]
-        torch.addmm(b_hh, hp, w_hh_t, out=gh)
+        _addmm(b_hh, hp, w_hh_t, out=gh)
         xt = xw_l[t]
         torch.add(xt[:, : 2 * H], gh[:, : 2 * H], out=rz).sigmoid_()
         torch.addcmul(xt[:, 2 * H :], rz[:, :H], gh[:, 2 * H :], out=n).tanh_()
         torch.lerp(n, hp, rz[:, H:], out=y)
         for k in range(steps):
-            torch.addmm(b1, y, w1_t, out=u).tanh_()
-            torch.addmm(b2, u, w2_t, out=f)
+            _addmm(b1, y, w1_t, out=u).tanh_()
+            _addmm(b2, u, w2_t, out=f)
             last = k == steps - 1 and valid is None
             dest = out_l[t] if last else y
             if scalar_h:
@@ -444,17 +488,39 @@ def gruode_euler_scan(
 ) -> Tensor:
     """Functional entry point of :class:`GRUODEEulerScan` taking the modules' weights.
 
+    Under ``torch.autocast`` (bf16 on the CPU) the recurrent products and the weight
+    gradients run in autocast's dtype while the state, its accumulation and the
+    returned states stay in the weights' dtype (fp32).
+
     Examples:
         >>> import torch
         >>> cell, l1, l2 = torch.nn.GRUCell(3, 4), torch.nn.Linear(4, 4), torch.nn.Linear(4, 4)
         >>> xw = torch.nn.functional.linear(torch.randn(5, 2, 3), cell.weight_ih, cell.bias_ih)
         >>> gruode_euler_scan(xw, torch.zeros(2, 4), None, None, 0.1, 1, cell, l1, l2).shape
         torch.Size([5, 2, 4])
+        >>> with torch.autocast("cpu", dtype=torch.bfloat16):
+        ...     low = gruode_euler_scan(xw.bfloat16(), torch.zeros(2, 4), None, None, 0.1, 1,
+        ...                             cell, l1, l2)
+        >>> low.dtype
+        torch.float32
     """
     w_hh, b_hh = gru_cell.weight_hh, gru_cell.bias_hh
     if b_hh is None:  # bias=False: the same scan with zero biases
         b_hh = w_hh.new_zeros(w_hh.shape[0])
-    weights = (w_hh, b_hh, lin1.weight, lin1.bias, lin2.weight, lin2.bias)
+    w1, b1, w2, b2 = lin1.weight, lin1.bias, lin2.weight, lin2.bias
+    device = xw.device.type
+    if device in _AUTOCAST_DEVICES and torch.is_autocast_enabled(device):
+        # mixed precision: the matrix products in autocast's dtype (the weights cast,
+        # their gradients flow back to the fp32 masters), the state, its inputs and
+        # every elementwise step in the weights' own dtype
+        low, dtype = torch.get_autocast_dtype(device), w_hh.dtype
+        xw, h0 = xw.to(dtype), h0.to(dtype)
+        keep = keep if keep is None else keep.to(dtype)
+        add = add if add is None else add.to(dtype)
+        hs = hs.to(dtype) if isinstance(hs, Tensor) else hs
+        if low != dtype:
+            w_hh, w1, w2 = w_hh.to(low), w1.to(low), w2.to(low)
+    weights = (w_hh, b_hh, w1, b1, w2, b2)
     if torch.compiler.is_compiling():  # one opaque node for the compiler (see above)
         hs_f, hs_t = (0.0, hs) if isinstance(hs, Tensor) else (float(hs), None)
         return _scan_op(xw, h0, keep, add, valid, hs_f, hs_t, steps, *weights)[0]
