@@ -7,6 +7,7 @@ import torch
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from torchrl_gruode.agents import make_agent
+from torchrl_gruode.cores.fast import NumPyOps, TorchOps, ops_for
 from torchrl_gruode.modules import acting
 from torchrl_gruode.training import make_task_env
 
@@ -15,7 +16,7 @@ from torchrl_gruode.training import make_task_env
 def backend(request, monkeypatch):
     """CPU steps run in NumPy; force the torch ops (the GPU path) for the second run."""
     if request.param == "torch":
-        monkeypatch.setattr(acting, "_ops_for", lambda t: acting._TorchOps)
+        monkeypatch.setattr(acting, "ops_for", lambda t: TorchOps)
     return request.param
 
 
@@ -91,8 +92,8 @@ def test_missing_state_fails_loudly():
 def test_cpu_steps_run_in_numpy_and_return_tensors_of_the_input_dtype():
     agent = make_agent(1, 1, hidden_size=16, context_size=4)
     td = env_step(agent)
-    assert acting._ops_for(td["observation"]) is acting._NumPyOps
-    assert acting._ops_for(td["observation"].bfloat16()) is acting._TorchOps
+    assert ops_for(td["observation"]) is NumPyOps
+    assert ops_for(td["observation"].bfloat16()) is TorchOps
     out = act(agent.exploration_policy, td, ExplorationType.RANDOM)
     assert out["action"].dtype == out["next", "actor_state"].dtype == torch.float32
     assert out["action"].shape == td["prev_action"].shape

@@ -15,6 +15,9 @@ microseconds instead of about 250 with torch ops. Elsewhere (GPUs, other dtypes)
 the same step runs on torch ops. Random draws always come from torch's generator,
 so seeding and checkpointed RNG states work as for the full policy.
 Written by hand because neither TorchRL nor torch offers a fused batch-1 path.
+The embedding, context head and actor head are done here; each core's step is its
+own :meth:`~torchrl_gruode.cores.Core.acting_step` (array ops in
+:mod:`torchrl_gruode.cores.fast`), so this module never branches on a core's name.
 It shares every parameter with the full policy (tests check that both act
 identically, on both backends); the full policy stays the one for evaluation and
 analysis, since it also writes the contexts.
@@ -24,7 +27,6 @@ from __future__ import annotations
 
 from typing import Literal
 
-import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModuleBase
@@ -33,70 +35,13 @@ from torch import Tensor, nn
 from torch.distributions.normal import _standard_normal
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from torchrl_gruode.cores.fast import NumPyOps, ops_for, transposed_linear, via_torch
 from torchrl_gruode.modules._threads import single_thread
-from torchrl_gruode.modules.encoders import ContextEncoder, _require
-from torchrl_gruode.modules.gruode import ODEFunc
-from torchrl_gruode.ode import check_dt, odesolve
+from torchrl_gruode.modules.encoders import ContextEncoder, require_key
 
 __all__ = ["ActingPolicy"]
 
-class _TorchOps:
-    """The few array ops a policy step needs, on torch tensors (any device)."""
-
-    name = "torch"
-    array = staticmethod(lambda t: t)
-    tensor = staticmethod(lambda a: a)
-    addmm = staticmethod(torch.addmm)
-    cat = staticmethod(lambda xs: torch.cat(xs, -1))
-    where = staticmethod(torch.where)
-    sigmoid, tanh, relu = staticmethod(torch.sigmoid), staticmethod(torch.tanh), staticmethod(torch.relu)
-    elu, softplus = staticmethod(nn.functional.elu), staticmethod(nn.functional.softplus)
-    log, clamp_min = staticmethod(torch.log), staticmethod(torch.clamp_min)
-    clamp = staticmethod(torch.clamp)
-
-
-def _np_addmm(b, x, w):
-    y = x @ w
-    y += b
-    return y
-
-
-class _NumPyOps:
-    """The same ops in NumPy, for CPU tensors: at batch 1 a NumPy op costs well under a
-    microsecond of overhead against several for a torch op, so a whole policy step
-    runs about 4x faster (tensors and arrays share memory both ways)."""
-
-    name = "numpy"
-    array = staticmethod(lambda t: t.numpy())
-    tensor = staticmethod(torch.from_numpy)
-    addmm = staticmethod(_np_addmm)
-    cat = staticmethod(lambda xs: np.concatenate(xs, -1))
-    where = staticmethod(np.where)
-    # 1 / (1 + e^-x) through tanh: the same function, without exp's overflow warnings
-    sigmoid = staticmethod(lambda x: 0.5 * np.tanh(0.5 * x) + 0.5)
-    tanh = staticmethod(np.tanh)
-    relu = staticmethod(lambda x: np.maximum(x, 0))
-    elu = staticmethod(lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0))))
-    softplus = staticmethod(lambda x: np.logaddexp(0, x))
-    log, clamp_min = staticmethod(np.log), staticmethod(np.maximum)
-    clamp = staticmethod(lambda x, lo, hi: np.minimum(np.maximum(x, lo), hi))
-
-
 _ACTIVATIONS = {nn.Tanh: "tanh", nn.ReLU: "relu", nn.ELU: "elu"}
-
-
-def _ops_for(t: Tensor):
-    """NumPy for CPU float32/float64 tensors, torch otherwise (GPUs, other dtypes)."""
-    if t.device.type == "cpu" and t.dtype in (torch.float32, torch.float64):
-        return _NumPyOps
-    return _TorchOps
-
-
-def _via_torch(xp, fn, *arrays):
-    """Apply a torch function (a module the step does not inline) to ``xp`` arrays."""
-    with torch.no_grad():
-        out = fn(*(xp.tensor(a) for a in arrays))
-    return tuple(xp.array(o) for o in out) if isinstance(out, tuple) else xp.array(out)
 
 
 def _normal_params(xp, extractor: NormalParamExtractor, out):
@@ -104,7 +49,7 @@ def _normal_params(xp, extractor: NormalParamExtractor, out):
     cost more than the arithmetic at batch 1)."""
     mapping = extractor.scale_mapping
     if type(mapping) is not biased_softplus:
-        return _via_torch(xp, extractor, out)
+        return via_torch(xp, extractor, out)
     half = out.shape[-1] // 2
     loc, scale = out[:, :half], out[:, half:]
     scale = xp.softplus(scale + mapping.bias) + mapping.min_val
@@ -116,7 +61,8 @@ class _Weights:
 
     ``build(dry=True)`` lists the source parameters (read once), ``build(dry=False)``
     derives the copies; a source's data pointer and version counter tell a change.
-    ``get(xp)`` returns them as ``xp`` arrays (NumPy views share the copies' memory).
+    ``get(xp)`` returns them as ``xp`` arrays (NumPy views share the copies' memory);
+    a dict value (a core's own weights) is converted entry by entry.
     """
 
     def __init__(self, build):
@@ -135,24 +81,19 @@ class _Weights:
             self._key = key
         values = self._values.get(xp.name)
         if values is None:
-            values = self._values[xp.name] = {k: xp.array(v) for k, v in self._values["torch"].items()}
+            values = self._values[xp.name] = {
+                k: {kk: xp.array(vv) for kk, vv in v.items()} if isinstance(v, dict) else xp.array(v)
+                for k, v in self._values["torch"].items()
+            }
         return values
 
 
-def _linear_t(lin: nn.Linear, prefix: str) -> dict[str, Tensor]:
-    # detached: a transposed view of a parameter still requires grad, even under no_grad
-    return {f"{prefix}_w": lin.weight.detach().t().contiguous(), f"{prefix}_b": lin.bias.detach().clone()}
-
-
 class _EncoderStep:
-    """``ContextEncoder.step`` on 2-D arrays with cached transposed weights."""
+    """``ContextEncoder.step`` on 2-D arrays: the embedding here, the core's own fast step."""
 
     def __init__(self, encoder: ContextEncoder):
         self.enc = encoder
-        core = encoder.core_name
-        if core == "gruode" and type(encoder.core.cell.ode_func) is not ODEFunc:
-            core = "gruode_custom_ode"
-        self.core = core
+        self.core = encoder.core
         self.weights = _Weights(self._build)
         # The module structure is fixed once built: look it up once (a submodule
         # look-up costs about a microsecond, as much as a small product here).
@@ -165,26 +106,15 @@ class _EncoderStep:
         self.state_keys = list(encoder.state_keys)
         self.context = encoder.context
         self.extract = encoder.context.head.extract
-        self.module = encoder.core
 
     def _build(self, dry: bool):
         enc = self.enc
         embed = enc.embed
         parts = [embed.observation[0]] + [m[0] for m in (embed.action, embed.reward) if m is not None]
         sources = [p for lin in parts for p in (lin.weight, lin.bias)]
-        if enc.core_name == "gruode":
-            cell = enc.core.cell.gru_cell
-            rnn = [cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh]
-            if self.core == "gruode":
-                f = enc.core.cell.ode_func
-                rnn += [f.lin1.weight, f.lin1.bias, f.lin2.weight, f.lin2.bias]
-        elif enc.core_name in ("gru", "lstm"):
-            m = enc.core.gru if enc.core_name == "gru" else enc.core.lstm
-            rnn = [m.weight_ih_l0, m.weight_hh_l0, m.bias_ih_l0, m.bias_hh_l0]
-        else:
-            rnn = [enc.core[0].weight, enc.core[0].bias]
+        core_sources, core_values = self.core.acting_weights(dry)
         head = enc.context.head.linear
-        sources += rnn + [head.weight, head.bias]
+        sources += core_sources + [head.weight, head.bias]
         if dry:
             return sources, None
         # one block-diagonal product embeds (o, a, r) at once: the same sums, zeros elsewhere
@@ -197,28 +127,8 @@ class _EncoderStep:
             b.append(lin.bias)
             i, o = i + n_in, o + n_out
         values = {"embed_w": w, "embed_b": torch.cat(b)}
-        if enc.core_name == "mlp":
-            values.update(_linear_t(enc.core[0], "core"))
-        else:
-            # One product of [x, h] gives every gate pre-activation: for the LSTM the
-            # stacked weights; for the GRU [x-part + h-part of r, z | x-part of n | h-part
-            # of n] (n needs its h-part apart, scaled by r), zeros elsewhere.
-            w_ih, w_hh, b_ih, b_hh = (r.detach() for r in rnn[:4])
-            if enc.core_name == "lstm":
-                values["rnn_w"] = torch.cat([w_ih, w_hh], 1).t().contiguous()
-                values["rnn_b"] = b_ih + b_hh
-            else:
-                H, n_in = w_hh.shape[1], w_ih.shape[1]
-                w = w_ih.new_zeros(n_in + H, 4 * H)
-                w[:n_in, : 3 * H] = w_ih.t()
-                w[n_in:, : 2 * H] = w_hh[: 2 * H].t()
-                w[n_in:, 3 * H :] = w_hh[2 * H :].t()
-                values["rnn_w"] = w
-                values["rnn_b"] = torch.cat([b_ih[: 2 * H] + b_hh[: 2 * H], b_ih[2 * H :], b_hh[2 * H :]])
-            if self.core == "gruode":
-                values.update(_linear_t(enc.core.cell.ode_func.lin1, "ode1"))
-                values.update(_linear_t(enc.core.cell.ode_func.lin2, "ode2"))
-        values.update(_linear_t(head, "head"))
+        values["core"] = core_values
+        values.update(transposed_linear(head, "head"))
         return sources, values
 
     def __call__(self, xp, td: TensorDictBase, n: int) -> tuple[object, list[Tensor]]:
@@ -228,28 +138,18 @@ class _EncoderStep:
         x = xp.relu(xp.addmm(w["embed_b"], raw, w["embed_w"]))
         if self.dt_input_key is not None:
             x = xp.cat([x, xp.array(td.get(self.dt_input_key)).reshape(n, 1)])
-        states = []
-        if self.core == "mlp":
-            h = xp.relu(xp.addmm(w["core_b"], x, w["core_w"]))
+        core_w = w["core"]
+        if not self.state_keys:
+            h, states = self.core.acting_step(xp, x, [], core_w, None)
         else:
             fix = "Append agent.primers (the encoders' make_tensordict_primer()) to the env."
-            prev = [_require(td, k, fix) for k in self.state_keys]
+            prev = [require_key(td, k, fix) for k in self.state_keys]
             reset = xp.array(td.get("is_init")).reshape(n, 1)
             hx = [xp.where(reset, 0.0, xp.array(p).reshape(n, -1)) for p in prev]
-            g = xp.addmm(w["rnn_b"], xp.cat([x, hx[0]]), w["rnn_w"])
-            H = hx[0].shape[-1]
-            if self.core == "lstm":
-                i, f, o = (xp.sigmoid(g[:, k * H : (k + 1) * H]) for k in (0, 1, 3))
-                c = f * hx[1] + i * xp.tanh(g[:, 2 * H : 3 * H])
-                h = o * xp.tanh(c)
-                states = [h, c]
-            else:
-                rz = xp.sigmoid(g[:, : 2 * H])
-                n_ = xp.tanh(g[:, 2 * H : 3 * H] + rz[:, :H] * g[:, 3 * H :])
-                h = n_ + rz[:, H:] * (hx[0] - n_)  # GRUCell: n + z (h - n)
-                if self.core != "gru":
-                    h = self._ode(xp, td, h, n, w)
-                states = [h]
+            dt = self.core.interval(td)  # a float, a tensor or None from here
+            if isinstance(dt, Tensor):
+                dt = xp.array(dt.to(td.get(self.input_keys[0]).dtype)).reshape(n, 1)
+            h, states = self.core.acting_step(xp, x, hx, core_w, dt)
             states = [xp.tensor(s).reshape(p.shape) for s, p in zip(states, prev)]
         out = xp.addmm(w["head_b"], h, w["head_w"])
         loc, scale = _normal_params(xp, self.extract, out)
@@ -262,23 +162,6 @@ class _EncoderStep:
             like = td.get(self.input_keys[0])  # torch's generator, as context_features
             features = loc + scale * xp.array(torch.randn(scale.shape, dtype=like.dtype, device=like.device))
         return features, states
-
-    def _ode(self, xp, td, h, n, w):
-        module = self.module
-        dt = check_dt(module._dt(td))  # a float or a tensor from here
-        if isinstance(dt, Tensor):
-            dt = xp.array(dt.to(td.get(self.input_keys[0]).dtype)).reshape(n, 1)
-        cell = module.cell
-        if not cell.uses_fused_scan:  # the cell's own rule for its default Euler math
-            solve = lambda y, d: odesolve(cell.ode_func, y, d, method=cell.method, steps=cell.steps)  # noqa: E731
-            if isinstance(dt, float):
-                return _via_torch(xp, lambda y: solve(y, dt), h)
-            return _via_torch(xp, solve, h, dt)
-        hs = dt / cell.steps if cell.steps > 1 else dt
-        for _ in range(cell.steps):
-            u = xp.tanh(xp.addmm(w["ode1_b"], h, w["ode1_w"]))
-            h = h + hs * xp.addmm(w["ode2_b"], u, w["ode2_w"])
-        return h
 
 
 class _HeadStep:
@@ -296,7 +179,7 @@ class _HeadStep:
             return sources, None
         values = {}
         for i, lin in enumerate(lins):
-            values.update(_linear_t(lin, str(i)))
+            values.update(transposed_linear(lin, str(i)))
         return sources, values
 
     def __call__(self, xp, obs, features):
@@ -308,10 +191,10 @@ class _HeadStep:
             elif type(layer) in _ACTIVATIONS:
                 y = getattr(xp, _ACTIVATIONS[type(layer)])(y)
             else:
-                y = _via_torch(xp, layer, y)
+                y = via_torch(xp, layer, y)
         if isinstance(self.head.out_map, NormalParamExtractor):
             return _normal_params(xp, self.head.out_map, y)
-        return _via_torch(xp, self.head.out_map, y)
+        return via_torch(xp, self.head.out_map, y)
 
 
 class ActingPolicy(TensorDictModuleBase):
@@ -382,8 +265,8 @@ class ActingPolicy(TensorDictModuleBase):
         obs = tensordict.get(self.observation_key)
         batch = obs.shape[:-1]
         n = batch.numel()
-        xp = _ops_for(obs)
-        if xp is _NumPyOps:  # records no graph; the few torch calls are no-grad themselves
+        xp = ops_for(obs)
+        if xp is NumPyOps:  # records no graph; the few torch calls are no-grad themselves
             return self._act(xp, tensordict, obs, batch, n, mode)
         # one env: intra-op threads only add synchronisation
         with torch.no_grad(), single_thread(n == 1):

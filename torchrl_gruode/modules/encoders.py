@@ -5,14 +5,13 @@ the chosen inputs (observation 32, previous action 16, previous reward 16, each
 Linear+ReLU, as the paper's Table 2), runs a core over time and maps the core's
 output to a Gaussian context (:class:`~torchrl_gruode.modules.ContextModule`).
 
-Cores, all behind the same interface so that comparisons differ only in memory:
-
-* ``"gruode"``: :class:`~torchrl_gruode.modules.GRUODEModule` (the paper's method);
-* ``"gru"`` / ``"lstm"``: TorchRL's :class:`~torchrl.modules.GRUModule` /
-  :class:`~torchrl.modules.LSTMModule` (the recurrent model-free baseline);
-* ``"mlp"``: no memory, a Linear+ReLU of the current inputs (the Markovian
-  baseline; with the env's frame stacking it is TD3-FPOW, on the ``-F`` task the
-  Oracle).
+The core is any registered :class:`~torchrl_gruode.cores.Core` (see
+:mod:`torchrl_gruode.cores`), all behind the same interface so that comparisons
+differ only in memory: ``"gruode"`` (the paper's method), ``"gru"`` / ``"lstm"``
+(TorchRL's modules, the recurrent model-free baseline) and ``"mlp"`` (no memory,
+the Markovian baseline; with the env's frame stacking it is TD3-FPOW, on the ``-F``
+task the Oracle). The encoder delegates every step and scan to the core and never
+branches on its name.
 
 Two ways to run an encoder:
 
@@ -33,18 +32,12 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
-from torchrl.modules import GRUModule, LSTMModule, set_recurrent_mode
 
+from torchrl_gruode.cores import CORES, CoreSettings, get_core
 from torchrl_gruode.modules.context import ContextModule, context_features
-from torchrl_gruode.modules.gruode import GRUODEModule, MissingKeyError
-from torchrl_gruode.ode import check_dt
+from torchrl_gruode.modules.gruode import MissingKeyError
 
-__all__ = ["CORES", "ContextEncoder", "EncoderOutput", "InputEmbedding"]
-
-CORES = ("gruode", "gru", "lstm", "mlp")
-"""Names of the encoder cores."""
-
-Core = Literal["gruode", "gru", "lstm", "mlp"]
+__all__ = ["CORES", "ContextEncoder", "EncoderOutput", "InputEmbedding", "require_key"]
 _INPUT_LETTERS = {"o": "observation", "a": "previous action", "r": "previous reward", "d": "interval dt"}
 
 
@@ -136,7 +129,16 @@ class InputEmbedding(nn.Module):
         return torch.cat(parts, -1) if len(parts) > 1 else parts[0]
 
 
-def _require(td: TensorDictBase, key, fix: str) -> Tensor:
+def require_key(td: TensorDictBase, key, fix: str) -> Tensor:
+    """``td[key]``, or a :class:`~torchrl_gruode.modules.gruode.MissingKeyError` that says ``fix``.
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> require_key(TensorDict({}, []), "actor_state", "Append agent.primers to the env.")
+        Traceback (most recent call last):
+        ...
+        torchrl_gruode.modules.gruode.MissingKeyError: the encoder needs 'actor_state', which the tensordict lacks. Append agent.primers to the env.
+    """
     value = td.get(key, None)
     if value is None:
         raise MissingKeyError(f"the encoder needs {key!r}, which the tensordict lacks. {fix}")
@@ -179,7 +181,9 @@ class ContextEncoder(TensorDictModuleBase):
         action_size: features of the action.
 
     Keyword Args:
-        core: ``"gruode"`` (default), ``"gru"``, ``"lstm"`` or ``"mlp"``.
+        core: the name of a registered core (:func:`~torchrl_gruode.cores.list_cores`):
+            ``"gruode"`` (default), ``"gru"``, ``"lstm"``, ``"mlp"`` or one added with
+            :func:`~torchrl_gruode.cores.register_core`.
         name: prefix of every key this encoder writes (``"actor"`` gives
             ``actor_context``, ``actor_context_loc``, ``actor_context_scale`` and
             the state ``actor_state``), so that two encoders live side by side.
@@ -218,7 +222,7 @@ class ContextEncoder(TensorDictModuleBase):
         observation_size: int,
         action_size: int,
         *,
-        core: Core = "gruode",
+        core: str = "gruode",
         name: str = "actor",
         inputs: str = "oar",
         hidden_size: int = 128,
@@ -239,6 +243,7 @@ class ContextEncoder(TensorDictModuleBase):
         super().__init__()
         if core not in CORES:
             raise ValueError(f"unknown encoder core={core!r}; choose one of {CORES}")
+        core_cls = get_core(core)
         if initial_state not in ("zero", "stored"):
             raise ValueError(
                 f"initial_state must be 'zero' or 'stored', got initial_state={initial_state!r}"
@@ -265,29 +270,11 @@ class ContextEncoder(TensorDictModuleBase):
         )
         self.x_key = f"{name}_x"
         self.h_key = f"{name}_h"
-        E = self.embed.out_features
-        if core == "gruode":
-            # the agents' choices, passed explicitly: the encoder's initial state (the
-            # paper's zero by default) and the state stored as [..., H]
-            self.core = GRUODEModule(
-                E, hidden_size, method=method, steps=steps, dt=dt, dt_key=dt_key,
-                in_keys=[self.x_key, f"{name}_state"],
-                out_keys=[self.h_key, ("next", f"{name}_state")],
-                initial_state=initial_state, flat_state=True,
-            )  # fmt: skip
-        elif core == "gru":
-            self.core = GRUModule(
-                E, hidden_size, in_keys=[self.x_key, f"{name}_state", "is_init"],
-                out_keys=[self.h_key, ("next", f"{name}_state")],
-            )  # fmt: skip
-        elif core == "lstm":
-            self.core = LSTMModule(
-                E, hidden_size,
-                in_keys=[self.x_key, f"{name}_state_h", f"{name}_state_c", "is_init"],
-                out_keys=[self.h_key, ("next", f"{name}_state_h"), ("next", f"{name}_state_c")],
-            )  # fmt: skip
-        else:
-            self.core = nn.Sequential(nn.Linear(E, hidden_size), nn.ReLU())
+        settings = CoreSettings(
+            prefix=name, input_key=self.x_key, output_key=self.h_key, method=method, steps=steps,
+            dt=dt, dt_key=dt_key, initial_state=initial_state,
+        )  # fmt: skip
+        self.core = core_cls.build(self.embed.out_features, hidden_size, settings)
         self.context = ContextModule(
             hidden_size, context_size, in_key=self.h_key,
             loc_key=f"{name}_context_loc", scale_key=f"{name}_context_scale",
@@ -309,11 +296,7 @@ class ContextEncoder(TensorDictModuleBase):
     @property
     def state_keys(self) -> list[str]:
         """Keys of the recurrent state (empty for the memoryless core)."""
-        if self.core_name in ("gruode", "gru"):
-            return [f"{self.name}_state"]
-        if self.core_name == "lstm":
-            return [f"{self.name}_state_h", f"{self.name}_state_c"]
-        return []
+        return self.core.state_keys
 
     @property
     def context_key(self) -> NestedKey:
@@ -337,8 +320,8 @@ class ContextEncoder(TensorDictModuleBase):
 
     @property
     def is_recurrent(self) -> bool:
-        """Whether the core carries a state across steps (every core but ``"mlp"``)."""
-        return self.core_name != "mlp"
+        """Whether the core carries a state across steps (every built-in core but ``"mlp"``)."""
+        return self.core.is_recurrent
 
     def make_tensordict_primer(self):
         """The env primer for this encoder's state (``None`` for the memoryless core).
@@ -348,8 +331,6 @@ class ContextEncoder(TensorDictModuleBase):
             TensorDictPrimer(primers=Composite(
                 critic_state: ...
         """
-        if not self.is_recurrent:
-            return None
         return self.core.make_tensordict_primer()
 
     # ------------------------------------------------------ TensorDict path
@@ -364,10 +345,7 @@ class ContextEncoder(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict.set(self.x_key, self._embed(tensordict))
-        if self.is_recurrent:
-            self.core(tensordict)
-        else:
-            tensordict.set(self.h_key, self.core(tensordict.get(self.x_key)))
+        self.core(tensordict)
         return self.context(tensordict)
 
     # ------------------------------------------------------ acting fast path
@@ -390,34 +368,17 @@ class ContextEncoder(TensorDictModuleBase):
         """
         x = self._embed(tensordict)
         if not self.is_recurrent:
-            h, states = self.core(x), []
+            h, states = self.core.step(x, ())
         else:
-            is_init = tensordict.get("is_init")
             fix = (
                 "Append agent.primers (encoder.make_tensordict_primer()) to the env: the "
                 "previous state must be in the tensordict."
             )
-            prev = [_require(tensordict, k, fix) for k in self.state_keys]
-            if self.core_name == "gruode":
-                dt = self.core._dt(tensordict)
-                check_dt(dt)
-                h = self.core.cell(x, torch.where(is_init, 0.0, prev[0]), dt)
-                states = [h]
-            else:
-                h, states = self._torchrl_rnn_step(x, is_init, prev)
+            prev = tuple(require_key(tensordict, k, fix) for k in self.state_keys)
+            dt = self.core.interval(tensordict)
+            h, states = self.core.step(x, prev, is_init=tensordict.get("is_init"), dt=dt)
         loc, scale = self.context.head(h)
-        return context_features(loc, scale, self.context.features), states
-
-    def _torchrl_rnn_step(self, x, is_init, prev):
-        rnn = self.core.gru if self.core_name == "gru" else self.core.lstm
-        batch = x.shape[:-1]
-        reset = is_init.reshape(-1, 1, 1)
-        # the primer stores [..., layers, H]; torch wants [layers, N, H]
-        hx = [torch.where(reset, 0.0, p.reshape(-1, *p.shape[-2:])).transpose(0, 1) for p in prev]
-        out, hT = rnn(x.reshape(-1, 1, x.shape[-1]), hx[0] if self.core_name == "gru" else tuple(hx))
-        hT = (hT,) if self.core_name == "gru" else hT
-        states = [s.transpose(0, 1).reshape(p.shape) for s, p in zip(hT, prev)]
-        return out.reshape(*batch, out.shape[-1]), states
+        return context_features(loc, scale, self.context.features), list(states)
 
     # ------------------------------------------------------ training fast path
     def encode(
@@ -465,12 +426,8 @@ class ContextEncoder(TensorDictModuleBase):
         is_init = tensordict.get("is_init")
         if initial_state is None and self.is_recurrent and self.initial_state == "stored":
             initial_state = tuple(self._stored_state(tensordict, k) for k in self.state_keys)
-        if self.core_name == "gruode":
-            h, final = self._encode_gruode(tensordict, x, is_init, initial_state, valid)
-        elif self.is_recurrent:
-            h, final = self._encode_torchrl_rnn(tensordict, x, is_init, initial_state)
-        else:
-            h, final = self.core(x), ()
+        dt = tensordict.get(self.dt_key) if self.dt_key is not None else None
+        h, final = self.core.scan(x, is_init=is_init, dt=dt, h0=initial_state, valid=valid)
         loc, scale = self.context.head(h)
         return EncoderOutput(loc, scale, context_features(loc, scale, self.context.features), final)
 
@@ -482,40 +439,3 @@ class ContextEncoder(TensorDictModuleBase):
                 "encoder states in the replay buffer, or use initial_state='zero'"
             )
         return value[:, 0]
-
-    def _encode_gruode(self, td, x, is_init, initial_state, valid):
-        cell = self.core.cell
-        dt = td.get(self.dt_key) if self.dt_key is not None else self.core.dt
-        h0 = None
-        if initial_state is not None:
-            (h0,) = initial_state
-            is_init = is_init.clone()
-            is_init[:, 0] = False  # the given state is the state at the start
-        h = cell.forward_sequence(x, dt, h0=h0, is_init=is_init, valid=valid)
-        return h, (h[:, -1],)
-
-    def _encode_torchrl_rnn(self, td, x, is_init, initial_state):
-        rnn = self.core.gru if self.core_name == "gru" else self.core.lstm
-        if bool(is_init[:, 1:].any()):
-            # resets inside a sequence: TorchRL's module splits and pads them
-            return self._encode_through_module(td, x, initial_state)
-        if initial_state is None:
-            hx = None
-        else:  # [B, layers, H] as the primer stores it -> torch's [layers, B, H]
-            hx = tuple(s.transpose(0, 1).contiguous() for s in initial_state)
-            hx = hx[0] if self.core_name == "gru" else hx
-        out, hT = rnn(x, hx)
-        hT = (hT,) if self.core_name == "gru" else hT
-        return out, tuple(s.transpose(0, 1) for s in hT)
-
-    def _encode_through_module(self, td, x, initial_state):
-        sub = td.select("is_init").set(self.x_key, x)
-        for key, value in zip(self.state_keys, initial_state or ()):
-            stored = torch.zeros(*td.shape, *value.shape[1:], dtype=value.dtype, device=value.device)
-            stored[:, 0] = value
-            sub.set(key, stored)
-        with set_recurrent_mode(True):
-            sub = self.core(sub)
-        h = sub.get(self.h_key)
-        final = tuple(sub.get(("next", k))[:, -1] for k in self.state_keys)
-        return h, final

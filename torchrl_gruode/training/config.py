@@ -12,8 +12,8 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_gruode.agents import ALGOS
+from torchrl_gruode.cores import CORES
 from torchrl_gruode.envs import env_info
-from torchrl_gruode.modules.encoders import CORES
 from torchrl_gruode.training.builders import task_name
 
 __all__ = ["env_spec", "agent_kwargs", "to_dict"]

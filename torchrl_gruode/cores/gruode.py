@@ -1,0 +1,109 @@
+"""The ``"gruode"`` core: :class:`~torchrl_gruode.modules.GRUODEModule` (the paper's method).
+
+A GRU cell updates the state at each observation, then an ODE solve carries it
+over the interval ``dt`` (3 Euler steps of ``dt / 3`` in the code the paper runs).
+"""
+
+from __future__ import annotations
+
+import torch
+
+from torchrl_gruode.cores.base import Core, CoreSettings, register_core
+from torchrl_gruode.cores.fast import gru_gate_step, gru_gate_weights, transposed_linear, via_torch
+from torchrl_gruode.modules.gruode import GRUODEModule, ODEFunc
+from torchrl_gruode.ode import check_dt, odesolve
+
+__all__ = ["GRUODECore"]
+
+
+@register_core("gruode")
+class GRUODECore(GRUODEModule, Core):
+    """:class:`~torchrl_gruode.modules.GRUODEModule` behind the :class:`~torchrl_gruode.cores.Core` interface.
+
+    The state is stored flat, ``[..., H]``, under ``"<prefix>_state"``.
+
+    Examples:
+        >>> import torch
+        >>> core = GRUODECore.build(4, 8, CoreSettings(prefix="actor", steps=2))
+        >>> x, is_init = torch.randn(2, 5, 4), torch.zeros(2, 5, 1, dtype=torch.bool)
+        >>> h, (hT,) = core.scan(x, is_init=is_init)
+        >>> h1, (s1,) = core.step(x[:, 0], (torch.zeros(2, 8),), is_init=is_init[:, 0])
+        >>> core.state_keys, h.shape, torch.allclose(h[:, 0], h1, atol=1e-6)
+        (['actor_state'], torch.Size([2, 5, 8]), True)
+    """
+
+    state_names = ("state",)
+
+    @classmethod
+    def build(cls, input_size: int, hidden_size: int, settings: CoreSettings) -> GRUODECore:
+        """The module the encoder runs, with the agents' initial state and a flat state."""
+        state = settings.state_key("state")
+        core = cls(
+            input_size, hidden_size, method=settings.method, steps=settings.steps, dt=settings.dt,
+            dt_key=settings.dt_key, in_keys=[settings.input_key, state],
+            out_keys=[settings.output_key, ("next", state)],
+            initial_state=settings.initial_state, flat_state=True,
+        )  # fmt: skip
+        core.settings = settings
+        return core
+
+    def interval(self, tensordict):
+        """The step's interval: the constant ``dt`` or the ``dt_key`` entry, shape- and value-checked."""
+        return check_dt(self._dt(tensordict))
+
+    def step(self, x, state, *, is_init=None, dt=None):
+        """One GRU update then one ODE solve over ``dt``."""
+        prev = state[0] if state else x.new_zeros(*x.shape[:-1], self.hidden_size)
+        if is_init is not None:
+            prev = torch.where(is_init, 0.0, prev)
+        h = self.cell(x, prev, self.dt if dt is None else dt)
+        return h, (h,)
+
+    def scan(self, x, *, is_init, dt=None, h0=None, valid=None):
+        """The whole window through the cell's sequence path (the fused scan where it applies)."""
+        dt = self.dt if dt is None else dt
+        if h0 is not None:
+            (h0,) = h0
+            is_init = is_init.clone()
+            is_init[:, 0] = False  # the given state is the state at the start
+        h = self.cell.forward_sequence(x, dt, h0=h0, is_init=is_init, valid=valid)
+        return h, (h[:, -1],)
+
+    # ------------------------------------------------------ acting fast path
+    @property
+    def _default_ode(self) -> bool:
+        return type(self.cell.ode_func) is ODEFunc
+
+    def acting_weights(self, dry):
+        """The GRU gates packed for one product, and the default ODE function's layers."""
+        g = self.cell.gru_cell
+        sources = [g.weight_ih, g.weight_hh, g.bias_ih, g.bias_hh]
+        f = self.cell.ode_func
+        if self._default_ode:
+            sources += [f.lin1.weight, f.lin1.bias, f.lin2.weight, f.lin2.bias]
+        if dry:
+            return sources, None
+        values = gru_gate_weights(*sources[:4])
+        if self._default_ode:
+            values.update(transposed_linear(f.lin1, "ode1"))
+            values.update(transposed_linear(f.lin2, "ode2"))
+        return sources, values
+
+    def acting_step(self, xp, x, state, weights, dt):
+        """The GRU update on arrays, then Euler inline (other solvers and ODEs through torch)."""
+        h = gru_gate_step(xp, x, state[0], weights)
+        cell = self.cell
+        if not cell.uses_fused_scan:  # the cell's own rule for its default Euler math
+            solve = lambda y, d: odesolve(cell.ode_func, y, d, method=cell.method, steps=cell.steps)  # noqa: E731
+            if isinstance(dt, float):
+                h = via_torch(xp, lambda y: solve(y, dt), h)
+            else:
+                h = via_torch(xp, solve, h, dt)
+            return h, [h]
+        hs = dt / cell.steps if cell.steps > 1 else dt
+        for _ in range(cell.steps):
+            u = xp.tanh(xp.addmm(weights["ode1_b"], h, weights["ode1_w"]))
+            h = h + hs * xp.addmm(weights["ode2_b"], u, weights["ode2_w"])
+        return h, [h]
+
+
