@@ -98,6 +98,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
     updater = Updater(
         agent, optimizer, tau=cfg.optim.tau, grad_clip=cfg.optim.grad_clip,
         policy_delay=cfg.algo.policy_delay, compile=cfg.compile,
+        precision=cfg.get("precision", "fp32"),
     )  # fmt: skip
 
     frames, last_eval, last_ckpt = 0, 0, 0

@@ -29,7 +29,10 @@ from torchrl_gruode.modules.acting import ActingPolicy
 from torchrl_gruode.modules.encoders import CORES, ContextEncoder
 from torchrl_gruode.objectives import RecurrentSACLoss, RecurrentTD3Loss
 
-__all__ = ["ALGOS", "Agent", "make_agent", "make_actor_head", "make_critic_head", "fed_inputs"]
+__all__ = [
+    "ALGOS", "Agent", "make_agent", "make_actor_head", "make_critic_head", "fed_inputs",
+    "OutputLinear",
+]  # fmt: skip
 
 ALGOS = ("sac", "td3")
 
@@ -93,6 +96,40 @@ class Agent:
         return groups
 
 
+class OutputLinear(nn.Linear):
+    """An ``nn.Linear`` that computes in its weights' dtype (fp32) under ``torch.autocast``.
+
+    The heads' output layers: Q-values and the policy's parameters (and so the
+    targets, log-probabilities and losses computed from them) stay in fp32 when the
+    update runs its matrix products in bf16 (``Updater(precision="bf16")``); the
+    layer is one row of the head's FLOPs. Outside autocast it is a plain ``Linear``
+    (same parameters, same state dict).
+
+    Examples:
+        >>> import torch
+        >>> layer = OutputLinear(4, 1)
+        >>> with torch.autocast("cpu", dtype=torch.bfloat16):
+        ...     layer(torch.randn(2, 4, dtype=torch.bfloat16)).dtype
+        torch.float32
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        device = x.device.type
+        if device in ("cpu", "cuda") and torch.is_autocast_enabled(device):
+            with torch.autocast(device, enabled=False):
+                return nn.functional.linear(x.to(self.weight.dtype), self.weight, self.bias)
+        return super().forward(x)
+
+
+def _fp32_output(mlp: nn.Sequential) -> nn.Sequential:
+    """Make the last ``Linear`` of a TorchRL ``MLP`` an :class:`OutputLinear` (in place)."""
+    last = mlp[-1]
+    if type(last) is not nn.Linear:
+        raise TypeError(f"expected the MLP to end in an nn.Linear, got {type(last).__name__}")
+    last.__class__ = OutputLinear
+    return mlp
+
+
 class _Head(nn.Module):
     """An MLP over the concatenated inputs, then an output map (TorchRL's MLP concatenates)."""
 
@@ -103,6 +140,7 @@ class _Head(nn.Module):
             in_features=in_features, out_features=out_features, num_cells=list(num_cells),
             activation_class=nn.ReLU,
         )  # fmt: skip
+        _fp32_output(self.mlp)
         self.out_map = out_map
 
     def forward(self, *inputs):
@@ -181,7 +219,7 @@ def make_critic_head(
         num_cells=list(num_cells),
         activation_class=nn.ReLU,
     )
-    return ValueOperator(net, in_keys=[observation_key, "action", context_key])
+    return ValueOperator(_fp32_output(net), in_keys=[observation_key, "action", context_key])
 
 
 def fed_inputs(

@@ -7,6 +7,7 @@ tests can call them without Hydra.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Iterable
 
 import torch
@@ -27,6 +28,9 @@ __all__ = [
     "trim_padding",
     "stored_keys",
     "make_optimizer",
+    "PRECISIONS",
+    "bf16_supported",
+    "resolve_precision",
     "Updater",
 ]
 
@@ -267,6 +271,60 @@ def _grad_norm(params: Iterable[nn.Parameter], max_norm: float | None) -> torch.
     return nn.utils.clip_grad_norm_(params, math.inf if max_norm is None else max_norm)
 
 
+#: The update's precisions: ``fp32``, or ``bf16`` matrix products under ``torch.autocast``.
+PRECISIONS = ("fp32", "bf16")
+
+
+def bf16_supported(device: torch.device | str = "cpu") -> bool:
+    """Whether ``device`` has bf16 matrix units (CPU: AVX512-BF16 or AMX through oneDNN).
+
+    Examples:
+        >>> isinstance(bf16_supported("cpu"), bool)
+        True
+    """
+    device = torch.device(device)
+    if device.type == "cpu":
+        checks = [getattr(torch.cpu, name, None)
+                  for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]  # fmt: skip
+        return torch.backends.mkldnn.is_available() and any(c() for c in checks if c is not None)
+    if device.type == "cuda":
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    return False
+
+
+def resolve_precision(precision: str, device: torch.device | str = "cpu") -> str:
+    """The precision the update runs: ``precision``, or ``"fp32"`` (with a warning) where
+    ``device`` lacks bf16 units.
+
+    Raises:
+        ValueError: ``precision`` not in :data:`PRECISIONS`.
+
+    Examples:
+        >>> resolve_precision("fp32")
+        'fp32'
+        >>> resolve_precision("fp16")
+        Traceback (most recent call last):
+        ...
+        ValueError: precision='fp16' is not supported; choose one of ('fp32', 'bf16')
+    """
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision={precision!r} is not supported; choose one of {PRECISIONS}")
+    if precision == "bf16" and not bf16_supported(device):
+        warnings.warn(
+            f"precision='bf16' asked for, but device {str(device)!r} has no bf16 matrix units "
+            "(CPU: AVX512-BF16 or AMX with oneDNN; GPU: torch.cuda.is_bf16_supported()): the "
+            "update falls back to precision='fp32'",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return "fp32"
+    return precision
+
+
+def _to_fp32(t: torch.Tensor) -> torch.Tensor:
+    return t.float() if t.is_floating_point() and t.dtype != torch.float32 else t
+
+
 class Updater:
     """One gradient update: losses, one backward, clipping, the optimiser step, the target update.
 
@@ -280,13 +338,21 @@ class Updater:
             logged either way).
         policy_delay: TD3's delayed actor (and target) update; 1 for SAC.
         compile: wrap the loss computation in ``torch.compile``.
+        precision: ``"fp32"``, or ``"bf16"``: the loss computation runs under
+            ``torch.autocast(dtype=torch.bfloat16)``, so the matrix products (heads,
+            input projections, the GRU-ODE scan's recurrent products and weight
+            gradients) run in bf16, while the master weights, the optimiser state,
+            the recurrent state, the heads' outputs (Q-values, policy parameters:
+            :class:`~torchrl_gruode.agents.OutputLinear`), targets and losses stay in
+            fp32. Falls back to fp32 with a warning where the device has no bf16
+            units (:func:`resolve_precision`).
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
         >>> agent = make_agent(3, 1, hidden_size=8)
         >>> updater = Updater(agent, make_optimizer(agent, lr=3e-4))
-        >>> updater.num_updates
-        0
+        >>> updater.num_updates, updater.precision
+        (0, 'fp32')
     """
 
     def __init__(
@@ -298,9 +364,13 @@ class Updater:
         grad_clip: float | None = None,
         policy_delay: int = 1,
         compile: bool = False,
+        precision: str = "fp32",
     ):
         if policy_delay < 1:
             raise ValueError(f"policy_delay must be >= 1, got policy_delay={policy_delay}")
+        param = next(agent.loss.parameters(), None)
+        self.device = param.device if param is not None else torch.device("cpu")
+        self.precision = resolve_precision(precision, self.device)
         self.agent = agent
         self.optimizer = optimizer
         self.target_updater = SoftUpdate(agent.loss, tau=tau)
@@ -314,7 +384,12 @@ class Updater:
     def step(self, batch: TensorDictBase) -> TensorDict:
         """One update on a ``[slices, time]`` batch; returns the logged metrics (detached)."""
         actor = self.num_updates % self.policy_delay == 0
-        out = self._losses(batch, actor=actor)
+        if self.precision == "bf16":
+            with torch.autocast(self.device.type, dtype=torch.bfloat16):
+                out = self._losses(batch, actor=actor)
+            out = out.apply(_to_fp32)  # the losses and logged terms in fp32
+        else:
+            out = self._losses(batch, actor=actor)
         total = sum(out[k] for k in out.keys() if k.startswith("loss_"))
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()

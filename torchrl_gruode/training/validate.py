@@ -104,6 +104,7 @@ def one_of(key: str, choices: Sequence) -> Rule:
 TRAIN_RULES: tuple[Rule, ...] = (
     int_at_least("seed", 0),
     one_of("resume", [False, True, "auto"]),
+    one_of("precision", ["fp32", "bf16"]),
     int_at_least("frames.total", 1),
     int_at_least("frames.per_batch", 1),
     int_at_least("frames.init_random", 0),
