@@ -23,8 +23,10 @@ def torch_rnn_step(core: Core, rnn, x: Tensor, state, is_init) -> tuple[Tensor, 
         states = tuple(s.transpose(0, 1).reshape(*batch, *s.shape[::2]) for s in hT)
         return out.reshape(*batch, out.shape[-1]), states
     # the primer stores [..., layers, H]; torch wants [layers, N, H]
-    reset = is_init.reshape(-1, 1, 1) if is_init is not None else False
-    hx = [torch.where(reset, 0.0, p.reshape(-1, *p.shape[-2:])).transpose(0, 1) for p in state]
+    hx = [p.reshape(-1, *p.shape[-2:]) for p in state]
+    if is_init is not None:
+        hx = [torch.where(is_init.reshape(-1, 1, 1), 0.0, p) for p in hx]
+    hx = [p.transpose(0, 1) for p in hx]
     out, hT = rnn(x.reshape(-1, 1, x.shape[-1]), tuple(hx) if lstm else hx[0])
     hT = hT if lstm else (hT,)
     states = tuple(s.transpose(0, 1).reshape(p.shape) for s, p in zip(hT, state))
