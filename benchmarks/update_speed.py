@@ -25,9 +25,19 @@ What it measures, all in one run and one process:
 * **collection rate**: frames/s of a TorchRL ``Collector`` (``compact_obs=True``,
   1000 frames per batch) on Pendulum-V with that policy, after one warm-up batch.
 
+Precisions (``--precision fp32 bf16``): every encoder is timed in each precision
+(``Updater(precision=...)``: bf16 matrix products under ``torch.autocast``, fp32
+masters, state and losses), all in the same round-robin. Per precision it also
+prints the achieved GFLOP/s of the update (matmul FLOPs of one update counted by
+``torch.utils.flop_counter.FlopCounterMode``, over the median time) and the
+measured matmul peak of this machine at the heads' size (``[slices * steps, 256]
+@ [256, 256]``) in that precision: the fraction of the roofline the update reaches.
+
 Targets (CPU, paper settings, SAC): gruode/mlp <= 1.5 (stretch 1.25),
 gruode/gru <= 1.1, acting <= 150 us, collection >= 1000 frames/s. The last line
-printed is ``gruode_over_mlp=<ratio>`` (SAC medians).
+printed is ``gruode_over_mlp=<ratio>`` (SAC fp32 medians); with both precisions
+the last two are ``gruode_bf16_over_fp32=<ratio>`` and
+``gruode_bf16_over_mlp_fp32=<ratio>`` (targets <= 0.4 and <= 0.75).
 
 On a 2-core machine, run it with nothing else busy: with torch's default two
 intra-op threads, one competing process makes updates several times slower and
@@ -36,7 +46,10 @@ less sensitive, at about 1.6x the idle update time).
 
     python benchmarks/update_speed.py [--device cpu|cuda] [--repeats 30] [--warmup 5]
         [--encoders gruode,gru,lstm,mlp] [--algos sac,td3] [--data synthetic|collect]
-        [--threads N] [--target-encoders true|false] [--quick]
+        [--threads N] [--target-encoders true|false] [--precision fp32 [bf16]]
+        [--quick] [--tiny]
+
+``--tiny`` (tests): 4 slices x 8 steps, hidden 16, context 4, MLPs [32, 32].
 """
 
 from __future__ import annotations
@@ -48,12 +61,14 @@ from collections.abc import Callable
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from torch.utils.flop_counter import FlopCounterMode
 from torchrl.collectors import Collector
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_gruode.agents import make_agent
 from torchrl_gruode.envs import make_env
 from torchrl_gruode.training import Updater, make_optimizer, make_replay_buffer, stored_keys
+from torchrl_gruode.training.builders import resolve_precision
 
 #: The paper's agent sizes (Table 2/3), shared by every encoder core.
 PAPER = dict(
@@ -70,6 +85,10 @@ WALKER_SIZES = (13, 6)  # WalkerBLT-P: observation, action
 POLICY_DELAY = {"sac": 1, "td3": 2}
 NUM_SLICES, SLICE_LEN = 64, 64
 FILL_FRAMES = 3000
+#: ``--tiny``: the same benchmark at sizes that take seconds (tests)
+TINY = dict(PAPER, hidden_size=16, context_size=4, observation_embedding=8,
+            action_embedding=4, reward_embedding=4, num_cells=(32, 32))  # fmt: skip
+TINY_SLICES, TINY_SLICE_LEN = 4, 8
 
 
 # ---------------------------------------------------------------- timing
@@ -106,14 +125,17 @@ def sample_batch(keys: list, *, seed: int, frames: int = FILL_FRAMES) -> TensorD
     return buffer.sample()
 
 
-def synthetic_batch(observation_size: int, action_size: int, *, seed: int) -> TensorDictBase:
+def synthetic_batch(
+    observation_size: int, action_size: int, *, seed: int,
+    num_slices: int = NUM_SLICES, slice_len: int = SLICE_LEN,
+) -> TensorDictBase:  # fmt: skip
     """A ``[64, 65]`` batch with the keys and shapes the sampler returns, every step valid.
 
     One episode per slice, started at the slice's first step (``is_init``), no
     terminal step; previous action and reward are the shifted action and reward.
     """
     gen = torch.Generator().manual_seed(seed)
-    B, T = NUM_SLICES, SLICE_LEN + 1
+    B, T = num_slices, slice_len + 1
     action = torch.rand(B, T, action_size, generator=gen) * 2 - 1
     reward = torch.randn(B, T, 1, generator=gen)
     is_init = torch.zeros(B, T, 1, dtype=torch.bool)
@@ -141,15 +163,18 @@ def synthetic_batch(observation_size: int, action_size: int, *, seed: int) -> Te
 
 # ---------------------------------------------------------------- updates
 def build_updater(
-    algo: str, encoder: str, device: torch.device, seed: int, target_encoders: bool = True
-) -> Updater:
+    algo: str, encoder: str, device: torch.device, seed: int, target_encoders: bool = True,
+    precision: str = "fp32", sizes: dict = PAPER,
+) -> Updater:  # fmt: skip
     torch.manual_seed(seed)
     agent = make_agent(
         *WALKER_SIZES, algo=algo, encoder=encoder, device=device,
-        target_encoders=target_encoders, **PAPER,
+        target_encoders=target_encoders, **sizes,
     )  # fmt: skip
     optimizer = make_optimizer(agent, lr=3e-4)
-    return Updater(agent, optimizer, tau=0.005, policy_delay=POLICY_DELAY[algo])
+    return Updater(
+        agent, optimizer, tau=0.005, policy_delay=POLICY_DELAY[algo], precision=precision
+    )
 
 
 def time_unit(updater: Updater, batch: TensorDictBase, device: torch.device) -> float:
@@ -160,41 +185,77 @@ def time_unit(updater: Updater, batch: TensorDictBase, device: torch.device) -> 
     return timed(lambda: [updater.step(next(it)) for _ in range(n)], device) / n
 
 
+def count_flops(updater: Updater, batch: TensorDictBase) -> int:
+    """Matmul FLOPs of one update (forward and backward; the counter sees every aten
+    matmul, the fused scan's per-step products and weight gradients included)."""
+    n = updater.policy_delay
+    with FlopCounterMode(display=False) as counter:
+        for _ in range(n):
+            updater.step(batch.clone())
+    return counter.get_total_flops() // n
+
+
 def time_updates(
     algo: str, encoders: list[str], batch, device, *, warmup: int, repeats: int, seed: int,
-    target_encoders: bool = True,
-) -> dict[str, list[float]]:
-    """Per-update seconds of each encoder, round-robin over the repeats."""
-    updaters = {enc: build_updater(algo, enc, device, seed, target_encoders) for enc in encoders}
-    times: dict[str, list[float]] = {enc: [] for enc in encoders}
+    target_encoders: bool = True, precisions: tuple[str, ...] = ("fp32",), sizes: dict = PAPER,
+) -> tuple[dict[tuple[str, str], list[float]], dict[tuple[str, str], int]]:
+    """Per-update seconds and FLOPs of each ``(encoder, precision)``, round-robin over the repeats."""
+    updaters = {
+        (enc, prec): build_updater(algo, enc, device, seed, target_encoders, prec, sizes)
+        for enc in encoders for prec in precisions
+    }  # fmt: skip
+    flops = {key: count_flops(updater, batch) for key, updater in updaters.items()}
+    times: dict[tuple[str, str], list[float]] = {key: [] for key in updaters}
     for i in range(warmup + repeats):
-        for enc, updater in updaters.items():
+        for key, updater in updaters.items():
             t = time_unit(updater, batch, device)
             if i >= warmup:
-                times[enc].append(t)
-    return times
+                times[key].append(t)
+    return times, flops
 
 
-def print_updates(algo: str, times: dict[str, list[float]]) -> dict[str, float]:
-    print(f"{algo.upper()} update (ms)   median      min      max")
+def matmul_peak(rows: int, width: int, dtype: torch.dtype, device, repeats: int = 20) -> float:
+    """GFLOP/s of a ``[rows, width] @ [width, width]`` matmul in ``dtype`` (median)."""
+    a = torch.randn(rows, width, device=device, dtype=dtype)
+    b = torch.randn(width, width, device=device, dtype=dtype)
+    for _ in range(3):
+        a @ b
+    times = [timed(lambda: a @ b, device) for _ in range(repeats)]
+    return 2 * rows * width * width / statistics.median(times) / 1e9
+
+
+def print_updates(
+    algo: str, times: dict[tuple[str, str], list[float]], flops: dict[tuple[str, str], int],
+    peaks: dict[str, float],
+) -> dict[tuple[str, str], float]:
+    print(f"{algo.upper()} update (ms)        median      min      max   GFLOP  GFLOP/s  of peak")
     medians = {}
-    for enc, ts in times.items():
+    for (enc, prec), ts in times.items():
         med, lo, hi = summary(ts, 1e3)
-        medians[enc] = med
-        print(f"  {enc:<10} {med:10.1f} {lo:8.1f} {hi:8.1f}")
+        medians[enc, prec] = med
+        gflop = flops[enc, prec] / 1e9
+        rate = gflop / (med / 1e3)
+        print(f"  {enc:<10} {prec:<5} {med:10.1f} {lo:8.1f} {hi:8.1f} {gflop:7.3f} {rate:8.1f}"
+              f" {rate / peaks[prec]:8.1%}")  # fmt: skip
     return medians
 
 
-def print_ratios(algo: str, medians: dict[str, float]) -> None:
+def print_ratios(algo: str, medians: dict[tuple[str, str], float]) -> None:
     pairs = [
-        ("gruode", "mlp", "<= 1.5, stretch 1.25"),
-        ("gruode", "gru", "<= 1.1"),
-        ("lstm", "gru", ""),
+        (("gruode", "fp32"), ("mlp", "fp32"), "<= 1.5, stretch 1.25"),
+        (("gruode", "fp32"), ("gru", "fp32"), "<= 1.1"),
+        (("lstm", "fp32"), ("gru", "fp32"), ""),
+        (("gruode", "bf16"), ("gruode", "fp32"), "<= 0.4, stretch 0.25"),
+        (("gruode", "bf16"), ("mlp", "bf16"), "<= 1.3"),
+        (("gruode", "bf16"), ("mlp", "fp32"), "<= 0.75"),
+        (("mlp", "bf16"), ("mlp", "fp32"), ""),
+        (("gru", "bf16"), ("gru", "fp32"), ""),
     ]
     for num, den, target in pairs:
         if num in medians and den in medians:
             note = f"  (target {target})" if target and algo == "sac" else ""
-            print(f"  {algo} {num}/{den} = {medians[num] / medians[den]:.3f}{note}")
+            name = f"{num[0]}[{num[1]}]/{den[0]}[{den[1]}]"
+            print(f"  {algo} {name} = {medians[num] / medians[den]:.3f}{note}")
 
 
 # ---------------------------------------------------------------- acting
@@ -271,8 +332,14 @@ def parse_args() -> argparse.Namespace:
         help="false: the targets read the online encoders' contexts (an option of the agents; "
         "the paper's code, and the default, keep Polyak copies of the encoders)",
     )  # fmt: skip
+    parser.add_argument(
+        "--precision", nargs="+", default=["fp32"], choices=["fp32", "bf16"],
+        help="the update's precisions, timed in the same round-robin (bf16: autocast)",
+    )  # fmt: skip
     parser.add_argument("--quick", action="store_true", help="few repeats: a smoke check")
+    parser.add_argument("--tiny", action="store_true", help="tiny sizes (tests)")
     args = parser.parse_args()
+    args.precision = list(dict.fromkeys(args.precision))
     if args.quick:
         args.repeats, args.warmup = min(args.repeats, 3), min(args.warmup, 1)
     args.encoders = [e for e in args.encoders.split(",") if e]
@@ -286,31 +353,44 @@ def main() -> None:
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
+    sizes = TINY if args.tiny else PAPER
+    slices, slice_len = (TINY_SLICES, TINY_SLICE_LEN) if args.tiny else (NUM_SLICES, SLICE_LEN)
     print(
         f"device={device} torch={torch.__version__} threads={torch.get_num_threads()} "
-        f"batch=[{NUM_SLICES} slices, {SLICE_LEN}+1 steps] WalkerBLT-P sizes {WALKER_SIZES} "
-        f"hidden {PAPER['hidden_size']} context {PAPER['context_size']} "
-        f"MLP {list(PAPER['num_cells'])} "
-        f"euler x{PAPER['steps']}; target encoders {args.target_encoders}; "
-        f"warmup {args.warmup}, repeats {args.repeats}"
+        f"batch=[{slices} slices, {slice_len}+1 steps] WalkerBLT-P sizes {WALKER_SIZES} "
+        f"hidden {sizes['hidden_size']} context {sizes['context_size']} "
+        f"MLP {list(sizes['num_cells'])} "
+        f"euler x{sizes['steps']}; target encoders {args.target_encoders}; "
+        f"precisions {' '.join(args.precision)}; warmup {args.warmup}, repeats {args.repeats}"
     )
+    for prec in args.precision:
+        if resolve_precision(prec, device) != prec:
+            raise SystemExit(f"precision {prec} is not available on {device}: nothing to compare")
     if args.data == "collect":
-        probe = make_agent(*WALKER_SIZES, encoder=args.encoders[0], **PAPER)
+        probe = make_agent(*WALKER_SIZES, encoder=args.encoders[0], **sizes)
         batch = sample_batch(stored_keys(probe), seed=args.seed)
     else:
-        batch = synthetic_batch(*WALKER_SIZES, seed=args.seed)
+        batch = synthetic_batch(
+            *WALKER_SIZES, seed=args.seed, num_slices=slices, slice_len=slice_len
+        )
     batch = batch.to(device)
     valid = int(batch.get(("collector", "mask")).sum())
     print(f"batch ({args.data}): {list(batch.shape)}, valid steps {valid} of {batch.numel()}")
+    rows, width = batch.numel(), sizes["num_cells"][0]
+    dtypes = {"fp32": torch.float32, "bf16": torch.bfloat16}
+    peaks = {prec: matmul_peak(rows, width, dtypes[prec], device) for prec in args.precision}
+    for prec, peak in peaks.items():
+        print(f"matmul peak {prec} ([{rows}, {width}] @ [{width}, {width}]): {peak:.1f} GFLOP/s")
 
     sac_medians = {}
     for algo in args.algos:
-        times = time_updates(
+        times, flops = time_updates(
             algo, args.encoders, batch, device,
             warmup=args.warmup, repeats=args.repeats, seed=args.seed,
             target_encoders=args.target_encoders == "true",
+            precisions=tuple(args.precision), sizes=sizes,
         )  # fmt: skip
-        medians = print_updates(algo, times)
+        medians = print_updates(algo, times, flops, peaks)
         print_ratios(algo, medians)
         if algo == "sac":
             sac_medians = medians
@@ -320,8 +400,13 @@ def main() -> None:
     print(f"acting latency ({where}): {latency:.1f} us (target <= 150)")
     fps = collection_rate(device, args.seed, batches=2 if args.quick else 4)
     print(f"collection (gruode SAC, Pendulum-V, compact_obs): {fps:.0f} frames/s (target >= 1000)")
-    if "gruode" in sac_medians and "mlp" in sac_medians:
-        print(f"gruode_over_mlp={sac_medians['gruode'] / sac_medians['mlp']:.3f}")
+    med = sac_medians
+    if ("gruode", "fp32") in med and ("mlp", "fp32") in med:
+        print(f"gruode_over_mlp={med['gruode', 'fp32'] / med['mlp', 'fp32']:.3f}")
+    if ("gruode", "bf16") in med and ("gruode", "fp32") in med:
+        print(f"gruode_bf16_over_fp32={med['gruode', 'bf16'] / med['gruode', 'fp32']:.3f}")
+        if ("mlp", "fp32") in med:
+            print(f"gruode_bf16_over_mlp_fp32={med['gruode', 'bf16'] / med['mlp', 'fp32']:.3f}")
 
 
 if __name__ == "__main__":

@@ -60,3 +60,25 @@ def test_update_speed_quick_prints_final_ratio():
     assert float(last.split("=")[1]) > 0
     number_after(r"acting latency \(gruode SAC, Pendulum-V, batch 1, sequential\):", out)
     number_after(r"collection \(gruode SAC, Pendulum-V, compact_obs\):", out)
+
+
+def test_update_speed_prints_both_precisions_and_the_bf16_ratios_last():
+    out = run_benchmark(
+        "update_speed.py", "--tiny", "--quick", "--encoders", "gruode,mlp", "--algos", "sac",
+        "--precision", "fp32", "bf16",
+    )  # fmt: skip
+    for prec in ("fp32", "bf16"):
+        number_after(rf"matmul peak {prec} \(\[36, 32\] @ \[32, 32\]\):", out)
+        for enc in ("gruode", "mlp"):
+            number_after(rf"  {enc} +{prec} +", out)  # the median update time
+    *_, before, last = out.strip().splitlines()
+    assert before.startswith("gruode_bf16_over_fp32="), before
+    assert last.startswith("gruode_bf16_over_mlp_fp32="), last
+    ratios = {line.split("=")[0]: float(line.split("=")[1]) for line in (before, last)}
+    assert all(math.isfinite(r) and r > 0 for r in ratios.values()), ratios
+    # the printed ratios are those of the printed medians
+    med = {(enc, prec): number_after(rf"  {enc} +{prec} +", out)
+           for enc in ("gruode", "mlp") for prec in ("fp32", "bf16")}  # fmt: skip
+    expected = med["gruode", "bf16"] / med["gruode", "fp32"]
+    # (medians printed to 0.1 ms: tiny updates take >= 5 ms, so <= 1% each)
+    assert abs(ratios["gruode_bf16_over_fp32"] - expected) <= 0.02 * expected
