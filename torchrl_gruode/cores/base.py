@@ -5,8 +5,9 @@ it maps the embedded inputs ``x_t`` and its state to the features ``h_t`` the co
 head reads. Every core is a :class:`Core` (an ``nn.Module``) with the same few
 methods, so the encoder never branches on a core's name:
 
-* :attr:`Core.state_names` (the state keys are ``"<prefix>_<name>"``) and
-  :meth:`Core.make_tensordict_primer` (the env transform that gives the state);
+* :attr:`Core.state_names` (the state keys are ``"<prefix>_<name>"``) and, for a
+  recurrent core, ``make_tensordict_primer()`` (the env transform that gives the
+  state; a memoryless core has no such method, as TorchRL's primer search expects);
 * ``forward(tensordict)``: the TensorDict path (sequential mode during collection,
   recurrent mode on whole sequences, as TorchRL's RNN modules);
 * :meth:`Core.step`: one step on tensors, resetting where ``is_init``;
@@ -75,7 +76,8 @@ class Core(nn.Module):
 
     A subclass sets :attr:`state_names` (empty for a memoryless core), implements
     :meth:`build`, :meth:`step` and, for a recurrent core, ``forward`` (the
-    TensorDict path) and :meth:`make_tensordict_primer`. :meth:`scan` defaults to a
+    TensorDict path) and ``make_tensordict_primer()`` (TorchRL's primer search calls
+    it on every submodule that has it, so a memoryless core must not define it). :meth:`scan` defaults to a
     loop of :meth:`step`; the acting fast path defaults to :meth:`step` on torch.
 
     Examples:
@@ -115,12 +117,6 @@ class Core(nn.Module):
     def is_recurrent(self) -> bool:
         """Whether the core carries a state across steps."""
         return bool(self.state_names)
-
-    def make_tensordict_primer(self):
-        """The env transform that gives the state (``None`` for a memoryless core)."""
-        if self.is_recurrent:
-            raise NotImplementedError(f"{type(self).__name__} must implement make_tensordict_primer")
-        return None
 
     # -------------------------------------------------------- TensorDict path
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

@@ -22,8 +22,8 @@ class MLPCore(Core, nn.Sequential):
         >>> import torch
         >>> core = MLPCore.build(4, 8, CoreSettings())
         >>> h, final = core.scan(torch.randn(2, 5, 4), is_init=torch.zeros(2, 5, 1, dtype=torch.bool))
-        >>> h.shape, final, core.state_keys, core.make_tensordict_primer()
-        (torch.Size([2, 5, 8]), (), [], None)
+        >>> h.shape, final, core.state_keys, hasattr(core, "make_tensordict_primer")
+        (torch.Size([2, 5, 8]), (), [], False)
     """
 
     @classmethod

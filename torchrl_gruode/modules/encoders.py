@@ -331,7 +331,7 @@ class ContextEncoder(TensorDictModuleBase):
             TensorDictPrimer(primers=Composite(
                 critic_state: ...
         """
-        return self.core.make_tensordict_primer()
+        return self.core.make_tensordict_primer() if self.is_recurrent else None
 
     # ------------------------------------------------------ TensorDict path
     def _embed(self, td: TensorDictBase) -> Tensor:
