@@ -8,6 +8,7 @@ Examples:
     torch.Size([2, 8])
 """
 
+from torchrl_gruode.cores import Core, get_core, list_cores, register_core
 from torchrl_gruode.modules import (
     CONTEXT_FEATURES,
     ContextModule,
@@ -27,11 +28,15 @@ __all__ = [
     "SOLVERS",
     "ContextKLLoss",
     "ContextModule",
+    "Core",
     "GRUODECell",
     "GRUODEModule",
     "GaussianContextHead",
     "ODEFunc",
     "context_features",
     "gaussian_kl",
+    "get_core",
+    "list_cores",
     "odesolve",
+    "register_core",
 ]
