@@ -215,13 +215,13 @@ def time_updates(
 
 
 def matmul_peak(rows: int, width: int, dtype: torch.dtype, device, repeats: int = 20) -> float:
-    """GFLOP/s of a ``[rows, width] @ [width, width]`` matmul in ``dtype`` (median)."""
+    """GFLOP/s of a ``[rows, width] @ [width, width]`` matmul in ``dtype`` (fastest of ``repeats``)."""
     a = torch.randn(rows, width, device=device, dtype=dtype)
     b = torch.randn(width, width, device=device, dtype=dtype)
     for _ in range(3):
         a @ b
     times = [timed(lambda: a @ b, device) for _ in range(repeats)]
-    return 2 * rows * width * width / statistics.median(times) / 1e9
+    return 2 * rows * width * width / min(times) / 1e9  # the best run: the peak
 
 
 def print_updates(
@@ -240,7 +240,10 @@ def print_updates(
     return medians
 
 
-def print_ratios(algo: str, medians: dict[tuple[str, str], float]) -> None:
+def print_ratios(
+    algo: str, medians: dict[tuple[str, str], float], minima: dict[tuple[str, str], float]
+) -> None:
+    """Ratios of the medians (and of the fastest runs, less sensitive to a busy machine)."""
     pairs = [
         (("gruode", "fp32"), ("mlp", "fp32"), "<= 1.5, stretch 1.25"),
         (("gruode", "fp32"), ("gru", "fp32"), "<= 1.1"),
@@ -255,7 +258,8 @@ def print_ratios(algo: str, medians: dict[tuple[str, str], float]) -> None:
         if num in medians and den in medians:
             note = f"  (target {target})" if target and algo == "sac" else ""
             name = f"{num[0]}[{num[1]}]/{den[0]}[{den[1]}]"
-            print(f"  {algo} {name} = {medians[num] / medians[den]:.3f}{note}")
+            lo = minima[num] / minima[den]
+            print(f"  {algo} {name} = {medians[num] / medians[den]:.3f} (min {lo:.3f}){note}")
 
 
 # ---------------------------------------------------------------- acting
@@ -391,7 +395,8 @@ def main() -> None:
             precisions=tuple(args.precision), sizes=sizes,
         )  # fmt: skip
         medians = print_updates(algo, times, flops, peaks)
-        print_ratios(algo, medians)
+        minima = {key: min(ts) for key, ts in times.items()}
+        print_ratios(algo, medians, minima)
         if algo == "sac":
             sac_medians = medians
 

@@ -7,7 +7,9 @@ scan rounds only the operands of its matrix products (the state, its
 accumulation and every elementwise step stay in fp32), and those errors are
 independent from step to step and partly average out, so the measured errors of
 outputs and gradients sit near ``2**-8`` (2e-3 to 4e-3 in relative norm at these
-sizes). The tests allow four times that, ``2**-6``; they also require an error of
+sizes). (The default runs the small per-step products in fp32 with the bf16-rounded
+weights and only the weight-gradient products after the loop in bf16; the input
+projections are bf16 under autocast either way.) The tests allow four times that, ``2**-6``; they also require an error of
 at least ``2**-14``, a hundred times the fp32 scan's (about 1e-7), so a silent
 fall-back to fp32 fails them.
 """
@@ -19,6 +21,7 @@ import torch
 from torch.func import functional_call, grad, vmap
 
 from torchrl_gruode.modules import GRUODECell
+from torchrl_gruode.modules import _gruode_scan as scan
 from torchrl_gruode.modules._gruode_scan import gruode_euler_scan
 
 LOW, HIGH = 2.0**-14, 2.0**-6  # allowed range of bf16's relative error (see above)
@@ -58,7 +61,12 @@ def run(cell, data, *, fused, bf16, per_step_dt, resets):
 @pytest.mark.parametrize("steps", [1, 3])
 @pytest.mark.parametrize("per_step_dt", [False, True])
 @pytest.mark.parametrize("resets", [False, True])
-def test_bf16_scan_matches_the_fp32_loop_within_bf16_rounding(steps, per_step_dt, resets):
+@pytest.mark.parametrize("bf16_steps", [False, True])
+def test_bf16_scan_matches_the_fp32_loop_within_bf16_rounding(
+    steps, per_step_dt, resets, bf16_steps, monkeypatch
+):
+    """``bf16_steps``: the per-step products in bf16 too (else fp32 with bf16-rounded weights)."""
+    monkeypatch.setattr(scan, "STEP_PRODUCTS_IN_LOW_PRECISION", bf16_steps)
     torch.manual_seed(steps)
     cell = GRUODECell(5, 16, steps=steps)
     data = sequence(seed=steps)

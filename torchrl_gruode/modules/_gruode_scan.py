@@ -21,6 +21,14 @@ itself vmappable, so ``torch.func.grad``, ``vmap`` and ``vmap(grad)`` work. Unde
 ``torch.compile`` the scan and its backward are two custom operators
 (``torchrl_gruode::gruode_scan``, ``::gruode_scan_backward``): one opaque node in
 the graph, so compile time does not grow with the sequence length.
+
+Mixed precision: under ``torch.autocast`` (bf16 on the CPU) :func:`gruode_euler_scan`
+hands the scan the recurrent weights in autocast's dtype and everything else (the
+state, input projections, masks, step sizes) in the weights' own dtype: the
+weight-gradient products after the loop run in bf16, the state and every
+elementwise step in fp32, and the small per-step products in fp32 with the
+bf16-rounded weights (:data:`STEP_PRODUCTS_IN_LOW_PRECISION` puts them in bf16
+too). The gradients flow back to the fp32 master weights through the casts.
 """
 
 from __future__ import annotations
@@ -49,6 +57,22 @@ def _addmm(c: Tensor, a: Tensor, w: Tensor, out: Tensor | None = None) -> Tensor
         return torch.addmm(c, a, w, out=out)
     prod = torch.mm(a.to(w.dtype), w)
     return torch.add(c, prod, out=out) if out is not None else torch.add(c, prod)
+
+
+#: Whether the scan's per-step products (``[B, H] @ [H, 3H]`` and the ODE MLP's) run in
+#: the low precision of mixed mode too. They are latency-bound (64 x 128 x 384 takes
+#: about as long in bf16 as in fp32 on an AMX CPU) and the casts of the state each step
+#: cost more than they save, so by default they run in the state's dtype with the
+#: bf16-rounded weights, and only the large weight-gradient products after the loop
+#: run in bf16.
+STEP_PRODUCTS_IN_LOW_PRECISION = False
+
+
+def _step_weight(w: Tensor, dtype: torch.dtype) -> Tensor:
+    """The weight the per-step products use (see :data:`STEP_PRODUCTS_IN_LOW_PRECISION`)."""
+    if STEP_PRODUCTS_IN_LOW_PRECISION or w.dtype == dtype:
+        return w
+    return w.to(dtype)
 
 
 def _autocast_off(fn):
@@ -237,8 +261,9 @@ def _scan_backward(steps, hs, grad_add, grad_out, *saved):
     dn_all = out.new_empty(T, B, H)
     dys = out.new_empty(T, steps, B, H)  # dL/dy after each Euler step
     dpre = torch.empty_like(us)
-    w_hh_zrn = torch.cat([w_hh[H : 2 * H], w_hh[:H], w_hh[2 * H :]], 0)
-    w2s = w2 * hs if scalar_h else None  # fold a scalar step size into W2
+    sw_hh, sw1, sw2 = (_step_weight(w, out.dtype) for w in (w_hh, w1, w2))
+    w_hh_zrn = torch.cat([sw_hh[H : 2 * H], sw_hh[:H], sw_hh[2 * H :]], 0)
+    w2s = sw2 * hs if scalar_h else None  # fold a scalar step size into W2
     go_l = grad_out.unbind(0) if grad_out is not None else None
     f1_l, f2_l, c_n_l, c_u_l = f1.unbind(0), f2.unbind(0), c_n.unbind(0), c_u.unbind(0)
     work_l, dn_l, dys_l, dpre_l = work.unbind(0), dn_all.unbind(0), dys.unbind(0), dpre.unbind(0)
@@ -262,9 +287,9 @@ def _scan_backward(steps, hs, grad_add, grad_out, *saved):
             if scalar_h:
                 du = _mm(gy, w2s)
             else:
-                du = _mm(torch.mul(gy, hs_l[t]), w2)
+                du = _mm(torch.mul(gy, hs_l[t]), sw2)
             dp = torch.mul(du, c_u_t[k], out=dpre_t[k])
-            gy = _addmm(gy, dp, w1, out=dy_t[k - 1] if k > 0 else None)
+            gy = _addmm(gy, dp, sw1, out=dy_t[k - 1] if k > 0 else None)
         w_t = work_l[t]
         dn = torch.mul(gy, c_n_l[t], out=dn_l[t])
         torch.mul(gy.unsqueeze(1), f1_l[t], out=w_t[:, : 2 * H].view(B, 2, H))
@@ -318,7 +343,7 @@ def _scan_saving(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2
     ys = xw.new_empty(T, steps, B, H)  # the input of each Euler step
     us = xw.new_empty(T, steps, B, Hh)  # tanh(W1 y + b1) of each Euler step
     hp_all = xw.new_empty(T, B, H) if keep is not None else xw.new_empty(0)
-    w_hh_t, w1_t, w2_t = w_hh.t(), w1.t(), w2.t()
+    w_hh_t, w1_t, w2_t = (_step_weight(w, xw.dtype).t() for w in (w_hh, w1, w2))
     scalar_h = not isinstance(hs, Tensor)
     # Views unbound once: indexing inside the loop costs more than the small ops.
     x_rz, x_n = xw[..., : 2 * H].unbind(0), xw[..., 2 * H :].unbind(0)
@@ -371,7 +396,7 @@ def _scan_no_grad(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b
     out = xw.new_empty(T, B, H)
     gh, rz, n = xw.new_empty(B, H3), xw.new_empty(B, 2 * H), xw.new_empty(B, H)
     y, u, f = xw.new_empty(B, H), xw.new_empty(B, w1.shape[0]), xw.new_empty(B, H)
-    w_hh_t, w1_t, w2_t = w_hh.t(), w1.t(), w2.t()
+    w_hh_t, w1_t, w2_t = (_step_weight(w, xw.dtype).t() for w in (w_hh, w1, w2))
     scalar_h = not isinstance(hs, Tensor)
     out_l, xw_l = out.unbind(0), xw.unbind(0)
     h = h0
