@@ -135,3 +135,14 @@ def test_bad_arguments():
         encoder("gru").encode(batch()[0])
     with pytest.raises(ValueError, match=r"observations of size 2, got shape \(3, 7, 5\)"):
         encoder("gruode").encode(batch(obs=5))
+
+
+@pytest.mark.parametrize(
+    ("core", "key"),
+    [("gruode", "core.cell.gru_cell.weight_ih"), ("gru", "core.gru.weight_ih_l0"),
+     ("lstm", "core.lstm.weight_hh_l0"), ("mlp", "core.0.weight")],
+)  # fmt: skip
+def test_parameter_names_are_those_before_the_core_registry(core, key):
+    """Checkpoints written before torchrl_gruode.cores load: the cores are the wrapped modules."""
+    names = set(ContextEncoder(3, 1, core=core, hidden_size=8, context_size=2).state_dict())
+    assert key in names and not any(".module." in n for n in names)
