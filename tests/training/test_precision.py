@@ -50,9 +50,9 @@ def one_update(algo, encoder, precision):
 
 @pytest.mark.parametrize("algo", ["sac", "td3"])
 @pytest.mark.parametrize("encoder", ["gruode", "mlp"])
-def test_bf16_update_keeps_fp32_masters_state_and_losses(algo, encoder):
-    if not builders.bf16_supported("cpu"):
-        pytest.fail("this test needs a CPU with bf16 units (AVX512-BF16 or AMX)")
+def test_bf16_update_keeps_fp32_masters_state_and_losses(algo, encoder, monkeypatch):
+    # autocast's bf16 runs on any CPU (slowly without bf16 units): the math is checked anywhere
+    monkeypatch.setattr(builders, "bf16_supported", lambda device="cpu": True)
     agent, updater, before, metrics = one_update(algo, encoder, "bf16")
     assert updater.precision == "bf16"
     _, _, _, ref = one_update(algo, encoder, "fp32")
