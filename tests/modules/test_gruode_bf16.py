@@ -142,3 +142,24 @@ def test_bf16_under_torch_func_grad_and_vmap_equals_eager():
         xw.view(12, 2, 3, 48)
     )
     torch.testing.assert_close(batched.reshape(12, 6, 16), model(xw), atol=1e-6, rtol=1e-6)
+
+
+def test_bf16_scan_under_torch_compile_matches_the_fp32_loop():
+    """The custom-operator path: its fake kernels must give the real dtypes (weight
+    gradients in bf16, bias gradients in fp32), or the compiled backward reads garbage."""
+    torch._dynamo.reset()
+    cell = GRUODECell(5, 16, steps=1)
+    x = sequence()[0]
+
+    def loss(xb):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return (cell.forward_sequence(xb, 0.1) * 1.0).pow(2).sum()
+
+    compiled = torch.compile(loss, fullgraph=True)
+    got = torch.autograd.grad(compiled(x), list(cell.parameters()))
+    cell.fused = False
+    ref = torch.autograd.grad(cell.forward_sequence(x, 0.1).pow(2).sum(), list(cell.parameters()))
+    for (name, _), a, b in zip(cell.named_parameters(), got, ref):
+        assert a.dtype == torch.float32, name
+        err = relative_error(a, b)
+        assert LOW < err < HIGH, f"{name}: relative error {err:.2e} not in ({LOW:.1e}, {HIGH:.1e})"

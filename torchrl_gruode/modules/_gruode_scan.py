@@ -472,9 +472,9 @@ def _(steps, hs, grad_add, grad_out, h0, out, gh_all, rz_all, n_all, ys, us, hp_
     return (
         out.new_empty(T, B, 3 * H), torch.empty_like(h0),
         out.new_empty(T, B, H) if grad_add else out.new_empty(0),
-        torch.empty_like(w_hh), w_hh.new_empty(3 * H), torch.empty_like(w1), w1.new_empty(Hh),
-        torch.empty_like(w2), w2.new_empty(H),
-    )  # fmt: skip
+        torch.empty_like(w_hh), out.new_empty(3 * H), torch.empty_like(w1), out.new_empty(Hh),
+        torch.empty_like(w2), out.new_empty(H),
+    )  # fmt: skip  (weight gradients in the weights' dtype, bias sums in the state's)
 
 
 def _scan_op_setup_context(ctx, inputs, output):
