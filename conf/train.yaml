@@ -19,6 +19,7 @@ seed: 0
 device: cpu
 resume: false          # true: continue from <run dir>/checkpoints (error if none); auto: if there is one
 compile: false         # torch.compile the loss computation
+init: torch            # network initialisation: torch | pomdp_baselines (small last layers, orthogonal cells)
 precision: fp32        # fp32, or bf16: the update's matrix products in bf16 (fp32 masters, state, losses)
 progress: true         # progress bar
 

@@ -25,6 +25,13 @@ from torchrl.modules import (
     ValueOperator,
 )
 
+from torchrl_gruode.initialization import (
+    ACTOR_LAST_BOUND,
+    CRITIC_LAST_BOUND,
+    check_init,
+    init_mlp_,
+    init_recurrent_,
+)
 from torchrl_gruode.modules.acting import ActingPolicy
 from torchrl_gruode.modules.encoders import CORES, ContextEncoder
 from torchrl_gruode.objectives import RecurrentSACLoss, RecurrentTD3Loss
@@ -286,6 +293,7 @@ def make_agent(
     policy_noise: float = 0.2,
     noise_clip: float = 0.5,
     action_spec: TensorSpec | None = None,
+    init: str = "torch",
     device: torch.device | str = "cpu",
 ) -> Agent:
     """Build encoders, heads, policies and the loss of one agent.
@@ -311,6 +319,9 @@ def make_agent(
         alpha_init: SAC's initial entropy coefficient.
         exploration_noise, policy_noise, noise_clip: TD3's noises.
         action_spec: the env's action spec (default: a box [-1, 1]^action_size).
+        init: the networks' initialisation, ``"torch"`` (PyTorch's own) or
+            ``"pomdp_baselines"`` (small last layers, orthogonal recurrent cells; see
+            :mod:`torchrl_gruode.initialization`).
         device: where the modules live.
 
     Examples:
@@ -327,6 +338,7 @@ def make_agent(
     """
     if algo not in ALGOS:
         raise ValueError(f"unknown algo={algo!r}; choose one of {ALGOS}")
+    check_init(init)
     if encoder not in CORES:
         raise ValueError(f"unknown encoder={encoder!r}; choose one of {CORES}")
     spec = _bounded(action_spec, action_size)
@@ -354,6 +366,11 @@ def make_agent(
         observation_size, action_size, critic_encoder.out_features,
         num_cells=num_cells, context_key="critic_context",
     )  # fmt: skip
+    if check_init(init) == "pomdp_baselines":  # before the loss copies targets and critics
+        init_mlp_(actor_head, last_bound=ACTOR_LAST_BOUND)
+        init_mlp_(critic_head, last_bound=CRITIC_LAST_BOUND)
+        for enc in {id(e): e for e in (actor_encoder, critic_encoder)}.values():
+            init_recurrent_(enc)
     # Collection runs the actor encoder; with initial_state="stored" the critic
     # encoder runs too, so that its state is recorded for the training slices.
     collect_encoders = [actor_encoder]

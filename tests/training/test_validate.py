@@ -36,6 +36,8 @@ def load_recipe(name: str):
 # (overrides, the key the message must name, the bad value as printed)
 BAD = [
     (["optim.gamma=0"], "optim.gamma", "0"),
+    (["init=xavier"], "init", "'xavier'"),
+    (["precision=fp16"], "precision", "'fp16'"),
     (["optim.gamma=1.5"], "optim.gamma", "1.5"),
     (["optim.gamma=-0.9"], "optim.gamma", "-0.9"),
     (["encoder.hidden_size=0"], "encoder.hidden_size", "0"),

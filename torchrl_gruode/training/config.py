@@ -93,6 +93,7 @@ def agent_kwargs(cfg) -> dict[str, Any]:
         target_encoders=bool(enc.target_encoders),
         gamma=float(cfg.optim.gamma),
         num_cells=tuple(cfg.optim.num_cells),
+        init=cfg.get("init", "torch"),
         device=cfg.get("device", "cpu"),
     )
     if algo.name == "sac":
