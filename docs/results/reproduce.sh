@@ -6,6 +6,7 @@
 #   bash docs/results/reproduce.sh irregular   # irregular Pendulum-V, CartPole-V: gruode+dt vs gru+dt vs gru
 #   bash docs/results/reproduce.sh ablation    # Pendulum-V gruode with encoder.target_encoders=false
 #   bash docs/results/reproduce.sh peer        # pomdp-baselines' recurrent-TD3 protocol on Pendulum-V, 5 seeds
+#   bash docs/results/reproduce.sh peer_torch_init  # the same LSTM-TD3 with PyTorch's default initialisation
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
 #
 # Two instances may run side by side (one per core): each run takes a lock folder
@@ -69,8 +70,10 @@ ablation() {  # the cheaper option of the update-speed issue: targets read the o
 # pomdp-baselines' example notebook (REFERENCE.md section 5): embeddings 32/8/8, hidden 128,
 # MLPs [128, 128], gamma 0.9, 32 slices of 64 steps, one update per frame after 1000 random
 # frames, one episode per iteration, 10 deterministic evaluation episodes every 1000 frames,
-# TD3 without policy delay, no KL term (RMF has none); 15k frames. The GRU-ODE variants
-# add the paper's KL (weight 0.5) and, for SAC, its entropy tuning.
+# TD3 without policy delay, no KL term (RMF has none), pomdp-baselines' initialisation
+# (init=pomdp_baselines); 15k frames. The GRU-ODE variants add the paper's KL (weight 0.5),
+# its 3 Euler sub-steps and, for SAC, its entropy tuning. lstm-td3-torch-init is the same
+# protocol with PyTorch's default initialisation (the runs that stalled; see peer/README.md).
 PEER="frames.total=15000 frames.init_random=1000 frames.per_batch=200 updates_per_frame=1.0
   buffer.num_slices=32 buffer.slice_len=64 optim.gamma=0.9 optim.num_cells=[128,128]
   encoder.hidden_size=128 encoder.observation_embedding=32 encoder.action_embedding=8
@@ -79,13 +82,18 @@ PEER="frames.total=15000 frames.init_random=1000 frames.per_batch=200 updates_pe
 peer() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer Pendulum-V/lstm-td3 env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 encoder.kl_weight=0 $PEER
+  run peer Pendulum-V/lstm-td3 env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 encoder.kl_weight=0 init=pomdp_baselines $PEER
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 encoder.kl_weight=0 $PEER
+  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 encoder.kl_weight=0 init=pomdp_baselines $PEER
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode algo=td3 algo.policy_delay=1 $PEER
+  run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode encoder.steps=3 algo=td3 algo.policy_delay=1 init=pomdp_baselines $PEER
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode algo=sac $PEER
+  run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode encoder.steps=3 algo=sac init=pomdp_baselines $PEER
+}
+peer_torch_init() {
+  local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
+  # shellcheck disable=SC2086
+  run peer Pendulum-V/lstm-td3-torch-init env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 encoder.kl_weight=0 init=torch $PEER
 }
 
 case "${1:-all}" in
@@ -96,6 +104,7 @@ case "${1:-all}" in
     classic CartPole-V; classic CartPole-P; irregular CartPole-V; ablation ;;
   ablation) ablation ;;
   peer) peer ;;
+  peer_torch_init) peer_torch_init ;;
   figures)
     rm -f docs/results/latent/probe.txt
     python recipes/plot.py runs=docs/results/classic/runs out_dir=docs/results/classic
@@ -112,5 +121,5 @@ case "${1:-all}" in
       done
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" | tee -a docs/results/latent/probe.txt
     done ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_torch_init|figures" >&2; exit 2 ;;
 esac
