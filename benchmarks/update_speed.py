@@ -384,7 +384,7 @@ def main() -> None:
     dtypes = {"fp32": torch.float32, "bf16": torch.bfloat16}
     peaks = {prec: matmul_peak(rows, width, dtypes[prec], device) for prec in args.precision}
     for prec, peak in peaks.items():
-        print(f"matmul peak {prec} ([{rows}, {width}] @ [{width}, {width}]): {peak:.1f} GFLOP/s")
+        print(f"matmul peak {prec} ([{rows}, {width}] @ [{width}, {width}]): {peak:.4g} GFLOP/s")
 
     sac_medians = {}
     for algo in args.algos:

@@ -28,7 +28,7 @@ def run_benchmark(name: str, *args: str, timeout: float = 300) -> str:
 
 
 def number_after(pattern: str, text: str) -> float:
-    match = re.search(pattern + r"\s*([0-9.]+)", text)
+    match = re.search(pattern + r"\s*([0-9.]+(?:e[-+]?[0-9]+)?)", text)
     assert match, f"{pattern!r} not found in:\n{text}"
     value = float(match.group(1))
     assert math.isfinite(value) and value > 0, (pattern, value)
