@@ -7,33 +7,12 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from tensordict import TensorDict
 
 from torchrl_gruode.agents import make_agent
 from torchrl_gruode.training.builders import Updater, make_optimizer
 
 B, T, OBS, ACT = 3, 5, 2, 1
 CONF = Path(__file__).resolve().parents[2] / "conf"
-
-
-def batch(seed):
-    g = torch.Generator().manual_seed(seed)
-    is_init = torch.zeros(B, T, 1, dtype=torch.bool)
-    is_init[:, 0] = True
-    flags = torch.zeros(B, T, 1, dtype=torch.bool)
-    return TensorDict(
-        {
-            "observation": torch.randn(B, T, OBS, generator=g),
-            "action": torch.rand(B, T, ACT, generator=g) * 2 - 1,
-            "prev_action": torch.rand(B, T, ACT, generator=g) * 2 - 1,
-            "prev_reward": torch.randn(B, T, 1, generator=g),
-            "is_init": is_init,
-            "next": {"reward": torch.randn(B, T, 1, generator=g), "done": flags,
-                     "terminated": flags.clone(), "truncated": flags.clone()},
-            "collector": {"mask": torch.ones(B, T, dtype=torch.bool)},
-        },
-        batch_size=[B, T],
-    )  # fmt: skip
 
 
 def snapshot(loss):
@@ -51,7 +30,7 @@ def moved(before, after):
 
 
 @pytest.mark.parametrize("policy_delay", [1, 2, 3])
-def test_actor_and_targets_move_every_policy_delay_updates_the_critic_every_update(policy_delay):
+def test_actor_and_targets_move_every_policy_delay_updates_the_critic_every_update(policy_delay, slice_batch):
     torch.manual_seed(0)
     agent = make_agent(OBS, ACT, algo="td3", encoder="gru", hidden_size=8, context_size=2,
                        num_cells=(8,))  # fmt: skip
@@ -59,7 +38,7 @@ def test_actor_and_targets_move_every_policy_delay_updates_the_critic_every_upda
     pattern = []
     for step in range(6):
         before = snapshot(agent.loss)
-        metrics = updater.step(batch(step))
+        metrics = updater.step(slice_batch(step, B, T, OBS, ACT))
         changes = moved(before, snapshot(agent.loss))
         assert changes["critic"] and changes["target_critic"] == changes["target_actor"]
         assert changes["actor"] == changes["actor_encoder"] == changes["target_actor"]

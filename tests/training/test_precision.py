@@ -7,7 +7,6 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from tensordict import TensorDict
 
 from torchrl_gruode.agents import OutputLinear, make_agent
 from torchrl_gruode.training import builders
@@ -18,44 +17,25 @@ B, T, OBS, ACT = 3, 6, 2, 1
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
 
-def batch(seed=0):
-    g = torch.Generator().manual_seed(seed)
-    is_init = torch.zeros(B, T, 1, dtype=torch.bool)
-    is_init[:, 0] = True
-    flags = torch.zeros(B, T, 1, dtype=torch.bool)
-    return TensorDict(
-        {
-            "observation": torch.randn(B, T, OBS, generator=g),
-            "action": torch.rand(B, T, ACT, generator=g) * 2 - 1,
-            "prev_action": torch.rand(B, T, ACT, generator=g) * 2 - 1,
-            "prev_reward": torch.randn(B, T, 1, generator=g),
-            "is_init": is_init,
-            "next": {"reward": torch.randn(B, T, 1, generator=g), "done": flags,
-                     "terminated": flags.clone(), "truncated": flags.clone()},
-            "collector": {"mask": torch.ones(B, T, dtype=torch.bool)},
-        },
-        batch_size=[B, T],
-    )  # fmt: skip
-
-
-def one_update(algo, encoder, precision):
+def one_update(algo, encoder, precision, batch):
     torch.manual_seed(0)
     agent = make_agent(OBS, ACT, algo=algo, encoder=encoder, hidden_size=16, context_size=4,
                        num_cells=(16,))  # fmt: skip
     updater = Updater(agent, make_optimizer(agent, lr=1e-3), precision=precision)
     before = [p.detach().clone() for p in agent.loss.parameters()]
-    metrics = updater.step(batch())
+    metrics = updater.step(batch)
     return agent, updater, before, metrics
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3"])
 @pytest.mark.parametrize("encoder", ["gruode", "mlp"])
-def test_bf16_update_keeps_fp32_masters_state_and_losses(algo, encoder, monkeypatch):
+def test_bf16_update_keeps_fp32_masters_state_and_losses(algo, encoder, monkeypatch, slice_batch):
     # autocast's bf16 runs on any CPU (slowly without bf16 units): the math is checked anywhere
     monkeypatch.setattr(builders, "bf16_supported", lambda device="cpu": True)
-    agent, updater, before, metrics = one_update(algo, encoder, "bf16")
+    data = slice_batch(0, B, T, OBS, ACT)
+    agent, updater, before, metrics = one_update(algo, encoder, "bf16", data.clone())
     assert updater.precision == "bf16"
-    _, _, _, ref = one_update(algo, encoder, "fp32")
+    _, _, _, ref = one_update(algo, encoder, "fp32", data.clone())
     for key in ref.keys():
         assert metrics[key].dtype == torch.float32, key
         assert torch.isfinite(metrics[key]).all(), key
