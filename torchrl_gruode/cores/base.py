@@ -5,6 +5,9 @@ it maps the embedded inputs ``x_t`` and its state to the features ``h_t`` the co
 head reads. Every core is a :class:`Core` (an ``nn.Module``) with the same few
 methods, so the encoder never branches on a core's name:
 
+* :meth:`Core.interval`: the step's interval read from a tensordict and validated
+  there, once (the entry point); :meth:`Core.step` and :meth:`Core.scan` take it as
+  it returns it;
 * :attr:`Core.state_names` (the state keys are ``"<prefix>_<name>"``) and, for a
   recurrent core, ``make_tensordict_primer()`` (the env transform that gives the
   state; a memoryless core has no such method, as TorchRL's primer search expects);
@@ -31,6 +34,8 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
+from torchrl_gruode.ode import DEFAULT_DT
+
 __all__ = ["CORES", "Core", "CoreSettings", "get_core", "list_cores", "register_core", "unregister_core"]
 
 
@@ -43,7 +48,8 @@ class CoreSettings:
         input_key: where the embedded inputs ``x_t`` are (TensorDict path).
         output_key: where the core writes its features ``h_t`` (TensorDict path).
         method, steps: the ODE solver of cores that integrate over ``dt``.
-        dt: the constant interval when ``dt_key`` is None.
+        dt: the constant interval when ``dt_key`` is None
+            (:data:`~torchrl_gruode.ode.DEFAULT_DT`).
         dt_key: the key of the per-step interval, or None.
         initial_state: ``"zero"`` or ``"stored"``, the state at a sequence start.
 
@@ -57,7 +63,7 @@ class CoreSettings:
     output_key: NestedKey = "actor_h"
     method: str = "euler"
     steps: int = 3
-    dt: float = 0.1
+    dt: float = DEFAULT_DT
     dt_key: NestedKey | None = None
     initial_state: str = "zero"
 
@@ -128,7 +134,12 @@ class Core(nn.Module):
 
     # ----------------------------------------------------------- tensor path
     def interval(self, tensordict: TensorDictBase) -> float | Tensor | None:
-        """The interval of one step read from ``tensordict`` (None: the core's constant)."""
+        """The interval of a step or window read from ``tensordict`` (None: the core's constant).
+
+        The one place a core validates ``dt``: a core that integrates over it checks it
+        here (the ``gruode`` core: shape and values); this default, for cores that
+        ignore it, returns the ``settings.dt_key`` entry unchecked.
+        """
         key = self.settings.dt_key
         return None if key is None else tensordict.get(key)
 
@@ -142,8 +153,9 @@ class Core(nn.Module):
     ) -> tuple[Tensor, tuple[Tensor, ...]]:
         """One step: ``(h, next state)`` from ``x`` ``[..., E]`` and the previous state.
 
-        ``state`` holds tensors as the primer stores them (None: zero); the state is
-        reset to zero where ``is_init`` (``[..., 1]``) is True.
+        ``state`` holds tensors as the primer stores them (None: zero; ``()`` for a
+        memoryless core); the state is reset to zero where ``is_init`` (``[..., 1]``)
+        is True. ``dt`` is as :meth:`interval` returns it (validated there, not again).
         """
         raise NotImplementedError(f"{type(self).__name__} must implement step")
 
@@ -160,8 +172,8 @@ class Core(nn.Module):
 
         The state before the first step is ``h0`` when given (``is_init[:, 0]`` is
         then ignored), else zero; it is reset where ``is_init``; where ``valid``
-        (``[B, T]``) is False the state is carried unchanged. This default loops
-        over :meth:`step`.
+        (``[B, T]``) is False the state is carried unchanged. ``dt`` is as
+        :meth:`interval` returns it for the window. This default loops over :meth:`step`.
         """
         state = tuple(h0) if h0 is not None else None
         outs = []

@@ -7,6 +7,7 @@ from tensordict import TensorDict
 from torch import Tensor
 from torchrl.modules import GRUModule, set_recurrent_mode
 
+from torchrl_gruode import keys
 from torchrl_gruode.cores.base import Core, CoreSettings, register_core
 from torchrl_gruode.cores.fast import gru_gate_step, gru_gate_weights
 
@@ -38,7 +39,7 @@ def torch_rnn_scan(core: Core, rnn, x: Tensor, is_init: Tensor, h0) -> tuple[Ten
     episode starts inside it, else TorchRL's module (which splits and pads at resets)."""
     lstm = len(core.state_names) == 2
     if bool(is_init[:, 1:].any()):
-        sub = TensorDict({"is_init": is_init, core.settings.input_key: x}, batch_size=x.shape[:2])
+        sub = TensorDict({keys.IS_INIT: is_init, core.settings.input_key: x}, batch_size=x.shape[:2])
         for key, value in zip(core.state_keys, h0 or ()):
             stored = torch.zeros(*x.shape[:2], *value.shape[1:], dtype=value.dtype, device=value.device)
             stored[:, 0] = value
@@ -80,7 +81,7 @@ class GRUCore(GRUModule, Core):
         """TorchRL's module with the encoder's keys."""
         state = settings.state_key("state")
         core = cls(
-            input_size, hidden_size, in_keys=[settings.input_key, state, "is_init"],
+            input_size, hidden_size, in_keys=[settings.input_key, state, keys.IS_INIT],
             out_keys=[settings.output_key, ("next", state)],
         )  # fmt: skip
         core.settings = settings

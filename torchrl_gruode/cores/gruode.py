@@ -11,7 +11,6 @@ import torch
 from torchrl_gruode.cores.base import Core, CoreSettings, register_core
 from torchrl_gruode.cores.fast import gru_gate_step, gru_gate_weights, transposed_linear, via_torch
 from torchrl_gruode.modules.gruode import GRUODEModule, ODEFunc
-from torchrl_gruode.ode import check_dt, odesolve
 
 __all__ = ["GRUODECore"]
 
@@ -20,7 +19,10 @@ __all__ = ["GRUODECore"]
 class GRUODECore(GRUODEModule, Core):
     """:class:`~torchrl_gruode.modules.GRUODEModule` behind the :class:`~torchrl_gruode.cores.Core` interface.
 
-    The state is stored flat, ``[..., H]``, under ``"<prefix>_state"``.
+    The state is stored flat, ``[..., H]``, under ``"<prefix>_state"``. The step is
+    the cell's own (:meth:`GRUODECell.forward <torchrl_gruode.modules.GRUODECell.forward>`:
+    ``flow(jump(x, h), dt)``); :meth:`interval` (the module's) reads and validates
+    ``dt`` once, and :meth:`step` and :meth:`scan` take it as it returns it.
 
     Examples:
         >>> import torch
@@ -47,16 +49,12 @@ class GRUODECore(GRUODEModule, Core):
         core.settings = settings
         return core
 
-    def interval(self, tensordict):
-        """The step's interval: the constant ``dt`` or the ``dt_key`` entry, shape- and value-checked."""
-        return check_dt(self._dt(tensordict))
-
     def step(self, x, state, *, is_init=None, dt=None):
-        """One GRU update then one ODE solve over ``dt``."""
+        """One GRU update then one ODE solve over ``dt`` (as :meth:`interval` returns it)."""
         prev = state[0] if state else x.new_zeros(*x.shape[:-1], self.hidden_size)
         if is_init is not None:
             prev = torch.where(is_init, 0.0, prev)
-        h = self.cell(x, prev, self.dt if dt is None else dt)
+        h = self.cell(x, prev, self.dt if dt is None else dt, check=False)
         return h, (h,)
 
     def scan(self, x, *, is_init, dt=None, h0=None, valid=None):
@@ -66,7 +64,7 @@ class GRUODECore(GRUODEModule, Core):
             (h0,) = h0
             is_init = is_init.clone()
             is_init[:, 0] = False  # the given state is the state at the start
-        h = self.cell.forward_sequence(x, dt, h0=h0, is_init=is_init, valid=valid)
+        h = self.cell.forward_sequence(x, dt, h0=h0, is_init=is_init, valid=valid, check=False)
         return h, (h[:, -1],)
 
     # ------------------------------------------------------ acting fast path
@@ -90,20 +88,16 @@ class GRUODECore(GRUODEModule, Core):
         return sources, values
 
     def acting_step(self, xp, x, state, weights, dt):
-        """The GRU update on arrays, then Euler inline (other solvers and ODEs through torch)."""
+        """The GRU update on arrays, then the cell's own :meth:`flow
+        <torchrl_gruode.modules.GRUODECell.flow>` (its solver and sub-steps): on the arrays
+        with the default ODE function and a solver that runs on arrays, else through torch."""
         h = gru_gate_step(xp, x, state[0], weights)
         cell = self.cell
-        if not cell.uses_fused_scan:  # the cell's own rule for its default Euler math
-            solve = lambda y, d: odesolve(cell.ode_func, y, d, method=cell.method, steps=cell.steps)  # noqa: E731
-            if isinstance(dt, float):
-                h = via_torch(xp, lambda y: solve(y, dt), h)
-            else:
-                h = via_torch(xp, solve, h, dt)
-            return h, [h]
-        hs = dt / cell.steps if cell.steps > 1 else dt
-        for _ in range(cell.steps):
-            u = xp.tanh(xp.addmm(weights["ode1_b"], h, weights["ode1_w"]))
-            h = h + hs * xp.addmm(weights["ode2_b"], u, weights["ode2_w"])
+        if "ode1_w" in weights and cell.solver.supports_arrays:
+            w1, b1, w2, b2 = weights["ode1_w"], weights["ode1_b"], weights["ode2_w"], weights["ode2_b"]
+            h = cell.flow(h, dt, field=lambda y: ODEFunc.apply_transposed(xp, y, w1, b1, w2, b2))
+        elif isinstance(dt, float):
+            h = via_torch(xp, lambda y: cell.flow(y, dt), h)
+        else:
+            h = via_torch(xp, cell.flow, h, dt)
         return h, [h]
-
-

@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torchrl.modules import LSTMModule
 
+from torchrl_gruode import keys
 from torchrl_gruode.cores.base import Core, CoreSettings, register_core
 from torchrl_gruode.cores.gru import torch_rnn_scan, torch_rnn_step
 
@@ -35,7 +36,7 @@ class LSTMCore(LSTMModule, Core):
         """TorchRL's module with the encoder's keys."""
         h, c = (settings.state_key(n) for n in cls.state_names)
         core = cls(
-            input_size, hidden_size, in_keys=[settings.input_key, h, c, "is_init"],
+            input_size, hidden_size, in_keys=[settings.input_key, h, c, keys.IS_INIT],
             out_keys=[settings.output_key, ("next", h), ("next", c)],
         )  # fmt: skip
         core.settings = settings

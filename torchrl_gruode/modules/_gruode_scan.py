@@ -39,6 +39,10 @@ import functools
 import torch
 from torch import Tensor
 
+from torchrl_gruode.ode import Euler
+
+_EULER = Euler()  # the Euler rule of ode.py, applied with the slope the scan computes
+
 
 def _mm(a: Tensor, b: Tensor, dtype: torch.dtype | None = None) -> Tensor:
     """``a @ b`` in ``dtype`` (default ``b``'s): the lower-precision product of the
@@ -327,36 +331,52 @@ def _scan_backward(steps, hs, grad_add, grad_out, *saved):
 
 
 @_autocast_off
-def _scan_saving(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
-    """The forward of :class:`GRUODEEulerScan`: the states and what its backward reads.
+def _scan_forward(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2, *, save):
+    """The forward of :class:`GRUODEEulerScan`, written once for both uses.
 
-    Returns ``(out, gh_all, rz_all, n_all, ys, us, hp_all)``; ``hp_all`` (the state
-    after the resets) is empty when there are no resets (it is then ``out`` shifted).
+    ``save=True``: every intermediate goes to its own slot of a ``[T, ...]`` buffer
+    for the backward; returns ``(out, gh_all, rz_all, n_all, ys, us, hp_all)``
+    (``hp_all``, the state after the resets, is empty when there are no resets: it
+    is then ``out`` shifted). ``save=False`` (target and acting passes): the same
+    loop writes them into one small workspace reused every step (it stays in
+    cache); returns ``out`` only.
+
+    Each step is the GRU update (gates from ``xw`` and ``hp @ W_hh^T``), then
+    ``steps`` sub-steps of :meth:`Euler.update <torchrl_gruode.ode.Euler.update>`
+    with the slope of the ODE MLP.
     """
     T, B, H3 = xw.shape
     H = H3 // 3
     Hh = w1.shape[0]
+    nT, nK = (T, steps) if save else (1, 1)
     out = xw.new_empty(T, B, H)
-    gh_all = xw.new_empty(T, B, H3)
-    rz_all = xw.new_empty(T, B, 2 * H)
-    n_all = xw.new_empty(T, B, H)
-    ys = xw.new_empty(T, steps, B, H)  # the input of each Euler step
-    us = xw.new_empty(T, steps, B, Hh)  # tanh(W1 y + b1) of each Euler step
-    hp_all = xw.new_empty(T, B, H) if keep is not None else xw.new_empty(0)
+    gh_all = xw.new_empty(nT, B, H3)
+    rz_all = xw.new_empty(nT, B, 2 * H)
+    n_all = xw.new_empty(nT, B, H)
+    ys = xw.new_empty(nT, nK, B, H)  # the input of each Euler step
+    us = xw.new_empty(nT, nK, B, Hh)  # tanh(W1 y + b1) of each Euler step
+    hp_all = xw.new_empty(nT, B, H) if keep is not None else xw.new_empty(0)
+    f = xw.new_empty(B, H)  # the slope; also the last sub-step's result where padding may overrule it
     w_hh_t, w1_t, w2_t = (_step_weight(w, xw.dtype).t() for w in (w_hh, w1, w2))
     scalar_h = not isinstance(hs, Tensor)
-    # Views unbound once: indexing inside the loop costs more than the small ops.
+
+    # Views unbound once: indexing inside the loop costs more than the small ops. Without
+    # saving, every step's view is the one workspace.
+    def per_step(buf):
+        views = buf.unbind(0)
+        return views if save else views * T
+
     x_rz, x_n = xw[..., : 2 * H].unbind(0), xw[..., 2 * H :].unbind(0)
-    gh_l, gh_rz, gh_n = gh_all.unbind(0), gh_all[..., : 2 * H].unbind(0), gh_all[..., 2 * H :].unbind(0)
-    rz_l, r_l, z_l = rz_all.unbind(0), rz_all[..., :H].unbind(0), rz_all[..., H:].unbind(0)
-    n_l, out_l = n_all.unbind(0), out.unbind(0)
-    ys_l, us_l = ys.unbind(0), us.unbind(0)
-    hp_l = hp_all.unbind(0) if keep is not None else None
+    gh_l, gh_rz, gh_n = per_step(gh_all), per_step(gh_all[..., : 2 * H]), per_step(gh_all[..., 2 * H :])
+    rz_l, r_l, z_l = per_step(rz_all), per_step(rz_all[..., :H]), per_step(rz_all[..., H:])
+    n_l, out_l = per_step(n_all), out.unbind(0)
+    ys_l = [y.unbind(0) for y in ys.unbind(0)] if save else [ys[0, 0:1].expand(steps, B, H).unbind(0)] * T
+    us_l = [u.unbind(0) for u in us.unbind(0)] if save else [us[0, 0:1].expand(steps, B, Hh).unbind(0)] * T
+    hp_l = per_step(hp_all) if keep is not None else None
     keep_l = keep.unbind(0) if keep is not None else None
     add_l = add.unbind(0) if add is not None else None
     valid_l = valid.unbind(0) if valid is not None else None
-    hs_l = None if scalar_h else hs.unbind(0)
-    tmp = xw.new_empty(B, H) if valid is not None else None
+    hs_l = [hs] * T if scalar_h else hs.unbind(0)
     h = h0
     for t in range(T):
         hp = h if keep is None else torch.mul(h, keep_l[t], out=hp_l[t])
@@ -365,64 +385,32 @@ def _scan_saving(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2
         _addmm(b_hh, hp, w_hh_t, out=gh_l[t])
         torch.add(x_rz[t], gh_rz[t], out=rz_l[t]).sigmoid_()
         n = torch.addcmul(x_n[t], r_l[t], gh_n[t], out=n_l[t]).tanh_()
-        yt, ut = ys_l[t], us_l[t]
+        yt, ut, h_t = ys_l[t], us_l[t], hs_l[t]
         y = torch.lerp(n, hp, z_l[t], out=yt[0])
         for k in range(steps):
             u = _addmm(b1, y, w1_t, out=ut[k]).tanh_()
-            f = _addmm(b2, u, w2_t)
+            _addmm(b2, u, w2_t, out=f)
             if k < steps - 1:
                 dest = yt[k + 1]
             else:  # the last sub-step writes the output, unless padding may overrule it
-                dest = out_l[t] if valid is None else tmp
-            if scalar_h:
-                y = torch.add(y, f, alpha=hs, out=dest)
-            else:
-                y = torch.addcmul(y, hs_l[t], f, out=dest)
+                dest = out_l[t] if valid is None else f
+            y = _EULER.update(y, h_t, f, out=dest)
         if valid is not None:
             y = torch.where(valid_l[t], y, h, out=out_l[t])
         h = y
-    return out, gh_all, rz_all, n_all, ys, us, hp_all
-
-
-@_autocast_off
-def _scan_no_grad(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
-    """The forward of :class:`GRUODEEulerScan` keeping nothing for a backward pass.
-
-    One small workspace per quantity, reused every step (it stays in cache), and
-    only the states are written out.
-    """
-    T, B, H3 = xw.shape
-    H = H3 // 3
-    out = xw.new_empty(T, B, H)
-    gh, rz, n = xw.new_empty(B, H3), xw.new_empty(B, 2 * H), xw.new_empty(B, H)
-    y, u, f = xw.new_empty(B, H), xw.new_empty(B, w1.shape[0]), xw.new_empty(B, H)
-    w_hh_t, w1_t, w2_t = (_step_weight(w, xw.dtype).t() for w in (w_hh, w1, w2))
-    scalar_h = not isinstance(hs, Tensor)
-    out_l, xw_l = out.unbind(0), xw.unbind(0)
-    h = h0
-    for t in range(T):
-        hp = h if keep is None else h * keep[t]
-        if add is not None:
-            hp = hp + add[t]
-        _addmm(b_hh, hp, w_hh_t, out=gh)
-        xt = xw_l[t]
-        torch.add(xt[:, : 2 * H], gh[:, : 2 * H], out=rz).sigmoid_()
-        torch.addcmul(xt[:, 2 * H :], rz[:, :H], gh[:, 2 * H :], out=n).tanh_()
-        torch.lerp(n, hp, rz[:, H:], out=y)
-        for k in range(steps):
-            _addmm(b1, y, w1_t, out=u).tanh_()
-            _addmm(b2, u, w2_t, out=f)
-            last = k == steps - 1 and valid is None
-            dest = out_l[t] if last else y
-            if scalar_h:
-                torch.add(y, f, alpha=hs, out=dest)
-            else:
-                torch.addcmul(y, hs[t], f, out=dest)
-        if valid is not None:
-            torch.where(valid[t], y, h, out=out_l[t])
-        h = out_l[t]
+    if save:
+        return out, gh_all, rz_all, n_all, ys, us, hp_all
     return out
 
+
+def _scan_saving(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
+    """:func:`_scan_forward` keeping what the backward reads."""
+    return _scan_forward(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2, save=True)
+
+
+def _scan_no_grad(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
+    """:func:`_scan_forward` keeping nothing for a backward pass (only the states)."""
+    return _scan_forward(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2, save=False)
 
 
 # ---------------------------------------------------------------- torch.compile

@@ -32,9 +32,9 @@ from tensordict import TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModuleBase
 from tensordict.nn.utils import biased_softplus
 from torch import Tensor, nn
-from torch.distributions.normal import _standard_normal
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from torchrl_gruode import keys
 from torchrl_gruode.cores.fast import NumPyOps, ops_for, transposed_linear, via_torch
 from torchrl_gruode.modules._threads import single_thread
 from torchrl_gruode.modules.encoders import ContextEncoder, require_key
@@ -138,19 +138,19 @@ class _EncoderStep:
         x = xp.relu(xp.addmm(w["embed_b"], raw, w["embed_w"]))
         if self.dt_input_key is not None:
             x = xp.cat([x, xp.array(td.get(self.dt_input_key)).reshape(n, 1)])
-        core_w = w["core"]
-        if not self.state_keys:
-            h, states = self.core.acting_step(xp, x, [], core_w, None)
-        else:
-            fix = "Append agent.primers (the encoders' make_tensordict_primer()) to the env."
-            prev = [require_key(td, k, fix) for k in self.state_keys]
-            reset = xp.array(td.get("is_init")).reshape(n, 1)
+        # Every core, built-in or registered, steps through its own acting_step: a
+        # memoryless one simply has no state to reset and carry.
+        fix = "Append agent.primers (the encoders' make_tensordict_primer()) to the env."
+        prev = [require_key(td, k, fix) for k in self.state_keys]
+        hx = []
+        if prev:
+            reset = xp.array(require_key(td, keys.IS_INIT, "Append InitTracker() to the env.")).reshape(n, 1)
             hx = [xp.where(reset, 0.0, xp.array(p).reshape(n, -1)) for p in prev]
-            dt = self.core.interval(td)  # a float, a tensor or None from here
-            if isinstance(dt, Tensor):
-                dt = xp.array(dt.to(td.get(self.input_keys[0]).dtype)).reshape(n, 1)
-            h, states = self.core.acting_step(xp, x, hx, core_w, dt)
-            states = [xp.tensor(s).reshape(p.shape) for s, p in zip(states, prev)]
+        dt = self.core.interval(td)  # validated there; a float, a tensor or None from here
+        if isinstance(dt, Tensor):
+            dt = xp.array(dt.to(td.get(self.input_keys[0]).dtype)).reshape(n, 1)
+        h, states = self.core.acting_step(xp, x, hx, w["core"], dt)
+        states = [xp.tensor(s).reshape(p.shape) for s, p in zip(states, prev)]
         out = xp.addmm(w["head_b"], h, w["head_w"])
         loc, scale = _normal_params(xp, self.extract, out)
         feats = self.context.features
@@ -236,8 +236,8 @@ class ActingPolicy(TensorDictModuleBase):
         *,
         kind: Literal["tanh_normal", "deterministic"],
         noise: TensorDictModuleBase | None = None,
-        observation_key: str = "observation",
-        action_key: str = "action",
+        observation_key: str = keys.OBSERVATION,
+        action_key: str = keys.ACTION,
     ):
         super().__init__()
         if kind not in ("tanh_normal", "deterministic"):
@@ -284,7 +284,8 @@ class ActingPolicy(TensorDictModuleBase):
         if self.kind == "tanh_normal":
             loc, scale = out
             if mode is ExplorationType.RANDOM:  # TanhNormal.rsample; the default is deterministic
-                eps = _standard_normal(loc.shape, dtype=obs.dtype, device=obs.device)
+                # torch.randn draws the stream TanhNormal.rsample's _standard_normal draws
+                eps = torch.randn(loc.shape, dtype=obs.dtype, device=obs.device)
                 loc = loc + xp.array(eps) * scale
             lim = 1.0 - torch.finfo(obs.dtype).resolution  # TorchRL's safe tanh
             action = xp.clamp(xp.tanh(loc), -lim, lim)

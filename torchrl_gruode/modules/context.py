@@ -20,6 +20,8 @@ from tensordict.nn import NormalParamExtractor, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
+from torchrl_gruode import keys
+
 __all__ = ["CONTEXT_FEATURES", "GaussianContextHead", "context_features", "ContextModule"]
 
 CONTEXT_FEATURES = ("params", "mean", "sample")
@@ -146,9 +148,9 @@ class ContextModule(TensorDictModuleBase):
         context_size: int,
         *,
         in_key: NestedKey = "hidden",
-        loc_key: NestedKey = "context_loc",
-        scale_key: NestedKey = "context_scale",
-        out_key: NestedKey = "context",
+        loc_key: NestedKey = keys.CONTEXT_LOC,
+        scale_key: NestedKey = keys.CONTEXT_SCALE,
+        out_key: NestedKey = keys.CONTEXT,
         features: ContextFeatures = "params",
     ):
         super().__init__()

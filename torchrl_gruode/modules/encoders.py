@@ -33,9 +33,11 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
+from torchrl_gruode import keys
 from torchrl_gruode.cores import CORES, CoreSettings, get_core
 from torchrl_gruode.modules.context import ContextModule, context_features
 from torchrl_gruode.modules.gruode import MissingKeyError
+from torchrl_gruode.ode import DEFAULT_DT
 
 __all__ = ["CORES", "ContextEncoder", "EncoderOutput", "InputEmbedding", "require_key"]
 _INPUT_LETTERS = {"o": "observation", "a": "previous action", "r": "previous reward", "d": "interval dt"}
@@ -195,7 +197,7 @@ class ContextEncoder(TensorDictModuleBase):
         method, steps: ODE solver of the ``gruode`` core (3 Euler steps of ``dt / 3``
             per interval, as the code the paper runs).
         dt: the constant interval the ``gruode`` core integrates over when
-            ``dt_key`` is None (0.1 in the paper).
+            ``dt_key`` is None (default :data:`~torchrl_gruode.ode.DEFAULT_DT`, the paper's).
         dt_key: read the interval per step from this key (irregular tasks), or
             ``None`` for the constant ``dt``. Also where ``"d"`` inputs come from.
         initial_state: the state at the start of a training sequence, ``"zero"``
@@ -230,12 +232,12 @@ class ContextEncoder(TensorDictModuleBase):
         features: Literal["params", "mean", "sample"] = "params",
         method: str = "euler",
         steps: int = 3,
-        dt: float = 0.1,
+        dt: float = DEFAULT_DT,
         dt_key: NestedKey | None = None,
         initial_state: Literal["zero", "stored"] = "zero",
-        observation_key: NestedKey = "observation",
-        prev_action_key: NestedKey = "prev_action",
-        prev_reward_key: NestedKey = "prev_reward",
+        observation_key: NestedKey = keys.OBSERVATION,
+        prev_action_key: NestedKey = keys.PREV_ACTION,
+        prev_reward_key: NestedKey = keys.PREV_REWARD,
         observation_embedding: int = 32,
         action_embedding: int = 16,
         reward_embedding: int = 16,
@@ -277,8 +279,8 @@ class ContextEncoder(TensorDictModuleBase):
         self.core = core_cls.build(self.embed.out_features, hidden_size, settings)
         self.context = ContextModule(
             hidden_size, context_size, in_key=self.h_key,
-            loc_key=f"{name}_context_loc", scale_key=f"{name}_context_scale",
-            out_key=f"{name}_context", features=features,
+            loc_key=f"{name}_{keys.CONTEXT_LOC}", scale_key=f"{name}_{keys.CONTEXT_SCALE}",
+            out_key=f"{name}_{keys.CONTEXT}", features=features,
         )  # fmt: skip
         in_keys = [observation_key]
         if "a" in inputs:
@@ -287,7 +289,7 @@ class ContextEncoder(TensorDictModuleBase):
             in_keys.append(prev_reward_key)
         if dt_key is not None:
             in_keys.append(dt_key)
-        in_keys.append("is_init")
+        in_keys.append(keys.IS_INIT)
         in_keys += self.state_keys
         self.in_keys = in_keys
         self.out_keys = list(self.context.out_keys) + [("next", k) for k in self.state_keys]
@@ -367,16 +369,17 @@ class ContextEncoder(TensorDictModuleBase):
             True
         """
         x = self._embed(tensordict)
-        if not self.is_recurrent:
-            h, states = self.core.step(x, ())
-        else:
-            fix = (
-                "Append agent.primers (encoder.make_tensordict_primer()) to the env: the "
-                "previous state must be in the tensordict."
-            )
-            prev = tuple(require_key(tensordict, k, fix) for k in self.state_keys)
-            dt = self.core.interval(tensordict)
-            h, states = self.core.step(x, prev, is_init=tensordict.get("is_init"), dt=dt)
+        fix = (
+            "Append agent.primers (encoder.make_tensordict_primer()) to the env: the "
+            "previous state must be in the tensordict."
+        )
+        prev = tuple(require_key(tensordict, k, fix) for k in self.state_keys)  # () if memoryless
+        is_init = (
+            require_key(tensordict, keys.IS_INIT, "Append torchrl.envs.InitTracker() to the env.")
+            if prev
+            else tensordict.get(keys.IS_INIT, None)
+        )
+        h, states = self.core.step(x, prev, is_init=is_init, dt=self.core.interval(tensordict))
         loc, scale = self.context.head(h)
         return context_features(loc, scale, self.context.features), list(states)
 
@@ -423,10 +426,10 @@ class ContextEncoder(TensorDictModuleBase):
                 f"encode expects a [B, T] tensordict (time last), got batch_size={list(tensordict.shape)}"
             )
         x = self._embed(tensordict)
-        is_init = tensordict.get("is_init")
+        is_init = tensordict.get(keys.IS_INIT)
         if initial_state is None and self.is_recurrent and self.initial_state == "stored":
             initial_state = tuple(self._stored_state(tensordict, k) for k in self.state_keys)
-        dt = tensordict.get(self.dt_key) if self.dt_key is not None else None
+        dt = self.core.interval(tensordict)  # read and validated once for the window
         h, final = self.core.scan(x, is_init=is_init, dt=dt, h0=initial_state, valid=valid)
         loc, scale = self.context.head(h)
         return EncoderOutput(loc, scale, context_features(loc, scale, self.context.features), final)

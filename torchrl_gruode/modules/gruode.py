@@ -21,9 +21,10 @@ from torch import Tensor, nn
 from torchrl.data import Unbounded
 from torchrl.modules import recurrent_mode as _global_recurrent_mode
 
+from torchrl_gruode import keys
 from torchrl_gruode.modules._gruode_scan import gruode_euler_scan
 from torchrl_gruode.modules._threads import single_thread
-from torchrl_gruode.ode import check_dt, check_steps, get_solver, odesolve
+from torchrl_gruode.ode import DEFAULT_DT, check_dt, check_steps, get_solver, step_size, tracing
 
 __all__ = ["ODEFunc", "GRUODECell", "GRUODEModule", "MissingKeyError"]
 
@@ -64,13 +65,38 @@ class ODEFunc(nn.Module):
     def forward(self, h: Tensor) -> Tensor:
         return self.lin2(torch.tanh(self.lin1(h)))
 
+    @staticmethod
+    def apply_transposed(xp, y, w1_t, b1, w2_t, b2):
+        """:meth:`forward` as two direct products on 2-D arrays of ``xp``, with the
+        weights given transposed: ``tanh(y W1^T + b1) W2^T + b2``.
 
-def _traced(t: Tensor | float | None = None) -> bool:
-    """Whether the call is being traced (``torch.compile``) or transformed (``torch.func``):
-    then no data-dependent Python branch (``bool(tensor)``, ``.numpy()``) may run."""
-    if torch.compiler.is_compiling():
-        return True
-    return torch._C._are_functorch_transforms_active()
+        ``xp`` is ``torch`` (the cell's fast path, :meth:`field`) or the acting path's
+        array ops (:mod:`torchrl_gruode.cores.fast`, NumPy on the CPU): the one fast
+        form of the default vector field, checked against :meth:`forward` in the tests.
+
+        Examples:
+            >>> import torch
+            >>> f, y = ODEFunc(4), torch.randn(3, 4)
+            >>> out = ODEFunc.apply_transposed(torch, y, f.lin1.weight.t(), f.lin1.bias,
+            ...                                f.lin2.weight.t(), f.lin2.bias)
+            >>> torch.equal(out, f(y))
+            True
+        """
+        return xp.addmm(b2, xp.tanh(xp.addmm(b1, y, w1_t)), w2_t)
+
+    def field(self):
+        """:meth:`forward` for 2-D inputs as a closure of direct calls (no module-call
+        overhead: about half of a batch-1 step), on the current weights.
+
+        Examples:
+            >>> import torch
+            >>> f, y = ODEFunc(4), torch.randn(2, 4)
+            >>> torch.equal(f.field()(y), f(y))
+            True
+        """
+        l1, l2 = self.lin1, self.lin2
+        w1_t, b1, w2_t, b2 = l1.weight.t(), l1.bias, l2.weight.t(), l2.bias
+        return lambda y: ODEFunc.apply_transposed(torch, y, w1_t, b1, w2_t, b2)
 
 
 def _broadcasts(shape: tuple[int, ...], to: tuple[int, ...]) -> bool:
@@ -120,11 +146,15 @@ class GRUODECell(nn.Module):
         ode_func (nn.Module): the vector field ``h -> dh/dt``; replace it with any
             module of the same signature.
 
-    :meth:`forward` takes any leading batch dims; :meth:`forward_sequence` runs a
-    whole ``[B, T]`` sequence with resets and padding. With the default
-    ``ODEFunc`` and ``method="euler"`` the sequence runs through a fused scan
-    with a hand-written backward (see ``_gruode_scan.py``); otherwise it loops
-    over :meth:`forward` under autograd (the reference path, ``fused=False``).
+    The step is written once: :meth:`forward` is :meth:`jump` (the GRU update at an
+    observation) then :meth:`flow` (the solver over ``dt``); the acting fast path
+    runs the same :meth:`flow` on arrays. :meth:`forward` takes any leading batch
+    dims; :meth:`forward_sequence` runs a whole ``[B, T]`` sequence with resets and
+    padding. With the default ``ODEFunc`` and a solver the fused scan can run
+    (:meth:`~torchrl_gruode.ode.Solver.fused_scan_steps`: Euler) the sequence runs
+    through a fused scan with a hand-written backward (see ``_gruode_scan.py``);
+    otherwise it loops over :meth:`forward` under autograd (the reference path,
+    ``fused=False``).
 
     Examples:
         >>> import torch
@@ -151,7 +181,7 @@ class GRUODECell(nn.Module):
         device: torch.device | str | None = None,
     ):
         super().__init__()
-        get_solver(method)
+        self.solver = get_solver(method)
         check_steps(steps)
         self.input_size = input_size
         self.hidden_size = hidden_size
@@ -187,41 +217,88 @@ class GRUODECell(nn.Module):
                 "build it with the same settings"
             )
 
-    def forward(self, x: Tensor, h: Tensor, dt: float | Tensor) -> Tensor:
-        _check_last_dim("x", x, self.input_size)
-        _check_last_dim("h", h, self.hidden_size)
-        batch = h.shape[:-1]
+    def check_interval(self, dt: float | Tensor, batch: tuple[int, ...]) -> float | Tensor:
+        """Validate an interval for a ``batch`` of states: shape ``[*batch, 1]`` (or
+        broadcastable to it; a float for all) and values (:func:`~torchrl_gruode.ode.check_dt`).
+
+        Examples:
+            >>> import torch
+            >>> GRUODECell(2, 4).check_interval(torch.ones(3, 2), (3,))
+            Traceback (most recent call last):
+            ...
+            ValueError: GRUODECell expected dt of shape [3, 1] (one interval per sample; a float for all), got shape [3, 2]
+        """
         if isinstance(dt, Tensor) and dt.dim() and (
-            dt.shape[-1] != 1 or not _broadcasts(dt.shape[:-1], batch)
+            dt.shape[-1] != 1 or not _broadcasts(dt.shape[:-1], tuple(batch))
         ):
             raise ValueError(
                 f"GRUODECell expected dt of shape {[*batch, 1]} (one interval per sample; "
                 f"a float for all), got shape {list(dt.shape)}"
             )
-        flat = x.dim() > 2 or h.dim() > 2
-        if flat:
-            x = x.expand(*batch, self.input_size).reshape(-1, self.input_size)
-        h2 = h.reshape(-1, self.hidden_size) if flat else h
-        if self.uses_fused_scan and h2.dim() == 2:
-            # The default cell as direct functional calls: the same math as the modules
-            # (the fused=False path) without their per-call overhead, about half of a
-            # batch-1 step.
-            cell, f = self.gru_cell, self.ode_func
-            h_tilde = torch.gru_cell(x, h2, cell.weight_ih, cell.weight_hh, cell.bias_ih, cell.bias_hh)
+        return check_dt(dt)
 
-            def func(y: Tensor) -> Tensor:
-                u = torch.tanh(nn.functional.linear(y, f.lin1.weight, f.lin1.bias))
-                return nn.functional.linear(u, f.lin2.weight, f.lin2.bias)
-        else:
-            h_tilde, func = self.gru_cell(x, h2), self.ode_func
-        h_tilde = h_tilde.reshape(h.shape) if flat else h_tilde
-        return odesolve(func, h_tilde, dt, method=self.method, steps=self.steps)
+    @property
+    def _functional(self) -> bool:
+        """Whether the default cell runs as direct functional calls (``fused=False``: the
+        modules, the reference path)."""
+        return self.fused and type(self.ode_func) is ODEFunc
+
+    def jump(self, x: Tensor, h: Tensor) -> Tensor:
+        """The GRU update at an observation, ``h~ = GRUCell(x, h)`` (``[N, *]`` or unbatched).
+
+        Examples:
+            >>> import torch
+            >>> cell, x, h = GRUODECell(2, 4), torch.randn(3, 2), torch.randn(3, 4)
+            >>> torch.equal(cell.jump(x, h), cell.gru_cell(x, h))
+            True
+        """
+        if self._functional and h.dim() == 2:  # torch.gru_cell is what nn.GRUCell calls
+            c = self.gru_cell
+            return torch.gru_cell(x, h, c.weight_ih, c.weight_hh, c.bias_ih, c.bias_hh)
+        return self.gru_cell(x, h)
+
+    def flow(self, h: Tensor, dt: float | Tensor, *, field=None) -> Tensor:
+        """The ODE solve of ``h`` over ``dt`` with this cell's solver and sub-steps.
+
+        ``dt`` is not checked here (the entry points did). ``field`` replaces the
+        vector field by the same function on other arrays (the acting path's NumPy
+        arrays); by default it is :attr:`ode_func` (as direct calls for the default
+        ``ODEFunc``).
+
+        Examples:
+            >>> import torch
+            >>> from torchrl_gruode.ode import odesolve
+            >>> cell, h = GRUODECell(2, 4, method="rk4", steps=2), torch.randn(3, 4)
+            >>> torch.allclose(cell.flow(h, 0.1), odesolve(cell.ode_func, h, 0.1, method="rk4", steps=2))
+            True
+        """
+        if field is None:
+            field = self.ode_func.field() if self._functional and h.dim() == 2 else self.ode_func
+        return self.solver.solve(field, h, dt, steps=self.steps)
+
+    def forward(self, x: Tensor, h: Tensor, dt: float | Tensor, *, check: bool = True) -> Tensor:
+        """One GRU-ODE step, ``flow(jump(x, h), dt)``, on any leading batch dims.
+
+        ``check=False`` skips the interval's checks (shape and values), for callers
+        that validated it once at their own entry.
+        """
+        _check_last_dim("x", x, self.input_size)
+        _check_last_dim("h", h, self.hidden_size)
+        if check:
+            dt = self.check_interval(dt, h.shape[:-1])
+        if x.dim() > 2 or h.dim() > 2:  # any leading dims: one flat batch
+            batch = h.shape[:-1]
+            x = x.expand(*batch, self.input_size).reshape(-1, self.input_size)
+            if isinstance(dt, Tensor) and dt.dim():
+                dt = dt.expand(*batch, 1).reshape(-1, 1)
+            return self.flow(self.jump(x, h.reshape(-1, self.hidden_size)), dt).reshape(h.shape)
+        return self.flow(self.jump(x, h), dt)
 
     @property
     def uses_fused_scan(self) -> bool:
-        """Whether :meth:`forward_sequence` takes the fused Euler scan (and :meth:`forward`
-        the matching direct functional calls); ``fused=False`` gives the module path."""
-        return self.fused and self.method == "euler" and type(self.ode_func) is ODEFunc
+        """Whether :meth:`forward_sequence` takes the fused scan: the default ``ODEFunc``,
+        ``fused=True`` and a solver that declares it (:meth:`~torchrl_gruode.ode.Solver.fused_scan_steps`)."""
+        return self._functional and self.solver.fused_scan_steps(self.steps) is not None
 
     def forward_sequence(
         self,
@@ -247,9 +324,9 @@ class GRUODECell(nn.Module):
             h_reset: ``[B, T, H]``, the state a reset at step ``t`` starts from
                 (zeros if ``None``; TorchRL's recurrent modules read the stored
                 state there).
-            check: validate ``dt`` (finite, >= 0; skipped where traced by
+            check: validate ``dt`` (shape; finite, >= 0, skipped where traced by
                 ``torch.compile`` or transformed by ``torch.func``, whose graphs cannot
-                branch on values).
+                branch on values); ``False`` for callers that validated it.
 
         Returns:
             The states after each step, ``[B, T, H]``.
@@ -272,13 +349,13 @@ class GRUODECell(nn.Module):
             )
         _check_last_dim("x", x, self.input_size)
         B, T, _ = x.shape
-        if isinstance(dt, Tensor) and dt.dim():
-            if dt.shape[-1] != 1 or not _broadcasts(dt.shape[:-1], (B, T)):
-                raise ValueError(
-                    f"forward_sequence expected dt of shape [{B}, {T}, 1] (one interval per "
-                    f"step; a float for all), got shape {list(dt.shape)}"
-                )
-        if check and not _traced():
+        if check:
+            if isinstance(dt, Tensor) and dt.dim():
+                if dt.shape[-1] != 1 or not _broadcasts(dt.shape[:-1], (B, T)):
+                    raise ValueError(
+                        f"forward_sequence expected dt of shape [{B}, {T}, 1] (one interval per "
+                        f"step; a float for all), got shape {list(dt.shape)}"
+                    )
             check_dt(dt)
         if h0 is None:
             h0 = x.new_zeros(B, self.hidden_size)
@@ -300,7 +377,7 @@ class GRUODECell(nn.Module):
     def _fused_sequence(self, x, dt, h0, is_init, valid, h_reset=None) -> Tensor:
         cell = self.gru_cell
         xw = nn.functional.linear(x.transpose(0, 1), cell.weight_ih, cell.bias_ih).contiguous()
-        traced = _traced()  # then no shortcut may branch on values: masks always apply
+        traced = tracing()  # then no shortcut may branch on values: masks always apply
         if is_init is not None:
             if traced or bool(is_init[:, 0].any()):
                 h0 = torch.where(is_init[:, 0], 0.0 if h_reset is None else h_reset[:, 0], h0)
@@ -315,12 +392,13 @@ class GRUODECell(nn.Module):
         if valid is not None and not traced and bool(valid.all()):
             valid = None
         valid_tm = None if valid is None else valid.transpose(0, 1).contiguous()
+        steps = self.solver.fused_scan_steps(self.steps)  # Euler sub-steps the scan runs
         if isinstance(dt, Tensor):
-            hs = (dt.transpose(0, 1) / self.steps).to(x.dtype).contiguous()
+            hs = step_size(dt.transpose(0, 1), steps).to(x.dtype).contiguous()
         else:
-            hs = dt / self.steps
+            hs = step_size(dt, steps)
         out = gruode_euler_scan(
-            xw, h0.contiguous(), keep, valid_tm, hs, self.steps,
+            xw, h0.contiguous(), keep, valid_tm, hs, steps,
             cell, self.ode_func.lin1, self.ode_func.lin2, add=add,
         )  # fmt: skip
         return out.transpose(0, 1)
@@ -332,7 +410,7 @@ class GRUODECell(nn.Module):
             reset = 0.0 if h_reset is None else h_reset[:, t]
             hp = h if is_init is None else torch.where(is_init[:, t], reset, h)
             dt_t = dt[:, t] if isinstance(dt, Tensor) else dt
-            h_new = self(x[:, t], hp, dt_t)
+            h_new = self(x[:, t], hp, dt_t, check=False)
             if valid is not None:
                 h_new = torch.where(valid[:, t], h_new, h)
             outs.append(h_new)
@@ -399,8 +477,9 @@ class GRUODEModule(TensorDictModuleBase):
             ``out_key="h"`` means ``out_keys=["h", ("next", "recurrent_state")]``.
         device: where the parameters live.
         default_recurrent_mode: the mode used outside any ``set_recurrent_mode``.
-        dt: the constant interval used when ``dt_key`` is None (the paper uses
-            0.1 on every regular task). Saved in the state dict and checked on load.
+        dt: the constant interval used when ``dt_key`` is None (default
+            :data:`~torchrl_gruode.ode.DEFAULT_DT`, the paper's on every regular
+            task). Checked when built, saved in the state dict and checked on load.
         dt_key: key of the per-step interval (shape ``[*batch, 1]``), e.g. ``"dt"``.
         method, steps, ode_hidden_size: passed to :class:`GRUODECell` (3 Euler
             steps of ``dt / 3`` by default, as the code the paper runs).
@@ -436,8 +515,8 @@ class GRUODEModule(TensorDictModuleBase):
         torch.Size([2, 1, 8])
     """
 
-    DEFAULT_IN_KEYS = ["recurrent_state"]
-    DEFAULT_OUT_KEYS = [("next", "recurrent_state")]
+    DEFAULT_IN_KEYS = [keys.RECURRENT_STATE]
+    DEFAULT_OUT_KEYS = [("next", keys.RECURRENT_STATE)]
 
     def __init__(
         self,
@@ -456,13 +535,13 @@ class GRUODEModule(TensorDictModuleBase):
         out_keys: list[NestedKey] | None = None,
         device: torch.device | str | None = None,
         default_recurrent_mode: bool | None = None,
-        dt: float = 0.1,
+        dt: float = DEFAULT_DT,
         dt_key: NestedKey | None = None,
         method: str = "euler",
         steps: int = 3,
         ode_hidden_size: int | None = None,
         initial_state: Literal["stored", "zero"] = "stored",
-        mask_key: NestedKey | None = ("collector", "mask"),
+        mask_key: NestedKey | None = keys.MASK,
         flat_state: bool = False,
     ):
         super().__init__()
@@ -507,7 +586,7 @@ class GRUODEModule(TensorDictModuleBase):
             out_keys = [out_key, *self.DEFAULT_OUT_KEYS]
         in_keys = unravel_key_list(list(in_keys))
         out_keys = unravel_key_list(list(out_keys))
-        in_keys = [k for k in in_keys if k != "is_init"]
+        in_keys = [k for k in in_keys if k != keys.IS_INIT]
         if dt_key is not None:
             dt_key = unravel_key(dt_key)
             in_keys = [k for k in in_keys if k != dt_key]
@@ -531,7 +610,7 @@ class GRUODEModule(TensorDictModuleBase):
             raise ValueError(
                 f"initial_state must be 'zero' or 'stored', got initial_state={initial_state!r}"
             )
-        check_dt(dt)
+        check_dt(dt)  # the constant interval, checked once here
         cell_kwargs = dict(
             method=method, steps=steps, ode_hidden_size=ode_hidden_size, bias=bias,
             fused=not python_based, device=device,
@@ -547,7 +626,7 @@ class GRUODEModule(TensorDictModuleBase):
         self.dt_key = dt_key
         self.initial_state = initial_state
         self.mask_key = None if mask_key is None else unravel_key(mask_key)
-        self.in_keys = in_keys + ["is_init"] + ([dt_key] if dt_key is not None else [])
+        self.in_keys = in_keys + [keys.IS_INIT] + ([dt_key] if dt_key is not None else [])
         self.out_keys = out_keys
         self._recurrent_mode = default_recurrent_mode
         self._warned_missing_state = False
@@ -641,26 +720,41 @@ class GRUODEModule(TensorDictModuleBase):
             )
         return value
 
-    def _dt(self, td: TensorDictBase, batch: torch.Size | None = None) -> float | Tensor:
+    def interval(self, tensordict: TensorDictBase, batch: torch.Size | None = None) -> float | Tensor:
+        """The interval of a call, validated once here (the module's entry): the constant
+        ``dt`` (checked when built), or the ``dt_key`` entry of shape ``[*batch, 1]``
+        (``batch``: the tensordict's by default), finite and >= 0.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> module = GRUODEModule(2, 4, in_key="x", out_key="h", dt_key="dt")
+            >>> module.interval(TensorDict({"dt": torch.full((3, 1), 0.2)}, [3])).shape
+            torch.Size([3, 1])
+            >>> module.interval(TensorDict({"dt": torch.full((3, 1), -0.2)}, [3]))
+            Traceback (most recent call last):
+            ...
+            ValueError: dt must be finite and >= 0 everywhere, got offending values [-0.20000000298023224, -0.20000000298023224, -0.20000000298023224] (of a tensor of shape (3, 1))
+        """
         if self.dt_key is None:
             return self.dt
         dt = self._get(
-            td,
+            tensordict,
             self.dt_key,
             "Add the interval to the env (torchrl_gruode.envs.make_env does), or build the "
             "module with dt_key=None to use the constant dt.",
         )
-        batch = td.shape if batch is None else batch
+        batch = tensordict.shape if batch is None else batch
         if tuple(dt.shape) != (*batch, 1):
             raise ValueError(
                 f"GRUODEModule expected the interval {self.dt_key!r} of shape {[*batch, 1]} "
                 f"(the batch shape plus a trailing 1), got shape {list(dt.shape)}"
             )
-        return dt
+        return check_dt(dt)
 
     def _missing_state(self, starts: Tensor) -> None:
         """Warn once when the state is absent on a step that is not a reset."""
-        if self._warned_missing_state or _traced() or bool(starts.all()):
+        if self._warned_missing_state or tracing() or bool(starts.all()):
             return
         self._warned_missing_state = True
         warnings.warn(
@@ -690,17 +784,17 @@ class GRUODEModule(TensorDictModuleBase):
                     "GRUODEModule in recurrent mode needs a tensordict with a time dimension "
                     "(the last batch dim); got batch_size=[]"
                 )
-            is_init = tensordict.get("is_init", None)
+            is_init = tensordict.get(keys.IS_INIT, None)
             if is_init is None:  # each row is one sequence (e.g. a loss's own selection)
                 shape = (*tensordict.shape, 1)
                 is_init = torch.zeros(shape, dtype=torch.bool, device=x.device)
                 is_init = torch.cat([torch.ones_like(is_init[..., :1, :]), is_init[..., 1:, :]], -2)
             return self._forward_sequence(tensordict, x, is_init.bool(), valid)
         is_init = self._get(
-            tensordict, "is_init", "Append torchrl.envs.InitTracker() to the env."
+            tensordict, keys.IS_INIT, "Append torchrl.envs.InitTracker() to the env."
         ).bool()
         batch = x.shape[:-1]
-        dt = self._dt(tensordict, batch)
+        dt = self.interval(tensordict, batch)
         h = tensordict.get(self.state_key, None)
         if h is None:
             self._missing_state(is_init)
@@ -708,18 +802,18 @@ class GRUODEModule(TensorDictModuleBase):
         else:
             self._check_state(h, batch)
         # batch 1: one thread (see _threads.py); a compiled graph cannot switch threads
-        threads = nullcontext() if _traced() else single_thread(batch.numel() == 1)
+        threads = nullcontext() if tracing() else single_thread(batch.numel() == 1)
         with threads:
             h_prev = h
             if self.num_layers == 1:  # the common case, without stacking
                 h0 = h if self.flat_state else h[..., 0, :]
-                y = self.cell(x, torch.where(is_init, 0.0, h0), dt)
+                y = self.cell(x, torch.where(is_init, 0.0, h0), dt, check=False)
                 h = y if self.flat_state else y.unsqueeze(-2)
             else:
                 layers = torch.where(is_init.unsqueeze(-1), 0.0, h)  # [..., 1, 1] on [..., L, H]
                 inp, new = x, []
                 for i, cell in enumerate(self.cells):
-                    y = cell(inp, layers[..., i, :], dt)
+                    y = cell(inp, layers[..., i, :], dt, check=False)
                     new.append(y)
                     last = i == self.num_layers - 1
                     inp = y if self.dropout is None or last else self.dropout(y)
@@ -738,7 +832,7 @@ class GRUODEModule(TensorDictModuleBase):
                 "GRUODEModule in recurrent mode needs a tensordict with a time dimension "
                 "(the last batch dim); got batch_size=[]"
             )
-        dt = self._dt(tensordict)
+        dt = self.interval(tensordict)
         T = shape[-1]
         B = shape[:-1].numel()
         H, L = self.hidden_size, self.num_layers
@@ -763,7 +857,7 @@ class GRUODEModule(TensorDictModuleBase):
         inp, states = x, []
         for i, cell in enumerate(self.cells):
             hs = cell.forward_sequence(
-                inp, dt, h0=h0[i], is_init=is_init, valid=valid, check=i == 0, h_reset=h_reset[i]
+                inp, dt, h0=h0[i], is_init=is_init, valid=valid, check=False, h_reset=h_reset[i]
             )
             states.append(hs)
             inp = hs if self.dropout is None or i == L - 1 else self.dropout(hs)
