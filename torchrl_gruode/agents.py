@@ -4,7 +4,10 @@
 actor reads ``(observation, actor context)``, the critic ``(observation, action,
 critic context)``, each through an MLP [256, 256]; each has its own
 :class:`~torchrl_gruode.modules.ContextEncoder` unless ``shared_encoder=True``
-(the paper's Table 7 ablation).
+(the paper's Table 7 ablation). The algorithm (``algo=``, a name registered with
+:func:`~torchrl_gruode.algorithms.register_algorithm`) builds the heads, the loss,
+the exploration policy, the parameter groups and the target updater
+(:class:`~torchrl_gruode.algorithms.Algorithm`).
 """
 
 from __future__ import annotations
@@ -13,18 +16,15 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import torch
-from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torch import nn
-from torchrl.data import Bounded, TensorSpec
+from torchrl.data import TensorSpec
 from torchrl.envs import Transform
-from torchrl.modules import (
-    MLP,
-    AdditiveGaussianModule,
-    ProbabilisticActor,
-    TanhNormal,
-    ValueOperator,
-)
+from torchrl.objectives import LossModule, SoftUpdate
 
+from torchrl_gruode import keys
+from torchrl_gruode.algorithms import ALGORITHMS, Algorithm, get_algorithm
+from torchrl_gruode.algorithms.heads import OutputLinear, bounded_spec, make_critic_head
 from torchrl_gruode.initialization import (
     ACTOR_LAST_BOUND,
     CRITIC_LAST_BOUND,
@@ -32,16 +32,16 @@ from torchrl_gruode.initialization import (
     init_mlp_,
     init_recurrent_,
 )
-from torchrl_gruode.modules.acting import ActingPolicy
 from torchrl_gruode.modules.encoders import CORES, ContextEncoder
-from torchrl_gruode.objectives import RecurrentSACLoss, RecurrentTD3Loss
+from torchrl_gruode.objectives.recurrent import ACTOR_CONTEXT, CRITIC_CONTEXT
 
 __all__ = [
     "ALGOS", "Agent", "make_agent", "make_actor_head", "make_critic_head", "fed_inputs",
     "OutputLinear",
 ]  # fmt: skip
 
-ALGOS = ("sac", "td3")
+#: The registered algorithm names (a live view: an algorithm registered later is in it).
+ALGOS = ALGORITHMS
 
 
 @dataclass
@@ -50,33 +50,36 @@ class Agent:
 
     Attributes:
         actor_encoder, critic_encoder: the context encoders (the same object when shared).
-        actor_head, critic_head: the MLP heads.
+        actor_head, critic_head: the heads the algorithm built.
         policy: encoder + actor head, for evaluation (deterministic under
             ``set_exploration_type(DETERMINISTIC)``).
-        exploration_policy: the policy used for collection (SAC samples; TD3 adds
-            Gaussian noise 0.1): an :class:`~torchrl_gruode.modules.acting.ActingPolicy`,
-            the same math as ``policy`` without the TensorDict plumbing.
-        loss: :class:`~torchrl_gruode.objectives.RecurrentSACLoss` or
-            :class:`~torchrl_gruode.objectives.RecurrentTD3Loss`.
-        algo: ``"sac"`` or ``"td3"``.
+        exploration_policy: the policy used for collection (the algorithm's: SAC
+            samples; TD3 adds Gaussian noise 0.1), e.g. an
+            :class:`~torchrl_gruode.modules.acting.ActingPolicy`, the same math as
+            ``policy`` without the TensorDict plumbing.
+        loss: the algorithm's loss (:class:`~torchrl_gruode.objectives.RecurrentSACLoss`,
+            :class:`~torchrl_gruode.objectives.RecurrentTD3Loss`, ...).
+        algo: the algorithm's registered name.
+        algorithm: the :class:`~torchrl_gruode.algorithms.Algorithm` that built them.
         primers: the env transforms that give the collection policy its states.
 
     Examples:
         >>> agent = make_agent(3, 1, algo="sac", encoder="gru", hidden_size=8)
         >>> agent.actor_encoder is not agent.critic_encoder, len(agent.encoders)
         (True, 2)
-        >>> [type(p).__name__ for p in agent.primers]
-        ['TensorDictPrimer']
+        >>> [type(p).__name__ for p in agent.primers], agent.training
+        (['TensorDictPrimer'], 'off_policy_slices')
     """
 
     actor_encoder: ContextEncoder
     critic_encoder: ContextEncoder
-    actor_head: TensorDictModule
-    critic_head: TensorDictModule
+    actor_head: TensorDictModuleBase
+    critic_head: TensorDictModuleBase
     policy: TensorDictSequential
-    exploration_policy: TensorDictSequential
-    loss: RecurrentSACLoss | RecurrentTD3Loss
+    exploration_policy: TensorDictModuleBase
+    loss: LossModule
     algo: str
+    algorithm: Algorithm
     primers: list[Transform] = field(default_factory=list)
 
     @property
@@ -86,78 +89,29 @@ class Agent:
             return [self.actor_encoder]
         return [self.actor_encoder, self.critic_encoder]
 
+    @property
+    def training(self) -> str:
+        """How the algorithm trains (:data:`~torchrl_gruode.algorithms.TRAINING_KINDS`)."""
+        return self.algorithm.training
+
     def parameter_groups(self) -> dict[str, list[nn.Parameter]]:
-        """Trainable parameters by role: ``actor``, ``critic``, ``encoders``, ``alpha``.
+        """Trainable parameters by role (the algorithm's: ``actor``, ``critic``, ``encoders``, ...).
 
         Examples:
             >>> agent = make_agent(3, 1, hidden_size=8)
             >>> sorted(agent.parameter_groups())
             ['actor', 'alpha', 'critic', 'encoders']
         """
-        groups = {
-            "actor": list(self.loss.actor_network_params.values(True, True)),
-            "critic": list(self.loss.qvalue_network_params.values(True, True)),
-            "encoders": [p for enc in self.encoders for p in enc.parameters()],
-        }
-        groups["alpha"] = [self.loss.log_alpha] if self.algo == "sac" else []
-        return groups
+        return self.algorithm.parameter_groups(self.loss, self.encoders)
 
+    def make_target_updater(self, *, tau: float) -> SoftUpdate | None:
+        """The algorithm's target updater for the loss (None when it has no targets).
 
-class OutputLinear(nn.Linear):
-    """An ``nn.Linear`` that computes in its weights' dtype (fp32) under ``torch.autocast``.
-
-    The heads' output layers: Q-values and the policy's parameters (and so the
-    targets, log-probabilities and losses computed from them) stay in fp32 when the
-    update runs its matrix products in bf16 (``Updater(precision="bf16")``); the
-    layer is one row of the head's FLOPs. Outside autocast it is a plain ``Linear``
-    (same parameters, same state dict).
-
-    Examples:
-        >>> import torch
-        >>> layer = OutputLinear(4, 1)
-        >>> with torch.autocast("cpu", dtype=torch.bfloat16):
-        ...     layer(torch.randn(2, 4, dtype=torch.bfloat16)).dtype
-        torch.float32
-    """
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        device = x.device.type
-        if device in ("cpu", "cuda") and torch.is_autocast_enabled(device):
-            with torch.autocast(device, enabled=False):
-                return nn.functional.linear(x.to(self.weight.dtype), self.weight, self.bias)
-        return super().forward(x)
-
-
-def _fp32_output(mlp: nn.Sequential) -> nn.Sequential:
-    """Make the last ``Linear`` of a TorchRL ``MLP`` an :class:`OutputLinear` (in place)."""
-    last = mlp[-1]
-    if type(last) is not nn.Linear:
-        raise TypeError(f"expected the MLP to end in an nn.Linear, got {type(last).__name__}")
-    last.__class__ = OutputLinear
-    return mlp
-
-
-class _Head(nn.Module):
-    """An MLP over the concatenated inputs, then an output map (TorchRL's MLP concatenates)."""
-
-    def __init__(self, in_features: int, out_features: int, num_cells, out_map: nn.Module):
-        super().__init__()
-        # ReLU hidden layers, as the networks of the code the paper builds on
-        self.mlp = MLP(
-            in_features=in_features, out_features=out_features, num_cells=list(num_cells),
-            activation_class=nn.ReLU,
-        )  # fmt: skip
-        _fp32_output(self.mlp)
-        self.out_map = out_map
-
-    def forward(self, *inputs):
-        return self.out_map(self.mlp(*inputs))
-
-
-def _bounded(action_spec: TensorSpec | None, action_size: int) -> Bounded:
-    if action_spec is None:
-        return Bounded(-1.0, 1.0, shape=(action_size,))
-    return action_spec
+        Examples:
+            >>> type(make_agent(3, 1, algo="td3", hidden_size=8).make_target_updater(tau=0.005)).__name__
+            'SoftUpdate'
+        """
+        return self.algorithm.make_target_updater(self.loss, tau=tau)
 
 
 def make_actor_head(
@@ -165,13 +119,13 @@ def make_actor_head(
     action_size: int,
     context_size: int,
     *,
-    algo: Literal["sac", "td3"],
+    algo: str,
     action_spec: TensorSpec | None = None,
     num_cells: tuple[int, ...] = (256, 256),
-    observation_key: str = "observation",
-    context_key: str = "actor_context",
-) -> TensorDictModule:
-    """The actor MLP on ``(observation, context)``: tanh-Gaussian (SAC) or tanh (TD3).
+    observation_key: str = keys.OBSERVATION,
+    context_key: str = ACTOR_CONTEXT,
+) -> TensorDictModuleBase:
+    """The actor head of algorithm ``algo`` (with its default options) on ``(observation, context)``.
 
     Examples:
         >>> import torch
@@ -181,52 +135,10 @@ def make_actor_head(
         >>> head(td)["action"].shape
         torch.Size([2])
     """
-    spec = _bounded(action_spec, action_size)
-    in_features = observation_size + context_size
-    if algo == "sac":
-        net = _Head(in_features, 2 * action_size, num_cells, NormalParamExtractor())
-        module = TensorDictModule(net, in_keys=[observation_key, context_key], out_keys=["loc", "scale"])
-        return ProbabilisticActor(
-            module,
-            in_keys=["loc", "scale"],
-            spec=spec,
-            distribution_class=TanhNormal,
-            distribution_kwargs={"low": spec.space.low, "high": spec.space.high},
-            return_log_prob=False,
-        )
-    if algo == "td3":
-        net = _Head(in_features, action_size, num_cells, nn.Tanh())
-        return TensorDictModule(net, in_keys=[observation_key, context_key], out_keys=["action"])
-    raise ValueError(f"unknown algo={algo!r}; choose one of {ALGOS}")
-
-
-def make_critic_head(
-    observation_size: int,
-    action_size: int,
-    context_size: int,
-    *,
-    num_cells: tuple[int, ...] = (256, 256),
-    observation_key: str = "observation",
-    context_key: str = "critic_context",
-) -> ValueOperator:
-    """The Q MLP on ``(observation, action, context)``, writing ``"state_action_value"``.
-
-    Examples:
-        >>> import torch
-        >>> from tensordict import TensorDict
-        >>> q = make_critic_head(3, 2, 8)
-        >>> td = TensorDict({"observation": torch.zeros(5, 3), "action": torch.zeros(5, 2),
-        ...                  "critic_context": torch.zeros(5, 8)}, [5])
-        >>> q(td)["state_action_value"].shape
-        torch.Size([5, 1])
-    """
-    net = MLP(
-        in_features=observation_size + action_size + context_size,
-        out_features=1,
-        num_cells=list(num_cells),
-        activation_class=nn.ReLU,
-    )
-    return ValueOperator(_fp32_output(net), in_keys=[observation_key, "action", context_key])
+    return get_algorithm(algo)().make_actor_head(
+        observation_size, action_size, context_size, action_spec=bounded_spec(action_spec, action_size),
+        num_cells=num_cells, observation_key=observation_key, context_key=context_key,
+    )  # fmt: skip
 
 
 def fed_inputs(
@@ -266,7 +178,7 @@ def make_agent(
     observation_size: int,
     action_size: int,
     *,
-    algo: Literal["sac", "td3"] = "sac",
+    algo: str | Algorithm = "sac",
     encoder: str = "gruode",
     shared_encoder: bool = False,
     inputs: str = "oar",
@@ -288,13 +200,14 @@ def make_agent(
     kl_prior: str = "previous",
     kl_reduction: str = "sum",
     target_encoders: bool = True,
-    alpha_init: float = 0.2,
-    exploration_noise: float = 0.1,
-    policy_noise: float = 0.2,
-    noise_clip: float = 0.5,
+    alpha_init: float | None = None,
+    exploration_noise: float | None = None,
+    policy_noise: float | None = None,
+    noise_clip: float | None = None,
     action_spec: TensorSpec | None = None,
     init: str = "torch",
     device: torch.device | str = "cpu",
+    **algo_options,
 ) -> Agent:
     """Build encoders, heads, policies and the loss of one agent.
 
@@ -303,7 +216,9 @@ def make_agent(
         action_size: features of the action (actions live in [-1, 1]).
 
     Keyword Args:
-        algo: ``"sac"`` or ``"td3"``.
+        algo: a registered algorithm's name (``"sac"``, ``"td3"``, or one added with
+            :func:`~torchrl_gruode.algorithms.register_algorithm`), or an
+            :class:`~torchrl_gruode.algorithms.Algorithm` instance.
         encoder: the core, one of ``gruode``, ``gru``, ``lstm``, ``mlp``.
         shared_encoder: one encoder for actor and critic (ablation).
         inputs: what the encoders read (``"oar"``: observation, previous action,
@@ -316,8 +231,12 @@ def make_agent(
             0 for the action or the reward drops that input (see :func:`fed_inputs`).
         num_cells: hidden layers of actor and critic MLPs.
         gamma, kl_weight, kl_prior, kl_reduction, target_encoders: loss options.
-        alpha_init: SAC's initial entropy coefficient.
-        exploration_noise, policy_noise, noise_clip: TD3's noises.
+        alpha_init, exploration_noise, policy_noise, noise_clip: algorithm options
+            (SAC's initial entropy coefficient; TD3's noises): each goes to the
+            algorithm that takes it and is ignored by the others; None keeps the
+            algorithm's default.
+        algo_options: further options of the algorithm (an error if it does not
+            take one; see :meth:`~torchrl_gruode.algorithms.Algorithm.option_names`).
         action_spec: the env's action spec (default: a box [-1, 1]^action_size).
         init: the networks' initialisation, ``"torch"`` (PyTorch's own) or
             ``"pomdp_baselines"`` (small last layers, orthogonal recurrent cells; see
@@ -332,16 +251,30 @@ def make_agent(
         Traceback (most recent call last):
         ...
         ValueError: unknown encoder='transformer'; choose one of ('gruode', 'gru', 'lstm', 'mlp')
+        >>> make_agent(3, 1, algo="sac", alpha=0.1)
+        Traceback (most recent call last):
+        ...
+        ValueError: algo='sac' takes no option 'alpha'; its options are ('alpha_init',)
         >>> agent = make_agent(2, 2, action_embedding=0, reward_embedding=8, hidden_size=8)
         >>> "prev_action" in agent.actor_encoder.in_keys, agent.actor_encoder.embed.out_features
         (False, 40)
     """
-    if algo not in ALGOS:
-        raise ValueError(f"unknown algo={algo!r}; choose one of {ALGOS}")
+    common = dict(
+        alpha_init=alpha_init, exploration_noise=exploration_noise, policy_noise=policy_noise,
+        noise_clip=noise_clip,
+    )  # fmt: skip
+    if isinstance(algo, Algorithm):
+        if algo_options:
+            raise ValueError(
+                f"algo={algo!r} is already built: pass its options to it, not {sorted(algo_options)}"
+            )
+        algorithm = algo
+    else:
+        algorithm = get_algorithm(algo).from_options(algo_options, common=common)
     check_init(init)
     if encoder not in CORES:
         raise ValueError(f"unknown encoder={encoder!r}; choose one of {CORES}")
-    spec = _bounded(action_spec, action_size)
+    spec = bounded_spec(action_spec, action_size)
     inputs = fed_inputs(
         inputs, observation_embedding=observation_embedding,
         action_embedding=action_embedding, reward_embedding=reward_embedding,
@@ -358,13 +291,13 @@ def make_agent(
         if shared_encoder
         else ContextEncoder(observation_size, action_size, name="critic", **enc_kwargs)
     )
-    actor_head = make_actor_head(
+    actor_head = algorithm.make_actor_head(
         observation_size, action_size, actor_encoder.out_features,
-        algo=algo, action_spec=spec, num_cells=num_cells, context_key=actor_encoder.context_key,
+        action_spec=spec, num_cells=num_cells, context_key=actor_encoder.context_key,
     )  # fmt: skip
-    critic_head = make_critic_head(
+    critic_head = algorithm.make_critic_head(
         observation_size, action_size, critic_encoder.out_features,
-        num_cells=num_cells, context_key="critic_context",
+        num_cells=num_cells, context_key=CRITIC_CONTEXT,
     )  # fmt: skip
     if check_init(init) == "pomdp_baselines":  # before the loss copies targets and critics
         init_mlp_(actor_head, last_bound=ACTOR_LAST_BOUND)
@@ -377,31 +310,14 @@ def make_agent(
     if initial_state == "stored" and not shared_encoder:
         collect_encoders.append(critic_encoder)
     policy = TensorDictSequential(*collect_encoders, actor_head)
-    loss_kwargs = dict(
+    loss = algorithm.make_loss(
+        actor_head, critic_head, actor_encoder, None if shared_encoder else critic_encoder,
         action_spec=spec, gamma=gamma, kl_weight=kl_weight, kl_prior=kl_prior,
         kl_reduction=kl_reduction, target_encoders=target_encoders, burn_in=burn_in,
     )  # fmt: skip
-    critic_for_loss = None if shared_encoder else critic_encoder
-    if algo == "sac":
-        loss = RecurrentSACLoss(
-            actor_head, critic_head, actor_encoder, critic_for_loss, alpha_init=alpha_init, **loss_kwargs
-        )
-        exploration_policy = ActingPolicy(
-            collect_encoders, actor_head.module[0].module, policy, kind="tanh_normal"
-        )
-    else:
-        loss = RecurrentTD3Loss(
-            actor_head, critic_head, actor_encoder, critic_for_loss,
-            policy_noise=policy_noise, noise_clip=noise_clip, **loss_kwargs,
-        )  # fmt: skip
-        noise = AdditiveGaussianModule(
-            spec=spec, sigma_init=exploration_noise, sigma_end=exploration_noise,
-            annealing_num_steps=1, device=device,
-        )  # fmt: skip
-        exploration_policy = ActingPolicy(
-            collect_encoders, actor_head.module, TensorDictSequential(policy, noise),
-            kind="deterministic", noise=noise,
-        )  # fmt: skip
+    exploration_policy = algorithm.make_exploration_policy(
+        collect_encoders, actor_head, policy, action_spec=spec, device=device
+    )
     primers = [p for p in (enc.make_tensordict_primer() for enc in collect_encoders) if p is not None]
     agent = Agent(
         actor_encoder=actor_encoder,
@@ -411,7 +327,8 @@ def make_agent(
         policy=policy,
         exploration_policy=exploration_policy,
         loss=loss,
-        algo=algo,
+        algo=algorithm.name,
+        algorithm=algorithm,
         primers=primers,
     )
     loss.to(device)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import pytest
 import torch
-import torch.distributions.normal as normal_mod
 from tensordict import TensorDict
 from torchrl.envs import step_mdp
 
@@ -52,7 +51,12 @@ def agent_for(algo, encoder, **kwargs):
 @pytest.fixture
 def no_sampling_noise(monkeypatch):
     """Reparameterised Gaussian samples at their mean, so batch and per-slice runs draw alike."""
-    monkeypatch.setattr(normal_mod, "_standard_normal", lambda shape, dtype, device: torch.zeros(shape, dtype=dtype, device=device))
+
+    def rsample(self, sample_shape=()):  # loc + 0 * scale: the same graph as eps = 0
+        shape = torch.Size(sample_shape) + self.batch_shape
+        return (self.loc + 0.0 * self.scale).expand(shape)
+
+    monkeypatch.setattr(torch.distributions.Normal, "rsample", rsample)
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3"])
@@ -75,7 +79,7 @@ def test_next_contexts_are_step_t_plus_one_of_the_same_slice(algo):
     agent = agent_for(algo, "gruode")
     loss = agent.loss
     data = slices()
-    td_value, td_actor, outputs = loss._prepare(data.clone())
+    td_value, td_actor, outputs = loss.prepare(data.clone())
     # the critic's next contexts: its target copy, run over the same slice, one step later
     with loss.target_critic_encoder_params.to_module(agent.critic_encoder):
         target = agent.critic_encoder.encode(data).features
@@ -108,7 +112,7 @@ def test_value_mask_drops_steps_without_a_next_step():
     data = slices(terminated_at=(0, 5))
     data[MASK_KEY][0, 6:] = False  # slice 0: an episode that terminated at step 5
     data[MASK_KEY][1, 4:] = False  # slice 1: truncated (or still running) after step 3
-    td_value, td_actor, _ = agent.loss._prepare(data)
+    td_value, td_actor, _ = agent.loss.prepare(data)
     value_mask = td_value[MASK_KEY]
     assert bool(value_mask[0, 5])  # terminal step: kept, no bootstrap
     assert not value_mask[0, 6:].any()
@@ -164,7 +168,7 @@ def test_shared_encoder_has_one_kl_term_and_gets_both_gradients():
 def test_burn_in_warms_the_state_without_losses():
     agent = agent_for("sac", "gruode", burn_in=3)
     data = slices()
-    td_value, td_actor, outputs = agent.loss._prepare(data)
+    td_value, td_actor, outputs = agent.loss.prepare(data)
     assert td_actor.shape == (B, T - 3)
     full = agent.actor_encoder.encode(data).features[:, 3:]
     torch.testing.assert_close(outputs["actor"].features, full, atol=1e-6, rtol=1e-6)
@@ -173,7 +177,7 @@ def test_burn_in_warms_the_state_without_losses():
 def test_online_target_contexts_option():
     agent = agent_for("sac", "gruode", target_encoders=False)
     assert not any(n.startswith("target_critic_encoder") for n, _ in agent.loss.named_children())
-    td_value, _, outputs = agent.loss._prepare(slices())
+    td_value, _, outputs = agent.loss.prepare(slices())
     torch.testing.assert_close(td_value["next", "critic_context"], shift_left(outputs["critic"].features.detach()))
 
 

@@ -11,6 +11,8 @@ from tensordict.utils import NestedKey
 from torch import Tensor
 from torchrl.objectives import LossModule
 
+from torchrl_gruode import keys
+
 __all__ = ["ContextKLLoss", "gaussian_kl"]
 
 
@@ -82,10 +84,10 @@ class ContextKLLoss(LossModule):
             mask: valid (not padded) steps, ``[..., T]``; used when present.
         """
 
-        loc: NestedKey = "context_loc"
-        scale: NestedKey = "context_scale"
-        is_init: NestedKey = "is_init"
-        mask: NestedKey = ("collector", "mask")
+        loc: NestedKey = keys.CONTEXT_LOC
+        scale: NestedKey = keys.CONTEXT_SCALE
+        is_init: NestedKey = keys.IS_INIT
+        mask: NestedKey = keys.MASK
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -111,9 +113,10 @@ class ContextKLLoss(LossModule):
 
     @property
     def in_keys(self):
-        """The keys the loss reads: the context's loc and scale, and ``is_init``."""
-        keys = self.tensor_keys
-        return [keys.loc, keys.scale, keys.is_init]
+        """The keys the loss reads: the context's loc and scale, ``is_init`` and the mask
+        (the last two used when present)."""
+        k = self.tensor_keys
+        return [k.loc, k.scale, k.is_init, k.mask]
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
@@ -132,13 +135,13 @@ class ContextKLLoss(LossModule):
             >>> ContextKLLoss().kl_per_step(td)  # N(1,1) vs N(0,1), then vs N(1,1)
             tensor([[0.5000, 0.0000]])
         """
-        keys = self.tensor_keys
+        k = self.tensor_keys
         if tensordict.ndim == 0:
             raise ValueError(
                 "ContextKLLoss needs a tensordict whose last batch dim is time; got batch_size=[]"
             )
-        loc = tensordict.get(keys.loc)
-        scale = tensordict.get(keys.scale)
+        loc = tensordict.get(k.loc)
+        scale = tensordict.get(k.scale)
         if loc.shape != scale.shape:
             raise ValueError(
                 f"ContextKLLoss: loc and scale shapes differ: {tuple(loc.shape)} vs "
@@ -151,7 +154,7 @@ class ContextKLLoss(LossModule):
         prev_scale = torch.cat([ones[..., :1, :], scale[..., :-1, :]], -2)
         if self.detach_prior:
             prev_loc, prev_scale = prev_loc.detach(), prev_scale.detach()
-        is_init = tensordict.get(keys.is_init, None)
+        is_init = tensordict.get(k.is_init, None)
         if is_init is not None:
             is_init = is_init.reshape(loc.shape[:-1] + (1,))
             prev_loc = torch.where(is_init, zeros, prev_loc)

@@ -1,13 +1,16 @@
-"""What recurrent SAC and TD3 share: one encoder pass per slice, next-step contexts, KL terms.
+"""The recurrent plumbing any TD loss on ``[slices, time]`` batches uses: one encoder pass per
+window, next-step contexts by shifting, masks.
 
 TorchRL's ``SACLoss``/``TD3Loss`` see plain heads that read an observation and a
 context key; :class:`RecurrentLossMixin` fills those keys from the encoders before
 calling them. Per update and encoder there is **one** pass over the sampled
-slices (plus a no-grad pass of the target copy when ``target_encoders=True``):
+slices (:func:`encode_window`; plus a no-grad pass of the target copy when
+``target_encoders=True``):
 
 * the contexts of step ``t`` come from that pass; the contexts used in the
-  target of step ``t`` are the pass's step ``t + 1`` of the same slice (the
-  sampler draws slices one step longer than the training window for that);
+  target of step ``t`` are the pass's step ``t + 1`` of the same slice
+  (:func:`shift_left`; the sampler draws slices one step longer than the training
+  window for that);
 * the critic contexts read by the actor loss are the critic pass's, detached;
 * every slice starts from the encoder's initial state (zero by default), so no
   hidden state crosses a slice start or an episode reset.
@@ -15,22 +18,47 @@ slices (plus a no-grad pass of the target copy when ``target_encoders=True``):
 Observations are stored once in the buffer (``Collector(compact_obs=True)``):
 ``("next", "observation")`` is rebuilt here by the same one-step shift. The
 last step of a slice, and a last step whose episode was truncated, have no next
-step in the slice: they are left out of the value loss (terminal steps stay in,
-with no bootstrap). TorchRL's ``NextStateReconstructor`` does the same shift but
-only on flat samples, hence the few lines here.
+step in the slice: they are left out of the value loss (:func:`next_step_mask`;
+terminal steps stay in, with no bootstrap). TorchRL's ``NextStateReconstructor``
+does the same shift but only on flat samples, hence the few lines here.
+
+The target estimator is each loss's choice (SAC and TD3 take one-step TD targets,
+:class:`~torchrl_gruode.objectives.RecurrentSACLoss`); the mixin builds none.
+The losses report their true ``in_keys`` (what they read from a batch: the
+encoders' inputs, the action, the next reward and done flags, the mask), and
+``set_keys`` renames those (TorchRL's ``_AcceptedKeys``, extended by
+:class:`RecurrentKeys`).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.utils import NestedKey
 from torch import Tensor
-from torchrl.objectives import ValueEstimators
 
+from torchrl_gruode import keys
 from torchrl_gruode.modules.encoders import ContextEncoder, EncoderOutput
 from torchrl_gruode.objectives.context_kl import ContextKLLoss
 
-MASK_KEY = ("collector", "mask")
+__all__ = [
+    "ACTOR_CONTEXT",
+    "CRITIC_CONTEXT",
+    "MASK_KEY",
+    "RecurrentKeys",
+    "RecurrentLossMixin",
+    "encode_window",
+    "next_step_mask",
+    "shift_left",
+    "slice_mask",
+]
+
+MASK_KEY = keys.MASK
+#: The keys the heads read the actor's and the critic's contexts from.
+ACTOR_CONTEXT = "actor_context"
+CRITIC_CONTEXT = "critic_context"
 
 
 def shift_left(x: Tensor) -> Tensor:
@@ -44,22 +72,136 @@ def shift_left(x: Tensor) -> Tensor:
     return torch.cat([x[:, 1:], torch.zeros_like(x[:, :1])], 1)
 
 
+def slice_mask(batch: TensorDictBase, mask_key: NestedKey = keys.MASK) -> Tensor:
+    """The ``[slices, time]`` bool mask of real (not padded) steps; all True when absent.
+
+    Raises:
+        ValueError: ``batch`` is not ``[slices, time]``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> slice_mask(TensorDict({}, [2, 3])).all().item()
+        True
+        >>> slice_mask(TensorDict({}, [6]))
+        Traceback (most recent call last):
+        ...
+        ValueError: recurrent losses expect [slices, time] batches (SliceSampler with output_layout='batch_time'); got batch_size=[6]
+    """
+    if batch.ndim != 2:
+        raise ValueError(
+            "recurrent losses expect [slices, time] batches (SliceSampler with "
+            f"output_layout='batch_time'); got batch_size={list(batch.shape)}"
+        )
+    mask = batch.get(mask_key, None)
+    if mask is None:
+        return torch.ones(batch.shape, dtype=torch.bool, device=batch.device)
+    return mask.reshape(batch.shape)
+
+
+def encode_window(
+    encoder: ContextEncoder,
+    batch: TensorDictBase,
+    valid: Tensor,
+    *,
+    burn_in: int = 0,
+    params: TensorDictParams | None = None,
+) -> EncoderOutput:
+    """One pass of ``encoder`` over a ``[slices, time]`` window, after ``burn_in`` steps.
+
+    The first ``burn_in`` steps only warm the state (no gradient); the output covers
+    the remaining ``time - burn_in`` steps. ``params`` (e.g. a target copy) are
+    swapped into the encoder for the pass.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> enc = ContextEncoder(2, 1, core="gru", hidden_size=4, context_size=2)
+        >>> td = TensorDict({"observation": torch.randn(3, 5, 2), "prev_action": torch.zeros(3, 5, 1),
+        ...                  "prev_reward": torch.zeros(3, 5, 1),
+        ...                  "is_init": torch.zeros(3, 5, 1, dtype=torch.bool)}, [3, 5])
+        >>> out = encode_window(enc, td, slice_mask(td), burn_in=2)
+        >>> out.features.shape
+        torch.Size([3, 3, 4])
+    """
+    if params is not None:
+        with params.to_module(encoder):
+            return encode_window(encoder, batch, valid, burn_in=burn_in)
+    state = None
+    if burn_in and encoder.is_recurrent:
+        with torch.no_grad():
+            state = encoder.encode(batch[:, :burn_in], valid=valid[:, :burn_in]).final_state
+    return encoder.encode(batch[:, burn_in:], initial_state=state, valid=valid[:, burn_in:])
+
+
+def next_step_mask(mask: Tensor, is_init: Tensor, terminated: Tensor) -> Tensor:
+    """Steps whose one-step target exists: a real next step in the same episode, or terminal.
+
+    Args:
+        mask: ``[B, T]`` real steps.
+        is_init: episode starts, ``[B, T]`` or ``[B, T, 1]``.
+        terminated: ``("next", "terminated")``, same shapes.
+
+    Examples:
+        >>> import torch
+        >>> mask = torch.tensor([[True, True, True, False]])
+        >>> is_init = torch.tensor([[True, False, True, False]])
+        >>> terminated = torch.tensor([[False, True, False, False]])
+        >>> next_step_mask(mask, is_init, terminated).tolist()  # 1 terminal; 2's next is padding
+        [[True, True, False, False]]
+    """
+    next_valid = shift_left(mask.unsqueeze(-1)).squeeze(-1)
+    next_init = shift_left(is_init.reshape(*mask.shape, 1)).squeeze(-1)
+    return mask & ((next_valid & ~next_init) | terminated.reshape(mask.shape))
+
+
+@dataclass
+class RecurrentKeys:
+    """The batch keys the recurrent plumbing reads besides TorchRL's (``loss.set_keys(...)``).
+
+    Mixed into each recurrent loss's ``_AcceptedKeys`` with TorchRL's own (``action``,
+    ``reward``, ``done``, ``terminated``, ...). Renaming a key here renames what the
+    loss reads from the batch; the encoders read their own keys (build them with the
+    same names).
+
+    Attributes:
+        observation: the observation (the heads' input; its next step is the shift).
+        is_init: episode (or slice) starts.
+        mask: real (not padded) steps.
+    """
+
+    observation: NestedKey = keys.OBSERVATION
+    is_init: NestedKey = keys.IS_INIT
+    mask: NestedKey = keys.MASK
+
+
+def _unique(items) -> list:
+    out = []
+    for item in items:
+        if item not in out:
+            out.append(item)
+    return out
+
+
 class RecurrentLossMixin:
     """Encoder bookkeeping mixed into TorchRL's SAC and TD3 losses.
 
-    Subclasses call :meth:`_register_encoders` in ``__init__`` and use
-    :meth:`_prepare` to turn a ``[B, T]`` batch of slices into the tensordicts
-    TorchRL's loss methods read.
+    Subclasses call :meth:`_register_encoders` in ``__init__`` (then build their
+    value estimator) and use :meth:`prepare` to turn a ``[B, T]`` batch of slices
+    into the tensordicts TorchRL's loss methods read. ``in_keys`` lists what the
+    loss reads from a batch, ``out_keys`` what :meth:`losses` returns.
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
         >>> loss = make_agent(3, 1, hidden_size=8).loss
         >>> isinstance(loss, RecurrentLossMixin), loss.shared_encoder, loss.target_encoders
         (True, False, True)
+        >>> loss.in_keys[:5]
+        ['observation', 'prev_action', 'prev_reward', 'is_init', 'action']
     """
 
-    actor_context_key = "actor_context"
-    critic_context_key = "critic_context"
+    actor_context_key = ACTOR_CONTEXT
+    critic_context_key = CRITIC_CONTEXT
     # what convert_to_functional registers (it checks the names against annotations)
     actor_encoder: ContextEncoder
     actor_encoder_params: TensorDictParams
@@ -72,6 +214,45 @@ class RecurrentLossMixin:
         """All loss terms of a ``[slices, time]`` batch (see ``losses``)."""
         return self.losses(tensordict)
 
+    # ------------------------------------------------------------------ keys
+    @property
+    def encoders(self) -> list[ContextEncoder]:
+        """The distinct encoders (one when shared)."""
+        if self.shared_encoder:
+            return [self.actor_encoder]
+        return [self.actor_encoder, self.critic_encoder]
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        """What the loss reads from a batch: the encoders' inputs (their stored states with
+        ``initial_state="stored"``), the action, the next reward and done flags, the mask."""
+        k = self.tensor_keys
+        inputs = []
+        for enc in self.encoders:
+            state = set(enc.state_keys) if enc.initial_state != "stored" else set()
+            inputs += [key for key in enc.in_keys if key not in state]
+        return _unique(
+            [*inputs, k.observation, k.is_init, k.action,
+             ("next", k.reward), ("next", k.done), ("next", k.terminated), k.mask]
+        )  # fmt: skip
+
+    def _set_in_keys(self) -> None:
+        """TorchRL's hook to cache ``in_keys``: they are computed from the keys and encoders."""
+
+    @property
+    def out_keys(self) -> list[str]:
+        """What :meth:`losses` returns with the actor terms (``loss_*`` and logged values)."""
+        selected = self.__dict__.get("_out_keys")
+        if selected is not None:  # TorchRL's select_out_keys
+            return selected
+        names = ["critic"] if self.shared_encoder else ["critic", "actor"]
+        return [*self._terms, *(f"{p}_{n}" for n in names for p in ("loss_kl", "kl"))]
+
+    @out_keys.setter
+    def out_keys(self, values) -> None:
+        self._out_keys = values
+
+    # --------------------------------------------------------------- set-up
     def _register_encoders(
         self,
         actor_encoder: ContextEncoder,
@@ -83,8 +264,7 @@ class RecurrentLossMixin:
         kl_prior: str,
         kl_reduction: str,
         burn_in: int,
-        gamma: float,
-        observation_key: str,
+        observation_key: NestedKey,
     ) -> None:
         if burn_in < 0:
             raise ValueError(f"burn_in must be >= 0, got burn_in={burn_in}")
@@ -108,39 +288,23 @@ class RecurrentLossMixin:
         self.kl_actor = ContextKLLoss(weight=kl_weight, prior=kl_prior, reduction=kl_reduction)
         self.kl_critic = ContextKLLoss(weight=kl_weight, prior=kl_prior, reduction=kl_reduction)
         self.kl_weight = float(kl_weight)
-        self.observation_key = observation_key
-        self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)  # one-step TD targets
+        self.observation_key = observation_key  # what the heads read
 
     # --------------------------------------------------------------- passes
     def _encode(self, encoder: ContextEncoder, batch: TensorDictBase, valid: Tensor, params=None):
-        """One pass of ``encoder`` (with ``params`` swapped in when given), after its burn-in."""
-        if params is not None:
-            with params.to_module(encoder):
-                return self._encode(encoder, batch, valid)
-        state = None
-        if self.burn_in and encoder.is_recurrent:
-            with torch.no_grad():
-                state = encoder.encode(batch[:, : self.burn_in], valid=valid[:, : self.burn_in]).final_state
-        n = self.burn_in
-        return encoder.encode(batch[:, n:], initial_state=state, valid=valid[:, n:])
+        return encode_window(encoder, batch, valid, burn_in=self.burn_in, params=params)
 
-    def _prepare(self, batch: TensorDictBase, *, actor: bool = True):
+    def prepare(self, batch: TensorDictBase, *, actor: bool = True):
         """Encoder passes and the tensordicts for the value and actor losses.
 
         Returns:
             ``(td_value, td_actor, outputs)`` where ``td_actor`` is None when
             ``actor`` is False and ``outputs`` maps ``"actor"``/``"critic"`` to
-            the :class:`EncoderOutput` of the passes with gradients.
+            the :class:`EncoderOutput` of the passes with gradients (and ``"mask"``,
+            ``"is_init"`` to the trained steps').
         """
-        if batch.ndim != 2:
-            raise ValueError(
-                "recurrent losses expect [slices, time] batches (SliceSampler with "
-                f"output_layout='batch_time'); got batch_size={list(batch.shape)}"
-            )
-        mask = batch.get(MASK_KEY, None)
-        if mask is None:
-            mask = torch.ones(batch.shape, dtype=torch.bool, device=batch.device)
-        mask = mask.reshape(batch.shape)
+        k = self.tensor_keys
+        mask = slice_mask(batch, k.mask)
         actor_enc, critic_enc = self.actor_encoder, self.critic_encoder
 
         critic_out = self._encode(critic_enc, batch, mask)
@@ -166,27 +330,31 @@ class RecurrentLossMixin:
 
         batch = batch[:, self.burn_in :]
         mask = mask[:, self.burn_in :]
+        is_init = batch.get(k.is_init)
         td = self._loss_td(batch, critic_out, next_actor_ctx, next_critic_ctx)
-        td_value = td.copy().set(MASK_KEY, self._value_mask(batch, mask))
+        value_mask = next_step_mask(mask, is_init, batch.get(("next", k.terminated)))
+        td_value = td.copy().set(keys.MASK, value_mask)
         td_actor = None
         if actor:
             td_actor = td.copy()
             td_actor.set(self.actor_context_key, actor_out.features)
             td_actor.set(self.critic_context_key, critic_out.features.detach())
-            td_actor.set(MASK_KEY, mask)
-        outputs = {"critic": critic_out, "actor": actor_out, "mask": mask, "is_init": batch.get("is_init")}
+            td_actor.set(keys.MASK, mask)
+        outputs = {"critic": critic_out, "actor": actor_out, "mask": mask, "is_init": is_init}
         return td_value, td_actor, outputs
 
     def _loss_td(self, batch, critic_out: EncoderOutput, next_actor_ctx, next_critic_ctx):
-        keys = self.tensor_keys
-        obs_key = self.observation_key
-        obs = batch.get(obs_key)
+        """The tensordict TorchRL's loss methods read (TorchRL's keys; the mask at ``keys.MASK``,
+        where its masked reductions look)."""
+        k = self.tensor_keys
+        head_obs = self.observation_key
+        obs = batch.get(k.observation)
         next_td = TensorDict(
             {
-                obs_key: shift_left(obs),
-                keys.reward: batch.get(("next", keys.reward)),
-                keys.done: batch.get(("next", keys.done)),
-                keys.terminated: batch.get(("next", keys.terminated)),
+                head_obs: shift_left(obs),
+                k.reward: batch.get(("next", k.reward)),
+                k.done: batch.get(("next", k.done)),
+                k.terminated: batch.get(("next", k.terminated)),
                 self.actor_context_key: next_actor_ctx,
                 self.critic_context_key: next_critic_ctx,
             },
@@ -194,20 +362,13 @@ class RecurrentLossMixin:
         )
         return TensorDict(
             {
-                obs_key: obs,
-                keys.action: batch.get(keys.action),
+                head_obs: obs,
+                k.action: batch.get(k.action),
                 self.critic_context_key: critic_out.features,
                 "next": next_td,
             },
             batch_size=batch.shape,
         )
-
-    def _value_mask(self, batch: TensorDictBase, mask: Tensor) -> Tensor:
-        """Steps with a next step inside the slice, or terminal ones (no bootstrap)."""
-        next_valid = shift_left(mask.unsqueeze(-1)).squeeze(-1)
-        next_init = shift_left(batch.get("is_init").reshape(*mask.shape, 1)).squeeze(-1)
-        terminated = batch.get(("next", self.tensor_keys.terminated)).reshape(mask.shape)
-        return mask & ((next_valid & ~next_init) | terminated)
 
     def _kl_terms(self, outputs, *, actor: bool) -> dict[str, Tensor]:
         out = {}
@@ -216,12 +377,13 @@ class RecurrentLossMixin:
             pairs.append(("actor", self.kl_actor))
         for name, kl in pairs:
             enc_out = outputs[name]
+            kl_keys = kl.tensor_keys
             td = TensorDict(
                 {
-                    kl.tensor_keys.loc: enc_out.loc,
-                    kl.tensor_keys.scale: enc_out.scale,
-                    "is_init": outputs["is_init"],
-                    MASK_KEY: outputs["mask"],
+                    kl_keys.loc: enc_out.loc,
+                    kl_keys.scale: enc_out.scale,
+                    kl_keys.is_init: outputs["is_init"],
+                    kl_keys.mask: outputs["mask"],
                 },
                 batch_size=outputs["mask"].shape,
             )

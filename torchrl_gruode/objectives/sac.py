@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
 from torchrl.data import TensorSpec
 from torchrl.modules import ProbabilisticActor
-from torchrl.objectives import SACLoss
+from torchrl.objectives import SACLoss, ValueEstimators
 
+from torchrl_gruode import keys
 from torchrl_gruode.modules.encoders import ContextEncoder
-from torchrl_gruode.objectives.recurrent import RecurrentLossMixin
+from torchrl_gruode.objectives.recurrent import RecurrentKeys, RecurrentLossMixin
 
 __all__ = ["RecurrentSACLoss"]
 
@@ -61,13 +65,29 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
     ``loss_kl_critic`` (and ``loss_kl_actor`` with separate encoders); sum the
     ``loss_*`` entries and backpropagate once. Also logged: ``alpha``,
     ``entropy``, ``q_value`` (Q at the policy's action), ``kl_actor``, ``kl_critic``.
+    The target is TorchRL's one-step TD (``ValueEstimators.TD0``) on the shifted
+    next-step contexts.
+
+    Keys (``loss.set_keys(...)``): TorchRL's SAC keys (``action``, ``reward``,
+    ``done``, ``terminated``, ...) and :class:`~torchrl_gruode.objectives.recurrent.RecurrentKeys`'
+    (``observation``, ``is_init``, ``mask``); ``in_keys`` lists what a batch must hold.
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
         >>> agent = make_agent(3, 1, algo="sac", encoder="gruode", hidden_size=16)
-        >>> type(agent.loss).__name__
-        'RecurrentSACLoss'
+        >>> type(agent.loss).__name__, agent.loss.out_keys[:3]
+        ('RecurrentSACLoss', ['loss_qvalue', 'alpha', 'loss_actor'])
+        >>> agent.loss.in_keys[-4:]
+        [('next', 'reward'), ('next', 'done'), ('next', 'terminated'), ('collector', 'mask')]
     """
+
+    @dataclass
+    class _AcceptedKeys(SACLoss._AcceptedKeys, RecurrentKeys):
+        """TorchRL's SAC keys and the recurrent plumbing's (``observation``, ``is_init``, ``mask``)."""
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    _terms = ["loss_qvalue", "alpha", "loss_actor", "loss_alpha", "entropy", "q_value"]
 
     def __init__(
         self,
@@ -86,7 +106,7 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
         kl_reduction: str = "sum",
         target_encoders: bool = True,
         burn_in: int = 0,
-        observation_key: str = "observation",
+        observation_key: NestedKey = keys.OBSERVATION,
     ):
         super().__init__(
             actor_network,
@@ -106,9 +126,9 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
             kl_prior=kl_prior,
             kl_reduction=kl_reduction,
             burn_in=burn_in,
-            gamma=gamma,
             observation_key=observation_key,
         )
+        self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)  # one-step TD targets
 
     def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
         """The SAC terms for a ``[slices, time]`` batch; ``actor=False`` keeps the value loss only.
@@ -116,9 +136,10 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
         ``q_value`` is the mean over valid steps of ``min_j Q_j(o, a~)`` at the policy's
         action, read off the actor loss (no extra pass of the Q heads).
         """
-        td_value, td_actor, outputs = self._prepare(batch, actor=actor)
+        td_value, td_actor, outputs = self.prepare(batch, actor=actor)
         loss_qvalue, _ = self.qvalue_v2_loss(td_value)
-        out = {"loss_qvalue": loss_qvalue, "alpha": self._alpha}
+        alpha = self.log_alpha.detach().exp()
+        out = {"loss_qvalue": loss_qvalue, "alpha": alpha}
         if actor:
             loss_actor, meta = self.actor_loss(td_actor)
             log_prob = meta["log_prob"]
@@ -126,10 +147,11 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
             mean_log_prob = masked_mean(log_prob, mask)
             out.update(
                 loss_actor=loss_actor,
-                loss_alpha=self._reduce_loss(self._alpha_loss(log_prob), tensordict=td_actor),
+                # -log_alpha (log_prob + target_entropy), averaged over the real steps
+                loss_alpha=masked_mean(self.alpha_loss(log_prob), mask),
                 entropy=-mean_log_prob,
                 # loss_actor = mean(alpha log_prob - min_j Q_j) over the same steps
-                q_value=(self._alpha * mean_log_prob - loss_actor).detach(),
+                q_value=(alpha * mean_log_prob - loss_actor).detach(),
             )
         out.update(self._kl_terms(outputs, actor=actor))
         return TensorDict(out, batch_size=[])

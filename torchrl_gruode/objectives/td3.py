@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import TensorSpec
-from torchrl.objectives import TD3Loss
+from torchrl.objectives import TD3Loss, ValueEstimators
 
+from torchrl_gruode import keys
 from torchrl_gruode.modules.encoders import ContextEncoder
-from torchrl_gruode.objectives.recurrent import RecurrentLossMixin
+from torchrl_gruode.objectives.recurrent import RecurrentKeys, RecurrentLossMixin
 from torchrl_gruode.objectives.sac import masked_mean
 
 __all__ = ["RecurrentTD3Loss"]
@@ -23,7 +27,9 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
     target actor encoder when ``target_encoders``), the actor loss on Q1. Call
     :meth:`losses` with ``actor=False`` on the steps between delayed actor
     updates: the actor encoder then runs without gradients (only the target's
-    next actions need it) and ``loss_actor`` / ``loss_kl_actor`` are absent.
+    next actions need it) and ``loss_actor`` / ``loss_kl_actor`` are absent. The
+    target is TorchRL's one-step TD (``ValueEstimators.TD0``); keys as in
+    :class:`~torchrl_gruode.objectives.RecurrentSACLoss` (``set_keys``, ``in_keys``).
 
     Args:
         actor_network: the deterministic actor head (reads observation and
@@ -43,7 +49,17 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
         >>> agent = make_agent(3, 1, algo="td3", encoder="gru", hidden_size=16)
         >>> sorted(n for n, _ in agent.loss.named_children() if n.startswith("target_"))
         ['target_actor_encoder_params', 'target_actor_network_params', 'target_critic_encoder_params', 'target_qvalue_network_params']
+        >>> agent.loss.out_keys
+        ['loss_qvalue', 'q_value', 'loss_actor', 'loss_kl_critic', 'kl_critic', 'loss_kl_actor', 'kl_actor']
     """
+
+    @dataclass
+    class _AcceptedKeys(TD3Loss._AcceptedKeys, RecurrentKeys):
+        """TorchRL's TD3 keys and the recurrent plumbing's (``observation``, ``is_init``, ``mask``)."""
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    _terms = ["loss_qvalue", "q_value", "loss_actor"]
 
     def __init__(
         self,
@@ -63,7 +79,7 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
         kl_reduction: str = "sum",
         target_encoders: bool = True,
         burn_in: int = 0,
-        observation_key: str = "observation",
+        observation_key: NestedKey = keys.OBSERVATION,
     ):
         # TD3Loss.value_loss feeds the target Q with what it selected for the
         # target actor (its in_keys only): the critic context must ride along.
@@ -88,17 +104,17 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
             kl_prior=kl_prior,
             kl_reduction=kl_reduction,
             burn_in=burn_in,
-            gamma=gamma,
             observation_key=observation_key,
         )
+        self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)  # one-step TD targets
 
     def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
         """The value loss (and, when ``actor``, the actor loss) for a ``[slices, time]`` batch."""
-        td_value, td_actor, outputs = self._prepare(batch, actor=actor)
+        td_value, td_actor, outputs = self.prepare(batch, actor=actor)
         loss_qvalue, meta = self.value_loss(td_value)
         out = {
             "loss_qvalue": loss_qvalue,
-            "q_value": masked_mean(meta["pred_value"], td_value.get(("collector", "mask"))),
+            "q_value": masked_mean(meta["pred_value"], td_value.get(keys.MASK)),
         }
         if actor:
             out["loss_actor"], _ = self.actor_loss(td_actor)

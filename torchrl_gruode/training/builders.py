@@ -15,7 +15,6 @@ from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.data import LazyTensorStorage, SliceSampler, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
-from torchrl.objectives import SoftUpdate
 
 from torchrl_gruode.agents import Agent
 from torchrl_gruode.envs import make_env
@@ -257,7 +256,7 @@ def make_optimizer(
         "alpha": lr if alpha_lr is None else alpha_lr,
     }
     param_groups = [
-        {"params": params, "lr": rates[name], "name": name} for name, params in groups.items() if params
+        {"params": params, "lr": rates.get(name, lr), "name": name} for name, params in groups.items() if params
     ]
     return torch.optim.Adam(param_groups)
 
@@ -373,7 +372,7 @@ class Updater:
         self.precision = resolve_precision(precision, self.device)
         self.agent = agent
         self.optimizer = optimizer
-        self.target_updater = SoftUpdate(agent.loss, tau=tau)
+        self.target_updater = agent.make_target_updater(tau=tau)  # None: no target networks
         self.grad_clip = grad_clip
         self.policy_delay = policy_delay
         self.num_updates = 0
@@ -397,7 +396,7 @@ class Updater:
         for group in self.optimizer.param_groups:
             metrics[f"grad_norm_{group['name']}"] = _grad_norm(group["params"], self.grad_clip)
         self.optimizer.step()
-        if actor:  # TD3 updates its targets with the actor; SAC every step
+        if actor and self.target_updater is not None:  # with the (delayed) actor update
             self.target_updater.step()
         self.num_updates += 1
         return metrics

@@ -1,0 +1,42 @@
+"""RL algorithms: one file per algorithm, registered by name.
+
+``sac`` (:class:`SAC`) and ``td3`` (:class:`TD3`) are built in. Add an algorithm from
+any package with one :class:`Algorithm` subclass and :func:`register_algorithm`;
+``make_agent(algo=name)`` then builds it (see :mod:`torchrl_gruode.algorithms.base`).
+
+Examples:
+    >>> from torchrl_gruode.algorithms import get_algorithm, list_algorithms
+    >>> list_algorithms()[:2], get_algorithm("td3")().policy_noise
+    (('sac', 'td3'), 0.2)
+"""
+
+from __future__ import annotations
+
+from torchrl_gruode.algorithms.base import (
+    ALGORITHMS,
+    TRAINING_KINDS,
+    Algorithm,
+    get_algorithm,
+    list_algorithms,
+    register_algorithm,
+    unregister_algorithm,
+)
+
+# the built-in algorithms register in this order (list_algorithms() shows it)
+# isort: off
+from torchrl_gruode.algorithms.sac import SAC
+from torchrl_gruode.algorithms.td3 import TD3
+
+# isort: on
+
+__all__ = [
+    "ALGORITHMS",
+    "SAC",
+    "TD3",
+    "TRAINING_KINDS",
+    "Algorithm",
+    "get_algorithm",
+    "list_algorithms",
+    "register_algorithm",
+    "unregister_algorithm",
+]
