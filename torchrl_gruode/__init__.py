@@ -8,6 +8,7 @@ Examples:
     torch.Size([2, 8])
 """
 
+from torchrl_gruode.algorithms import Algorithm, get_algorithm, list_algorithms, register_algorithm
 from torchrl_gruode.cores import Core, get_core, list_cores, register_core
 from torchrl_gruode.modules import (
     CONTEXT_FEATURES,
@@ -26,6 +27,7 @@ __version__ = "0.1.0"
 __all__ = [
     "CONTEXT_FEATURES",
     "SOLVERS",
+    "Algorithm",
     "ContextKLLoss",
     "ContextModule",
     "Core",
@@ -35,8 +37,11 @@ __all__ = [
     "ODEFunc",
     "context_features",
     "gaussian_kl",
+    "get_algorithm",
     "get_core",
+    "list_algorithms",
     "list_cores",
     "odesolve",
+    "register_algorithm",
     "register_core",
 ]

@@ -305,6 +305,12 @@ class RecurrentLossMixin:
         """
         k = self.tensor_keys
         mask = slice_mask(batch, k.mask)
+        missing = [key for key in self.in_keys if key != k.mask and batch.get(key, None) is None]
+        if missing:
+            raise KeyError(
+                f"{type(self).__name__} reads {missing}, which the batch lacks (all it reads: "
+                f"loss.in_keys; rename with loss.set_keys)"
+            )
         actor_enc, critic_enc = self.actor_encoder, self.critic_encoder
 
         critic_out = self._encode(critic_enc, batch, mask)
