@@ -129,3 +129,130 @@ def test_bad_tensor_interval_names_offending_values():
 def test_bad_steps(steps):
     with pytest.raises(ValueError, match="steps must be an integer >= 1, got steps="):
         odesolve(lambda y: y, torch.ones(1), 0.1, steps=steps)
+
+
+# ------------------------------------------------ the hierarchy and the registry
+
+
+def test_every_solver_is_fixed_grid_or_adaptive_with_one_solve():
+    from torchrl_gruode.ode import AdaptiveSolver, FixedGridSolver, Solver
+
+    for name, solver in SOLVERS.items():
+        assert isinstance(solver, Solver) and solver.name == name
+        assert isinstance(solver, FixedGridSolver) != isinstance(solver, AdaptiveSolver), name
+        assert solver.adaptive == isinstance(solver, AdaptiveSolver)
+    assert [n for n, s in SOLVERS.items() if s.adaptive] == ["dopri5"]
+
+
+def test_only_euler_declares_the_fused_scan():
+    """The fused GRU-ODE scan is Euler with ``steps`` sub-steps; the others say None."""
+    assert {n: s.fused_scan_steps(3) for n, s in SOLVERS.items()} == {
+        "euler": 3, "midpoint": None, "heun": None, "rk4": None, "dopri5": None,
+    }  # fmt: skip
+
+
+@pytest.mark.parametrize("method", list(FIXED))
+def test_fixed_grid_solvers_run_on_numpy_arrays_as_on_tensors(method):
+    """The acting path steps the ODE in NumPy with the same solver objects."""
+    import numpy as np
+
+    from torchrl_gruode.ode import get_solver
+
+    solver = get_solver(method)
+    assert solver.supports_arrays
+    w = torch.randn(4, 4, dtype=torch.float64)
+    y0 = torch.randn(3, 4, dtype=torch.float64)
+    dt = torch.tensor([[0.1], [0.0], [0.7]], dtype=torch.float64)
+    ref = solver.solve(lambda y: torch.tanh(y @ w), y0, dt, steps=3)
+    arr = solver.solve(lambda y: np.tanh(y @ w.numpy()), y0.numpy(), dt.numpy(), steps=3)
+    assert isinstance(arr, np.ndarray)
+    torch.testing.assert_close(torch.from_numpy(arr), ref, atol=1e-12, rtol=0)
+
+
+def test_fixed_grid_solve_steps_with_dt_over_steps():
+    """solve divides the interval once (step_size) and hands each step hook that size."""
+    from torchrl_gruode.ode import FixedGridSolver, step_size
+
+    class Recording(FixedGridSolver):
+        def __init__(self):
+            self.sizes = []
+
+        def step(self, func, y, h):
+            self.sizes.append(h)
+            return y + h * func(y)
+
+    solver = Recording()
+    y = solver.solve(lambda y: torch.ones_like(y), torch.zeros(1), 0.6, steps=3)
+    assert solver.sizes == [0.6 / 3] * 3 and step_size(0.6, 3) == 0.6 / 3
+    torch.testing.assert_close(y, torch.full((1,), 0.6))
+    dt = torch.tensor([[0.3], [0.9]])
+    solver.sizes.clear()
+    solver.solve(lambda y: y, torch.ones(2, 1), dt, steps=1)
+    assert solver.sizes[0] is dt  # one step: the interval itself, not divided
+
+
+def test_a_solver_registered_from_outside_is_found_by_name_and_used_by_the_cell():
+    """An independent reference: Ralston's second-order scheme written out by hand."""
+    from torchrl_gruode.modules import GRUODECell
+    from torchrl_gruode.ode import FixedGridSolver, get_solver, register_solver
+
+    @register_solver("test_ralston")
+    class Ralston(FixedGridSolver):
+        order = 2
+
+        def step(self, func, y, h):
+            k1 = func(y)
+            k2 = func(y + h * (2.0 / 3.0) * k1)
+            return y + h * (0.25 * k1 + 0.75 * k2)
+
+    try:
+        assert get_solver("test_ralston").name == "test_ralston"
+        y0 = torch.tensor([[1.0, 0.5]], dtype=torch.float64)
+        exact = oscillator_exact(y0, torch.tensor(1.0, dtype=torch.float64))
+        errors = [(odesolve(oscillator, y0, 1.0, method="test_ralston", steps=n) - exact).norm().item()
+                  for n in (16, 32)]  # fmt: skip
+        assert errors[0] / errors[1] == pytest.approx(4.0, rel=0.15)  # second order
+        cell = GRUODECell(3, 4, method="test_ralston", steps=2).double()
+        assert not cell.uses_fused_scan  # it declares no fused path: the reference loop
+        x, h = torch.randn(2, 3, dtype=torch.float64), torch.randn(2, 4, dtype=torch.float64)
+        h_tilde = cell.gru_cell(x, h)
+        f = cell.ode_func
+        expected = h_tilde
+        for _ in range(2):
+            k1 = f(expected)
+            k2 = f(expected + 0.05 * (2.0 / 3.0) * k1)
+            expected = expected + 0.05 * (0.25 * k1 + 0.75 * k2)
+        torch.testing.assert_close(cell(x, h, 0.1), expected)
+        with pytest.raises(ValueError, match="a solver named 'test_ralston' is already registered"):
+            register_solver("test_ralston")(Ralston)
+    finally:
+        del SOLVERS["test_ralston"]
+
+
+def test_register_solver_errors_name_the_bad_value():
+    from torchrl_gruode.ode import register_solver
+
+    with pytest.raises(ValueError, match="name='not a name'"):
+        register_solver("not a name")
+    with pytest.raises(TypeError, match=r"register_solver\('x'\) decorates Solver subclasses, got <class 'int'>"):
+        register_solver("x")(int)
+
+
+def test_no_solver_name_is_tested_outside_ode_py():
+    """The fused path is declared by the solver: nothing compares a method with a name."""
+    import ast
+    from pathlib import Path
+
+    import torchrl_gruode
+
+    package = Path(torchrl_gruode.__file__).parent
+    files = [*package.glob("modules/*.py"), *package.glob("cores/*.py"), *package.glob("training/*.py"),
+             package / "agents.py"]  # fmt: skip
+    hits = []
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Compare | ast.MatchValue):
+                for sub in ast.walk(node):
+                    if isinstance(sub, ast.Constant) and sub.value in SOLVERS:
+                        hits.append(f"{path.name}:{sub.lineno} {sub.value!r}")
+    assert hits == []

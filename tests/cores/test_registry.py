@@ -63,3 +63,36 @@ def test_the_check_finds_a_branch(tmp_path):
     bad = tmp_path / "bad.py"
     bad.write_text('def f(core):\n    """gru"""\n    return 1 if core == "lstm" else 2\n')
     assert _core_name_comparisons(bad) == ["bad.py:3 'lstm'"]
+
+
+def _private_imports(path: Path, own: str | None = None) -> list[str]:
+    """``from a.b import _x`` and ``from a._b import x`` where ``a.b`` is not the file's package."""
+    if own is None:
+        own = ".".join(("torchrl_gruode", *path.relative_to(PACKAGE).parent.parts))
+    hits = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module != "__future__":
+            parts = node.module.split(".")
+            package = ".".join(parts[:-1]) if parts[-1].startswith("_") else node.module
+            private = any(p.startswith("_") for p in parts) or any(a.name.startswith("_") for a in node.names)
+            if private and package != own:
+                hits.append(f"{path.name}:{node.lineno} {node.module}")
+    return hits
+
+
+@pytest.mark.parametrize("pattern", ["ode.py", "modules/*.py", "cores/*.py"])
+def test_no_private_name_imported_across_packages(pattern):
+    files = sorted(PACKAGE.glob(pattern))
+    assert files and [hit for path in files for hit in _private_imports(path)] == []
+
+
+def test_the_private_import_check_finds_one(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text(
+        "from torch.distributions.normal import _standard_normal\n"
+        "from torchrl_gruode.modules._threads import single_thread\n"
+        "from torchrl_gruode.cores._fast import x\n"
+    )
+    assert _private_imports(bad, own="torchrl_gruode.cores") == [
+        "bad.py:1 torch.distributions.normal", "bad.py:2 torchrl_gruode.modules._threads",
+    ]  # fmt: skip

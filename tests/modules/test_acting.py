@@ -106,3 +106,40 @@ def test_bad_intervals_fail_with_the_values(bad):
     td["dt"] = torch.full_like(td["dt"], bad)
     with pytest.raises(ValueError, match="dt must be finite and >= 0"):
         act(agent.exploration_policy, td, ExplorationType.RANDOM)
+
+
+def test_a_registered_memoryless_core_gets_its_interval_and_acts_as_the_full_policy(backend):
+    """acting.py knows no core: an unknown memoryless core is not run as ``mlp`` (it gets
+    its ``dt`` and steps through its own ``step``, the base class's acting default)."""
+    from torch import nn
+
+    from torchrl_gruode.cores import Core, register_core, unregister_core
+
+    @register_core("test_dt_scaled")
+    class DtScaled(Core):
+        @classmethod
+        def build(cls, input_size, hidden_size, settings):
+            core = cls()
+            core.settings, core.linear = settings, nn.Linear(input_size, hidden_size)
+            return core
+
+        def step(self, x, state=(), *, is_init=None, dt=None):
+            dt = self.settings.dt if dt is None else dt
+            return torch.relu(self.linear(x)) * (1.0 + 10.0 * dt), ()
+
+    try:
+        torch.manual_seed(0)
+        agent = make_agent(1, 1, encoder="test_dt_scaled", dt_key="dt", hidden_size=16, context_size=4)
+        fast, full = agent.exploration_policy, agent.exploration_policy.full_policy
+        td = env_step(agent, "Pendulum-V", dt_sampling="uniform")
+        actions = []
+        for dt in (0.01, 0.3):
+            td["dt"] = torch.full_like(td["dt"], dt)
+            a, b = act(fast, td, ExplorationType.DETERMINISTIC), act(full, td, ExplorationType.DETERMINISTIC)
+            torch.testing.assert_close(a["action"], b["action"], atol=1e-6, rtol=1e-5)
+            feats, states = agent.actor_encoder.step(td)
+            assert states == [] and feats.shape[-1] == 8
+            actions.append(a["action"])
+        assert not torch.allclose(actions[0], actions[1])  # the interval reached the core
+    finally:
+        unregister_core("test_dt_scaled")

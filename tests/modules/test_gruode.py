@@ -416,3 +416,75 @@ def test_stacked_layers_feed_each_other_and_dropout_only_in_training():
     module.train()
     with set_recurrent_mode(True):
         assert not torch.allclose(module(data.clone())["h"], a)  # dropout between the layers
+
+
+# ------------------------------------------- one step definition, dt checked once
+
+
+@pytest.mark.parametrize("save", [True, False])
+@pytest.mark.parametrize("per_step_dt", [False, True])
+def test_scan_forward_is_the_cell_step(save, per_step_dt):
+    """The fused scan's forward (both buffer layouts) against the cell's own step,
+    ``flow(jump(x, h), dt)`` with ode.py's Euler, with resets to stored states and padding."""
+    from torchrl_gruode.modules import _gruode_scan as scan
+
+    torch.manual_seed(3)
+    cell = GRUODECell(3, 6, steps=2).double()
+    x, dt, is_init, valid, h0 = random_sequence()
+    h_reset = torch.randn(5, 12, 6, dtype=torch.float64)
+    g, lin1, lin2 = cell.gru_cell, cell.ode_func.lin1, cell.ode_func.lin2
+    xw = nn.functional.linear(x.transpose(0, 1), g.weight_ih, g.bias_ih).contiguous()
+    keep = (~is_init).transpose(0, 1).double().contiguous()
+    add = (h_reset.transpose(0, 1) * (1 - keep)).contiguous()
+    valid_tm = valid.unsqueeze(-1).transpose(0, 1).contiguous()
+    hs = (dt.transpose(0, 1) / 2).contiguous() if per_step_dt else 0.05
+    args = (xw, h0, keep, add, valid_tm, hs, 2, g.weight_hh, g.bias_hh, lin1.weight, lin1.bias,
+            lin2.weight, lin2.bias)  # fmt: skip
+    with torch.no_grad():
+        out = scan._scan_forward(*args, save=save)
+        out = out[0] if save else out
+        h, ref = h0, []
+        for t in range(12):
+            hp = torch.where(is_init[:, t], h_reset[:, t], h)
+            new = cell(x[:, t], hp, dt[:, t] if per_step_dt else 0.1, check=False)
+            h = torch.where(valid[:, t : t + 1], new, h)
+            ref.append(h)
+    torch.testing.assert_close(out, torch.stack(ref, 0), atol=1e-12, rtol=1e-12)
+
+
+def _count_dt_checks(monkeypatch):
+    """Count the value checks of intervals wherever the package makes them."""
+    import torchrl_gruode.modules.gruode as gruode_module
+    import torchrl_gruode.ode as ode
+
+    calls = []
+    original = ode.check_dt
+
+    def counting(dt):
+        calls.append(tuple(dt.shape) if isinstance(dt, torch.Tensor) else dt)
+        return original(dt)
+
+    monkeypatch.setattr(ode, "check_dt", counting)
+    monkeypatch.setattr(gruode_module, "check_dt", counting)
+    return calls
+
+
+@pytest.mark.parametrize("num_layers", [1, 2])
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_dt_is_validated_once_per_call(monkeypatch, num_layers, method):
+    """One check per module call, in sequential and recurrent mode, whatever the layers,
+    solver (rk4 takes the step loop) and sub-steps; none per time step or sub-step."""
+    module = GRUODEModule(3, 6, num_layers, in_key="x", out_key="h", dt_key="dt", method=method).double()
+    data = sequence_td()
+    calls = _count_dt_checks(monkeypatch)
+    with set_recurrent_mode(True):
+        module(data.clone())
+    assert calls == [(5, 12, 1)]
+    step = data[:, 1].clone().set("recurrent_state", torch.zeros(5, num_layers, 6, dtype=torch.float64))
+    calls.clear()
+    module(step)
+    assert calls == [(5, 1)]
+    calls.clear()
+    module.cell.forward_sequence(data["x"], data["dt"])  # the cell's own entry checks too
+    module.cell(data["x"][:, 0], torch.zeros(5, 6).double(), data["dt"][:, 0])
+    assert calls == [(5, 12, 1), (5, 1)]

@@ -34,6 +34,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
+from torchrl_gruode import keys
 from torchrl_gruode.ode import DEFAULT_DT
 
 __all__ = ["CORES", "Core", "CoreSettings", "get_core", "list_cores", "register_core", "unregister_core"]
@@ -129,7 +130,8 @@ class Core(nn.Module):
         """Reads ``settings.input_key``, writes ``settings.output_key`` (memoryless cores)."""
         if self.is_recurrent:
             raise NotImplementedError(f"{type(self).__name__} must implement forward(tensordict)")
-        h, _ = self.step(tensordict.get(self.settings.input_key), ())
+        x, is_init = tensordict.get(self.settings.input_key), tensordict.get(keys.IS_INIT, None)
+        h, _ = self.step(x, (), is_init=is_init, dt=self.interval(tensordict))
         return tensordict.set(self.settings.output_key, h)
 
     # ----------------------------------------------------------- tensor path
