@@ -1,6 +1,5 @@
-# TD3 (paper Table 3): exploration noise 0.1, target noise 0.2 clipped at 0.5, delayed actor.
-name: td3
-exploration_noise: 0.1
-policy_noise: 0.2
-noise_clip: 0.5
-policy_delay: 2
+# TD3 (paper Table 3): exploration noise 0.1, target noise 0.2 clipped at 0.5, actor delay 2.
+# The keys and defaults: TD3Config in torchrl_gruode/training/schema.py.
+defaults:
+  - base_td3
+  - _self_

@@ -1,1 +1,4 @@
-backend: csv
+# CSV files under <run dir>/logs (the default; read by recipes/plot.py).
+defaults:
+  - base_csv
+  - _self_

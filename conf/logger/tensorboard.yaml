@@ -1,1 +1,4 @@
-backend: tensorboard   # needs the `log` extra: pip install -e ".[log]"
+# TensorBoard; needs the `log` extra: pip install -e ".[log]"
+defaults:
+  - base_tensorboard
+  - _self_

@@ -20,7 +20,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from torchrl_gruode.objectives.sac import RecurrentSACLoss
-from torchrl_gruode.training import builders, checkpoint
+from torchrl_gruode.training import builders, checkpoint, loop
 from torchrl_gruode.training.checkpoint import CheckpointError, latest_checkpoint, list_checkpoints
 from torchrl_gruode.training.guard import NonFiniteError
 
@@ -119,13 +119,13 @@ def _kill_at(point: str, nth: int):
     """Patch the checkpoint protocol of this (forked) process to SIGKILL itself at ``point``."""
     die = lambda: os.kill(os.getpid(), signal.SIGKILL)  # noqa: E731
     saves = {"n": 0}
-    save_checkpoint = RECIPE.save_checkpoint
+    save_checkpoint = loop.save_checkpoint  # the recipe's checkpoint step calls it
 
     def counting(*args, **kwargs):
         saves["n"] += 1
         return save_checkpoint(*args, **kwargs)
 
-    RECIPE.save_checkpoint = counting
+    loop.save_checkpoint = counting
     armed = lambda: saves["n"] == nth  # noqa: E731
     if point in ("state", "buffer"):
         save_file, target = checkpoint._save_file, "state.pt" if point == "state" else "buffer.pt"
@@ -301,8 +301,8 @@ def forked_body(run_dir: Path, log: Path, slow_saves: bool = False) -> None:
         sys.stdout = sys.stderr = out
         torch.set_num_threads(1)
         if slow_saves:  # a checkpoint that takes long enough for a second signal to arrive
-            save = RECIPE.save_checkpoint
-            RECIPE.save_checkpoint = lambda *a, **k: (time.sleep(1.0), save(*a, **k))[1]
+            save = loop.save_checkpoint
+            loop.save_checkpoint = lambda *a, **k: (time.sleep(1.0), save(*a, **k))[1]
         train(run_dir, "frames.total=100000")
         code = 0
     except SystemExit as err:

@@ -33,9 +33,10 @@ def load_recipe(name: str):
     return module
 
 
-# (overrides, the key the message must name, the bad value as printed)
+# (overrides, the key the message must name, the bad value as printed: float keys hold floats;
+# a value of the wrong type, frames.per_batch=1.5, fails earlier: tests/training/test_schema.py)
 BAD = [
-    (["optim.gamma=0"], "optim.gamma", "0"),
+    (["optim.gamma=0"], "optim.gamma", "0.0"),
     (["init=xavier"], "init", "'xavier'"),
     (["precision=fp16"], "precision", "'fp16'"),
     (["optim.gamma=1.5"], "optim.gamma", "1.5"),
@@ -55,16 +56,16 @@ BAD = [
     (["frames.total=-100"], "frames.total", "-100"),
     (["frames.per_batch=0"], "frames.per_batch", "0"),
     (["frames.init_random=-1"], "frames.init_random", "-1"),
-    (["updates_per_frame=-1"], "updates_per_frame", "-1"),
-    (["optim.lr=-1"], "optim.lr", "-1"),
-    (["optim.lr=0"], "optim.lr", "0"),
-    (["optim.alpha_lr=0"], "optim.alpha_lr", "0"),
+    (["updates_per_frame=-1"], "updates_per_frame", "-1.0"),
+    (["optim.lr=-1"], "optim.lr", "-1.0"),
+    (["optim.lr=0"], "optim.lr", "0.0"),
+    (["optim.alpha_lr=0"], "optim.alpha_lr", "0.0"),
     (["optim.encoder_lr=-1e-4"], "optim.encoder_lr", "-0.0001"),
-    (["optim.tau=0"], "optim.tau", "0"),
+    (["optim.tau=0"], "optim.tau", "0.0"),
     (["optim.tau=1.5"], "optim.tau", "1.5"),
-    (["optim.grad_clip=0"], "optim.grad_clip", "0"),
-    (["encoder.kl_weight=-1"], "encoder.kl_weight", "-1"),
-    (["algo.alpha_init=0"], "algo.alpha_init", "0"),
+    (["optim.grad_clip=0"], "optim.grad_clip", "0.0"),
+    (["encoder.kl_weight=-1"], "encoder.kl_weight", "-1.0"),
+    (["algo.alpha_init=0"], "algo.alpha_init", "0.0"),
     (["algo=td3", "algo.policy_delay=0"], "algo.policy_delay", "0"),
     (["algo=td3", "algo.policy_noise=-0.2"], "algo.policy_noise", "-0.2"),
     (["seed=-1"], "seed", "-1"),
@@ -78,7 +79,6 @@ BAD = [
     (["log_every_updates=0"], "log_every_updates", "0"),
     (["guard.skip_nonfinite=-1"], "guard.skip_nonfinite", "-1"),
     (["resume=maybe"], "resume", "'maybe'"),
-    (["frames.per_batch=1.5"], "frames.per_batch", "1.5"),
 ]  # fmt: skip
 
 

@@ -1,5 +1,10 @@
-"""Training glue for the recipes: factories, the update step, checkpoints, evaluation, logging."""
+"""Training glue for the recipes: factories, the update step, checkpoints, evaluation, logging.
 
+Importing it stores the config schema (:mod:`torchrl_gruode.training.schema`) in Hydra's
+ConfigStore, which ``conf/train.yaml`` composes on.
+"""
+
+from torchrl_gruode.training import schema  # noqa: F401 (stores base_train & co. in the ConfigStore)
 from torchrl_gruode.training.builders import (
     Updater,
     make_optimizer,

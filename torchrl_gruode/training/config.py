@@ -1,8 +1,10 @@
 """From a recipe config (``conf/train.yaml`` and its groups) to builder arguments.
 
-The config groups mirror the builders: ``env`` holds ``make_env``'s arguments,
-``algo`` and ``encoder`` hold ``make_agent``'s; these functions only rename and
-route them, and check what Hydra cannot (values, not keys).
+The config groups mirror the builders and their structure does the routing:
+the fields of :mod:`torchrl_gruode.training.schema` marked ``agent`` are
+``make_agent``'s arguments, collected by :func:`agent_kwargs`; the ``env`` group
+is ``make_env``'s. Configs saved by earlier runs are upgraded to the schema
+first (:func:`~torchrl_gruode.training.schema.typed_config`).
 """
 
 from __future__ import annotations
@@ -11,12 +13,12 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_gruode.agents import ALGOS
 from torchrl_gruode.cores import CORES
 from torchrl_gruode.envs import env_info
 from torchrl_gruode.training.builders import task_name
+from torchrl_gruode.training.schema import agent_fields, typed_config
 
-__all__ = ["env_spec", "agent_kwargs", "to_dict"]
+__all__ = ["env_spec", "agent_kwargs", "logger_kwargs", "to_dict"]
 
 
 def to_dict(node) -> dict[str, Any]:
@@ -36,72 +38,53 @@ def env_spec(cfg, *, evaluation: bool = False) -> tuple[str, dict[str, Any]]:
     """``(name, options)`` for ``make_env``: the Oracle's ``-F`` task, frame stacking, meta eval tasks.
 
     Examples:
-        >>> from omegaconf import OmegaConf
-        >>> cfg = OmegaConf.create({"env": {"name": "SemiCircle", "options": {}},
-        ...                         "encoder": {"frame_stack": 1, "full_observation": True}})
-        >>> env_spec(cfg, evaluation=True)
+        >>> env_spec({"env": {"name": "SemiCircle", "full_observation": True}}, evaluation=True)
         ('SemiCircle-F', {'task_set': 'eval'})
+        >>> env_spec({"env": {"name": "Pendulum-V"}, "encoder": {"frame_stack": 3}})  # a saved run
+        ('Pendulum-V', {'frame_stack': 3})
     """
-    name = task_name(cfg.env.name, full_observation=bool(cfg.encoder.full_observation))
+    env = typed_config(cfg).env
+    name = task_name(env.name, full_observation=env.full_observation)
     env_info(name)  # unknown names fail here, before anything is built
-    options = to_dict(cfg.env.get("options"))
-    if int(cfg.encoder.frame_stack) > 1:
-        options["frame_stack"] = int(cfg.encoder.frame_stack)
+    options = to_dict(env.options)
+    if env.frame_stack > 1:
+        options["frame_stack"] = env.frame_stack
     if evaluation and env_info(name)["meta"]:
         options["task_set"] = "eval"
     return name, options
 
 
 def agent_kwargs(cfg) -> dict[str, Any]:
-    """Keyword arguments of :func:`~torchrl_gruode.agents.make_agent` from ``algo``, ``encoder``, ``optim``.
+    """Keyword arguments of :func:`~torchrl_gruode.agents.make_agent`: the config's ``agent`` fields.
+
+    The one derived argument: ``dt_key="dt"`` when the encoder reads the env's
+    interval (``encoder.use_env_dt`` or ``"d"`` in ``encoder.inputs``).
+
+    Raises:
+        ValueError: ``encoder.core`` is not a registered core.
 
     Examples:
-        >>> from omegaconf import OmegaConf
-        >>> cfg = OmegaConf.load("conf/encoder/gruode.yaml")
-        >>> full = OmegaConf.create({"algo": {"name": "sac", "alpha_init": 0.2, "policy_delay": 1},
-        ...                          "encoder": cfg, "optim": {"gamma": 0.99, "num_cells": [256, 256]},
-        ...                          "device": "cpu"})
-        >>> kw = agent_kwargs(full)
-        >>> kw["algo"], kw["encoder"], kw["dt_key"], kw["alpha_init"]
-        ('sac', 'gruode', None, 0.2)
+        >>> kw = agent_kwargs({"algo": {"name": "sac"}, "encoder": {"name": "gruode", "core": "gruode"}})
+        >>> kw["algo"], kw["encoder"], kw["dt_key"], kw["alpha_init"], kw["num_cells"]
+        ('sac', 'gruode', None, 0.2, (256, 256))
     """
-    algo, enc = cfg.algo, cfg.encoder
-    if algo.name not in ALGOS:
-        raise ValueError(f"unknown algo.name={algo.name!r}; choose one of {ALGOS}")
-    if enc.core not in CORES:
-        raise ValueError(f"unknown encoder.core={enc.core!r}; choose one of {CORES}")
-    kwargs = dict(
-        algo=algo.name,
-        encoder=enc.core,
-        shared_encoder=bool(enc.shared),
-        inputs=enc.inputs,
-        hidden_size=int(enc.hidden_size),
-        context_size=int(enc.context_size),
-        features=enc.features,
-        method=enc.method,
-        steps=int(enc.steps),
-        dt=float(enc.dt),
-        dt_key="dt" if (enc.use_env_dt or "d" in enc.inputs) else None,
-        initial_state=enc.initial_state,
-        burn_in=int(enc.burn_in),
-        observation_embedding=int(enc.observation_embedding),
-        action_embedding=int(enc.action_embedding),
-        reward_embedding=int(enc.reward_embedding),
-        kl_weight=float(enc.kl_weight),
-        kl_prior=enc.kl_prior,
-        kl_reduction=enc.kl_reduction,
-        target_encoders=bool(enc.target_encoders),
-        gamma=float(cfg.optim.gamma),
-        num_cells=tuple(cfg.optim.num_cells),
-        init=cfg.get("init", "torch"),
-        device=cfg.get("device", "cpu"),
-    )
-    if algo.name == "sac":
-        kwargs["alpha_init"] = float(algo.alpha_init)
-    else:
-        kwargs.update(
-            exploration_noise=float(algo.exploration_noise),
-            policy_noise=float(algo.policy_noise),
-            noise_clip=float(algo.noise_clip),
-        )
+    cfg = typed_config(cfg)
+    if cfg.encoder.core not in CORES:
+        raise ValueError(f"unknown encoder.core={cfg.encoder.core!r}; choose one of {CORES}")
+    kwargs = agent_fields(cfg)
+    kwargs["dt_key"] = "dt" if (cfg.encoder.use_env_dt or "d" in cfg.encoder.inputs) else None
     return kwargs
+
+
+def logger_kwargs(cfg) -> dict[str, Any]:
+    """Keyword arguments of :func:`~torchrl_gruode.training.make_logger`: the logger's fields but ``backend``.
+
+    Examples:
+        >>> logger_kwargs({"logger": {"backend": "wandb"}})
+        {'offline': True, 'project': 'torchrl_gruode'}
+        >>> logger_kwargs({"logger": {"backend": "csv"}})
+        {}
+    """
+    options = to_dict(typed_config(cfg).logger)
+    options.pop("backend")
+    return options

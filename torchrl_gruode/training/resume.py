@@ -25,6 +25,7 @@ from torchrl_gruode.training.checkpoint import (
     list_checkpoints,
     load_checkpoint,
 )
+from torchrl_gruode.training.schema import upgrade_config
 
 __all__ = [
     "MAY_CHANGE",
@@ -103,7 +104,8 @@ def resume_checkpoint(cfg, ckpt_dir: str | Path, buffer=None) -> dict[str, Any] 
     missing = [key for key in STATE_KEYS if key not in state]
     if missing:
         raise CheckpointError(f"{path / 'state.pt'} is not a training checkpoint: it lacks {missing}")
-    changes = check_resumed_config(state["config"], OmegaConf.to_container(cfg, resolve=True))
+    saved = upgrade_config(state["config"])  # keys moved since the checkpoint was written
+    changes = check_resumed_config(saved, OmegaConf.to_container(cfg, resolve=True))
     print(f"resuming from {path}" + "".join(f"\n  changed: {c}" for c in changes))
     return state
 

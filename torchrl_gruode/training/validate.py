@@ -1,5 +1,8 @@
 """Range checks of the recipe configs, run right after Hydra composes them, before any env is built.
 
+Keys and types are checked earlier, by Hydra itself, against the structured
+config (:mod:`torchrl_gruode.training.schema`); these rules check the values.
+
 One table per recipe (:data:`TRAIN_RULES`, :data:`EVALUATE_RULES`): a rule is a
 dotted key, a check and the allowed range in words, so a new rule is one line.
 Keys absent from a config are skipped (a config group may not define them);
@@ -135,7 +138,7 @@ TRAIN_RULES: tuple[Rule, ...] = (
     int_at_least("encoder.steps", 1),
     non_negative("encoder.dt"),
     int_at_least("encoder.burn_in", 0),
-    int_at_least("encoder.frame_stack", 1),
+    int_at_least("env.frame_stack", 1),
     non_negative("encoder.kl_weight"),
     int_at_least("eval.episodes", 1),
     int_at_least("eval.every_frames", 1),

@@ -1,0 +1,196 @@
+"""The structured config: typos and wrong types fail at composition, defaults are stated once,
+the structure routes the config to make_agent, and recorded runs still compare and rebuild."""
+
+from __future__ import annotations
+
+import inspect
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
+
+from torchrl_gruode.agents import make_agent
+from torchrl_gruode.training.config import agent_kwargs, env_spec, logger_kwargs
+from torchrl_gruode.training.resume import config_differences
+from torchrl_gruode.training.schema import (
+    ALGO_CONFIGS,
+    EncoderConfig,
+    SACConfig,
+    TD3Config,
+    TrainConfig,
+    typed_config,
+    upgrade_config,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+CONF = ROOT / "conf"
+
+
+def config(*overrides, conf: Path = CONF):
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        return compose("train", overrides=list(overrides))
+
+
+def composition_error(*overrides, conf: Path = CONF) -> str:
+    """The whole message chain of a failed composition."""
+    with pytest.raises(ConfigCompositionException) as err:
+        config(*overrides, conf=conf)
+    messages, exc = [], err.value
+    while exc is not None:
+        messages.append(str(exc))
+        exc = exc.__cause__
+    return "\n".join(messages)
+
+
+@pytest.mark.parametrize(
+    "overrides,key",
+    [
+        (["optim.lrr=1"], "optim.lrr"),
+        (["encoder.hiden_size=8"], "encoder.hiden_size"),
+        (["encoder=oracle", "encoder.kl_weigth=0"], "encoder.kl_weigth"),
+        (["algo=td3", "algo.alpha_init=0.3"], "algo.alpha_init"),  # a SAC key under TD3
+        (["algo.policy_noise=0.3"], "algo.policy_noise"),  # a TD3 key under SAC
+        (["logger.offline=false"], "logger.offline"),  # a wandb key under csv
+        (["env.frame_stak=3"], "env.frame_stak"),
+    ],
+)  # fmt: skip
+def test_a_misspelt_or_misplaced_key_fails_at_composition_naming_it(overrides, key):
+    assert key in composition_error(*overrides)
+
+
+@pytest.mark.parametrize(
+    "override,key",
+    [
+        ("optim.lr=abc", "optim.lr"),
+        ("frames.total=1.5", "frames.total"),
+        ("frames.per_batch=1.5", "frames.per_batch"),
+        ("encoder.use_env_dt=maybe", "encoder.use_env_dt"),
+        ("optim.num_cells=[32,x]", "optim.num_cells"),
+        ("algo.alpha_init=high", "algo.alpha_init"),
+    ],
+)
+def test_a_value_of_the_wrong_type_fails_at_composition_naming_the_key(override, key):
+    message = composition_error(override)
+    assert f"full_key: {key}" in message and ("converted" in message or "valid" in message), message
+
+
+def test_a_typo_inside_a_yaml_file_fails_too(tmp_path):
+    conf = shutil.copytree(CONF, tmp_path / "conf")
+    (conf / "experiment" / "typo.yaml").write_text("# @package _global_\neval:\n  every_frame: 10\n")
+    message = composition_error("experiment=typo", conf=conf)
+    assert "full_key: eval.every_frame" in message and "EvalConfig" in message, message
+
+
+def test_every_env_and_encoder_composes_to_typed_nodes():
+    envs = sorted(p.stem for p in (CONF / "env").glob("*.yaml"))
+    encoders = sorted(p.stem for p in (CONF / "encoder").glob("*.yaml"))
+    assert len(envs) >= 36 and len(encoders) == 6
+    for env in envs:
+        cfg = config(f"env={env}")
+        assert OmegaConf.get_type(cfg) is TrainConfig and cfg.env.name, env
+        env_spec(cfg)  # a known env name
+    for encoder in encoders:
+        for algo, schema in ALGO_CONFIGS.items():
+            cfg = config(f"encoder={encoder}", f"algo={algo}")
+            assert OmegaConf.get_type(cfg.encoder) is EncoderConfig
+            assert OmegaConf.get_type(cfg.algo) is schema
+
+
+def test_each_default_is_stated_once():
+    """The YAML files state what differs from the schema, never a schema default again."""
+    base = OmegaConf.structured(EncoderConfig)
+    for path in sorted((CONF / "encoder").glob("*.yaml")):
+        data = yaml.safe_load(path.read_text())
+        assert data["defaults"][0] in ("base_encoder", "base_encoder@encoder"), path.name
+        values = data.get("encoder", data)  # _global_ files nest the encoder's keys
+        for key, value in values.items():
+            if key != "defaults":
+                assert OmegaConf.is_missing(base, key) or base[key] != value, (path.name, key)
+    for path in sorted((CONF / "algo").glob("*.yaml")) + sorted((CONF / "logger").glob("*.yaml")):
+        assert set(yaml.safe_load(path.read_text())) == {"defaults"}, path.name  # all in the schema
+    assert set(yaml.safe_load((CONF / "train.yaml").read_text())) == {"defaults", "hydra"}
+
+
+def test_env_options_live_in_the_env_group():
+    cfg = config("encoder=framestack", "env=CartPole-V")
+    assert cfg.env.frame_stack == 3 and "frame_stack" not in cfg.encoder
+    assert env_spec(cfg) == ("CartPole-V", {"frame_stack": 3})
+    cfg = config("encoder=oracle", "env=HopperBLT-P")
+    assert cfg.env.full_observation and env_spec(cfg)[0] == "HopperBLT-F"
+    assert env_spec(config("encoder=framestack", "env.frame_stack=2"))[1] == {"frame_stack": 2}
+
+
+def test_agent_kwargs_cover_make_agent_exactly():
+    """Every make_agent keyword is reached by the schema (one algorithm's or the other's)."""
+    params = inspect.signature(make_agent).parameters
+    keywords = {n for n, p in params.items() if p.kind is p.KEYWORD_ONLY} - {"action_spec"}
+    sac, td3 = agent_kwargs(config("algo=sac")), agent_kwargs(config("algo=td3"))
+    assert set(sac) <= keywords and set(td3) <= keywords
+    assert set(sac) | set(td3) == keywords
+    assert set(sac) ^ set(td3) == {"alpha_init", "exploration_noise", "policy_noise", "noise_clip"}
+
+
+def test_agent_kwargs_match_a_hand_written_reference():
+    cfg = config("algo=td3", "encoder=framestack", "env=Pendulum-V-irregular", "experiment=irregular",
+                 "encoder.shared=true", "init=pomdp_baselines", "optim.gamma=0.95")  # fmt: skip
+    reference = dict(
+        algo="td3", encoder="mlp", shared_encoder=True, inputs="oar", hidden_size=128,
+        context_size=64, features="params", method="euler", steps=1, dt=0.1, dt_key="dt",
+        initial_state="zero", burn_in=0, observation_embedding=32, action_embedding=8,
+        reward_embedding=8, kl_weight=0.5, kl_prior="previous", kl_reduction="sum",
+        target_encoders=True, gamma=0.95, num_cells=(128, 128), init="pomdp_baselines",
+        device="cpu", exploration_noise=0.1, policy_noise=0.2, noise_clip=0.5,
+    )  # fmt: skip
+    kwargs = agent_kwargs(cfg)
+    assert kwargs == reference
+    assert {k: type(v) for k, v in kwargs.items()} == {k: type(v) for k, v in reference.items()}
+    assert agent_kwargs(config("encoder=gru", "encoder.inputs=oard"))["dt_key"] == "dt"
+    assert agent_kwargs(config())["dt_key"] is None
+
+
+def test_logger_kwargs_are_the_backend_fields():
+    assert logger_kwargs(config()) == {}
+    assert logger_kwargs(config("logger=wandb", "logger.project=p")) == {"offline": True, "project": "p"}
+
+
+def test_a_saved_plain_config_is_upgraded_and_typed():
+    saved = OmegaConf.to_container(config("encoder=framestack", "algo=td3"), resolve=True)
+    saved["encoder"]["frame_stack"] = saved["env"].pop("frame_stack")  # the layout runs recorded
+    saved["encoder"]["full_observation"] = saved["env"].pop("full_observation")
+    typed = typed_config(saved)
+    assert typed.env.frame_stack == 3 and "frame_stack" not in typed.encoder
+    assert OmegaConf.get_type(typed.algo) is TD3Config
+    assert agent_kwargs(saved) == agent_kwargs(config("encoder=framestack", "algo=td3"))
+    assert env_spec(saved) == ("Pendulum-V", {"frame_stack": 3})
+    assert upgrade_config(upgrade_config(saved)) == upgrade_config(saved)
+    with pytest.raises(ValueError, match=r"unknown algo.name='ppo'; choose one of \('sac', 'td3'\)"):
+        typed_config({"algo": {"name": "ppo"}})
+    assert SACConfig().policy_delay == 1 and TD3Config().policy_delay == 2
+
+
+def _recorded_runs():
+    runs = sorted((ROOT / "docs" / "results").rglob("run_info.json"))
+    return [r for r in runs  # those recipes/train.py made (not benchmarks/learn.py's)
+            if str(json.loads(r.read_text()).get("command", [""])[0]).endswith("train.py")]
+
+
+def test_recorded_runs_compare_with_the_configs_they_compose_now():
+    """Every run under docs/results, composed again from its command line: the resume
+    config-diff finds no difference but the keys added after the run (absent from it)."""
+    runs = _recorded_runs()
+    assert len(runs) >= 20
+    for path in runs:
+        info = json.loads(path.read_text())
+        overrides = [a for a in info["command"][1:]
+                     if "=" in a and not a.startswith(("-", "hydra.", "resume="))]  # fmt: skip
+        now = OmegaConf.to_container(config(*overrides, f"resume={info['config']['resume']}"),
+                                     resolve=True)  # fmt: skip
+        diffs = config_differences(upgrade_config(info["config"]), now)
+        assert all("<absent> (saved)" in d for d in diffs), (path, diffs)
+        assert agent_kwargs(info["config"]) == agent_kwargs(now), path  # the same agent
+        assert env_spec(info["config"]) == env_spec(now), path

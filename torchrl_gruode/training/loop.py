@@ -1,0 +1,233 @@
+"""The named steps of a training run: collect, update, evaluate, checkpoint (and resume, progress).
+
+``recipes/train.py`` builds the pieces (env, agent, buffer, optimiser, update
+step, collector), puts them in a :class:`TrainingRun` and calls these steps in
+its loop; each step is a small function of the run, so the recipe reads top to
+bottom and a test can call one step alone.
+
+Examples:
+    >>> run = TrainingRun(cfg=None, run_dir=Path("."))
+    >>> run.counters()
+    {'frames': 0, 'last_eval': 0, 'last_ckpt': 0}
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDictBase
+from tqdm import tqdm
+
+from torchrl_gruode.training.checkpoint import rng_state, save_checkpoint, set_rng_state
+from torchrl_gruode.training.evaluation import evaluate
+from torchrl_gruode.training.resume import keep_learning_rates
+
+__all__ = [
+    "TrainingRun",
+    "ProgressBar",
+    "restore",
+    "collect",
+    "update",
+    "evaluate_now",
+    "checkpoint",
+    "log_scalars",
+]
+
+
+@dataclass
+class TrainingRun:
+    """What the steps share: the config, the built pieces, the counters and the history.
+
+    ``history`` holds the evaluations (``{"frames", "mean", "std"}``) and the logged
+    losses; ``frames`` counts collected frames, ``last_eval`` / ``last_ckpt`` the
+    frame of the last evaluation / checkpoint.
+    """
+
+    cfg: Any
+    run_dir: Path
+    agent: Any = None
+    env: Any = None
+    eval_env: Any = None
+    max_steps: int = 0  # the evaluation env's episode length bound
+    buffer: Any = None
+    keys: list = field(default_factory=list)  # what the buffer keeps of each frame
+    optimizer: Any = None
+    updater: Any = None
+    guard: Any = None
+    logger: Any = None
+    collector: Any = None
+    frames: int = 0
+    last_eval: int = 0
+    last_ckpt: int = 0
+    last_return: float = float("nan")  # the last finished training episode's return
+    history: dict = field(default_factory=lambda: {"eval": [], "losses": []})
+
+    @property
+    def ckpt_dir(self) -> Path:
+        """``<run dir>/checkpoints``."""
+        return Path(self.run_dir) / "checkpoints"
+
+    def counters(self) -> dict[str, int]:
+        """The counters a checkpoint stores."""
+        return {"frames": self.frames, "last_eval": self.last_eval, "last_ckpt": self.last_ckpt}
+
+
+def log_scalars(logger, values: dict, step: int) -> None:
+    """Log scalars at ``step`` (frames), when a logger is configured (``None``: nothing).
+
+    Examples:
+        >>> log_scalars(None, {"eval/return": 1.0}, 100)
+    """
+    if logger is None:
+        return
+    for key, value in values.items():
+        logger.log_scalar(key, float(value), step=step)
+
+
+def restore(run: TrainingRun, state: dict | None) -> TrainingRun:
+    """Load a resumed checkpoint's ``state`` into the run (``None``: a fresh start, nothing to do).
+
+    The networks, targets and entropy coefficient, the optimiser (keeping the
+    configured learning rates), the update count, counters, history and random
+    states (the collector's state is loaded where the collector is built).
+
+    Examples:
+        >>> restore(TrainingRun(cfg=None, run_dir=Path(".")), None).frames
+        0
+    """
+    if state is None:
+        return run
+    run.agent.loss.load_state_dict(state["loss"])
+    for name, (old, new) in keep_learning_rates(run.optimizer, state["optimizer"]).items():
+        print(f"learning rate of {name}: {old} (checkpoint) -> {new} (config)")
+    run.frames, run.last_eval, run.last_ckpt = state["frames"], state["last_eval"], state["last_ckpt"]
+    run.updater.num_updates = state["updates"]
+    run.history = state["history"]
+    set_rng_state(state["rng"])
+    print(f"resumed at {run.frames} frames, {run.updater.num_updates} updates")
+    return run
+
+
+def collect(run: TrainingRun, data: TensorDictBase) -> None:
+    """Count a collected batch, store it in the replay buffer and log finished episodes' returns.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_gruode.training import make_replay_buffer
+        >>> data = TensorDict({"action": torch.zeros(4, 1), "episode_reward": torch.zeros(4, 1),
+        ...                    "next": {"reward": torch.ones(4, 1),
+        ...                             "done": torch.tensor([[False], [True], [False], [False]])}},
+        ...                   batch_size=[4])
+        >>> run = TrainingRun(cfg=None, run_dir=Path("."), keys=["action", ("next", "reward")],
+        ...                   buffer=make_replay_buffer(size=10, num_slices=1, slice_len=2))
+        >>> collect(run, data)
+        >>> run.frames, len(run.buffer), run.last_return
+        (4, 4, 1.0)
+    """
+    run.frames += data.numel()
+    run.buffer.extend(data.select(*run.keys, strict=False))
+    done = data.get(("next", "done")).squeeze(-1)
+    if done.any():
+        # compact_obs drops ("next", "episode_reward"): add the last reward back
+        episode_returns = (data.get("episode_reward") + data.get(("next", "reward")))[done]
+        run.last_return = float(episode_returns[-1])
+        log_scalars(run.logger, {"train/episode_return": episode_returns.mean()}, run.frames)
+    if run.guard is not None:
+        run.guard.frames = run.frames  # a non-finite value is reported at this frame
+
+
+def update(run: TrainingRun, n_updates: int, stop=None) -> None:
+    """``n_updates`` guarded gradient updates on replay-buffer samples (fewer if ``stop`` is requested).
+
+    Every ``cfg.log_every_updates``-th update's metrics are logged and kept in the
+    history; an update the guard skips (a non-finite value) logs nothing.
+
+    Examples:
+        >>> update(TrainingRun(cfg=None, run_dir=Path(".")), 0)
+    """
+    for _ in range(n_updates):
+        if stop is not None and stop.requested:
+            break
+        metrics = run.guard.step(run.updater.step, run.buffer.sample())  # None: skipped
+        if metrics is not None and run.updater.num_updates % run.cfg.log_every_updates == 0:
+            log_scalars(run.logger, {f"train/{k}": v for k, v in metrics.items()}, run.frames)
+            run.history["losses"].append({k: float(v) for k, v in metrics.items()})
+
+
+def evaluate_now(run: TrainingRun) -> dict:
+    """Deterministic evaluation episodes, logged as ``eval/return`` (and its std), kept in the history.
+
+    The eval env is reseeded from the frame count, so a resumed run plays the
+    same episodes. Returns ``{"frames", "mean", "std"}``.
+    """
+    cfg = run.cfg
+    run.eval_env.set_seed(cfg.seed + 10_000 + run.frames)
+    returns = evaluate(run.agent.policy, run.eval_env, episodes=cfg.eval.episodes, max_steps=run.max_steps)
+    returns = torch.tensor(returns)
+    result = {"frames": run.frames, "mean": returns.mean().item(), "std": returns.std(unbiased=False).item()}
+    log_scalars(run.logger, {"eval/return": result["mean"], "eval/return_std": result["std"]}, run.frames)
+    run.last_eval = run.frames
+    run.history["eval"].append(result)
+    return result
+
+
+def checkpoint(run: TrainingRun) -> Path:
+    """Write everything a resumed run needs, atomically (see ``save_checkpoint``); its folder.
+
+    The parameters are checked first: a non-finite one stops the run, so the
+    last finite checkpoint is never rotated out.
+    """
+    run.guard.check_parameters(run.agent.loss)
+    run.last_ckpt = run.frames
+    state = {
+        "loss": run.agent.loss.state_dict(),  # networks, targets, entropy coefficient
+        "collector": run.collector.state_dict(),
+        "optimizer": run.optimizer.state_dict(),
+        "updates": run.updater.num_updates,
+        **run.counters(),
+        "rng": rng_state(),
+        "history": run.history,
+        "config": OmegaConf.to_container(run.cfg, resolve=True),
+    }
+    name = f"step_{run.frames:010d}"
+    return save_checkpoint(run.ckpt_dir, name, state, run.buffer, keep=run.cfg.checkpoint.keep)
+
+
+class ProgressBar:
+    """A tqdm bar over frames with the collection speed, update speed and last returns.
+
+    Examples:
+        >>> run = TrainingRun(cfg=None, run_dir=Path("."))
+        >>> bar = ProgressBar(run, total=10, enabled=False)
+        >>> run.frames = 5
+        >>> bar.update(run, 5)
+        >>> bar.close()
+    """
+
+    def __init__(self, run: TrainingRun, *, total: int, enabled: bool = True):
+        self.bar = tqdm(total=int(total), initial=run.frames, disable=not enabled, file=sys.stdout)
+        self.start, self.frames = time.perf_counter(), run.frames
+        self.updates = run.updater.num_updates if run.updater is not None else 0
+
+    def update(self, run: TrainingRun, n: int) -> None:
+        """Advance by ``n`` frames and refresh the speeds and returns."""
+        elapsed = time.perf_counter() - self.start
+        updates = run.updater.num_updates if run.updater is not None else 0
+        self.bar.update(n)
+        self.bar.set_postfix(
+            fps=f"{(run.frames - self.frames) / elapsed:.0f}",
+            ups=f"{(updates - self.updates) / elapsed:.1f}",
+            ret=f"{run.last_return:.1f}",
+            eval=f"{run.history['eval'][-1]['mean']:.1f}" if run.history["eval"] else "-",
+        )
+
+    def close(self) -> None:
+        """Close the bar."""
+        self.bar.close()

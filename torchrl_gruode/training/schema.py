@@ -1,0 +1,357 @@
+"""The structured config of ``recipes/train.py``: one dataclass per config group, in Hydra's ConfigStore.
+
+Every default of ``conf/train.yaml`` and its groups is stated here, once. The
+YAML files name what differs (an encoder's core, a task family's sizes, an
+experiment's cadence) and inherit these through their defaults lists
+(Hydra's "schema as defaults" pattern):
+
+* ``conf/train.yaml`` starts with ``- base_train`` (:class:`TrainConfig`);
+* each ``conf/encoder/*.yaml`` starts with ``- base_encoder`` (:class:`EncoderConfig`);
+* each ``conf/algo/*.yaml`` with ``- base_<name>`` (:data:`ALGO_CONFIGS`);
+* each ``conf/logger/*.yaml`` with ``- base_<backend>`` (:data:`LOGGER_CONFIGS`).
+
+Since the composed config is typed, a misspelt key (``optim.lrr=1``) or a value
+of the wrong type (``optim.lr=abc``, ``frames.total=1.5``) is an error naming
+the key when Hydra composes it, before any code runs; ranges are checked next
+by :mod:`torchrl_gruode.training.validate`.
+
+A field whose metadata holds ``agent`` is an argument of
+:func:`~torchrl_gruode.agents.make_agent` (under its own name, or the name
+``agent`` gives): :func:`~torchrl_gruode.training.config.agent_kwargs` collects
+them by walking these dataclasses, so a new agent argument is one field here.
+
+Examples:
+    >>> from omegaconf import OmegaConf
+    >>> cfg = OmegaConf.structured(TrainConfig)
+    >>> cfg.optim.lr, cfg.env.frame_stack
+    (0.0003, 1)
+    >>> OmegaConf.merge(cfg, {"optim": {"lrr": 1}})  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    omegaconf.errors.ConfigKeyError: Key 'lrr' not in 'OptimConfig'
+        full_key: optim.lrr
+    ...
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field, fields, is_dataclass
+from typing import Any, Dict, List, Optional  # noqa: UP035 (OmegaConf reads these at runtime)
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+__all__ = [
+    "ALGO_CONFIGS",
+    "LOGGER_CONFIGS",
+    "RENAMED",
+    "AlgoConfig",
+    "BufferConfig",
+    "CheckpointConfig",
+    "EncoderConfig",
+    "EnvConfig",
+    "EvalConfig",
+    "FramesConfig",
+    "GuardConfig",
+    "LoggerConfig",
+    "OptimConfig",
+    "SACConfig",
+    "TD3Config",
+    "TrainConfig",
+    "WandbLoggerConfig",
+    "agent_fields",
+    "register_schemas",
+    "typed_config",
+    "upgrade_config",
+]
+
+
+def _agent(default: Any = MISSING, *, name: bool | str = True, factory=None) -> Any:
+    """A field that is also a ``make_agent`` argument (``name``: its name there, when it differs)."""
+    if factory is not None:
+        return field(default_factory=factory, metadata={"agent": name})
+    return field(default=default, metadata={"agent": name})
+
+
+# --------------------------------------------------------------------------- groups
+@dataclass
+class FramesConfig:
+    """Environment frames: the budget, the uniformly random start, the collection batch."""
+
+    total: int = 50000
+    init_random: int = 5000
+    per_batch: int = 200  # frames collected between two update phases
+
+
+@dataclass
+class BufferConfig:
+    """The replay buffer and how it is sampled."""
+
+    size: int = 1_000_000  # transitions
+    num_slices: int = 64  # slices per batch
+    slice_len: int = 64  # steps per slice (the sampler draws one more for the targets); -1: episodes
+
+
+@dataclass
+class OptimConfig:
+    """Optimiser, targets and head sizes."""
+
+    lr: float = 3.0e-4
+    encoder_lr: Optional[float] = None  # None: same as lr  # noqa: UP045
+    alpha_lr: float = 3.0e-4
+    tau: float = 0.005
+    gamma: float = _agent(0.99)
+    grad_clip: Optional[float] = None  # max gradient norm per parameter group  # noqa: UP045
+    num_cells: List[int] = _agent(factory=lambda: [256, 256])  # noqa: UP006
+
+
+@dataclass
+class EvalConfig:
+    """Deterministic evaluation episodes, every ``every_frames`` frames."""
+
+    every_frames: int = 5000
+    episodes: int = 5
+
+
+@dataclass
+class CheckpointConfig:
+    """Checkpoint cadence (also at the end; a multiple of the episode length cuts no episode)."""
+
+    every_frames: int = 10000
+    keep: int = 1
+
+
+@dataclass
+class GuardConfig:
+    """The non-finite guard: updates in a row with a non-finite loss/gradient dropped before stopping."""
+
+    skip_nonfinite: int = 0
+
+
+@dataclass
+class EnvConfig:
+    """``make_env(name, **options)``, plus the env modifiers an encoder may ask for."""
+
+    name: str = MISSING
+    options: Dict[str, Any] = field(default_factory=dict)  # noqa: UP006
+    frame_stack: int = 1  # the last k observations stacked (TD3-FPOW: conf/encoder/framestack.yaml)
+    full_observation: bool = False  # the -F task (the Oracle: conf/encoder/oracle.yaml)
+
+
+@dataclass
+class EncoderConfig:
+    """The context encoders (``conf/encoder/``): every option's base; a file names its ``core``."""
+
+    name: str = MISSING  # the variant's label (run folders, plots)
+    core: str = _agent(name="encoder")  # a registered core: gruode | gru | lstm | mlp | yours
+    inputs: str = _agent("oar")  # o: observation, a: previous action, r: previous reward, d: dt
+    hidden_size: int = _agent(128)  # each env's task family (conf/task_family/) sets the sizes
+    context_size: int = _agent(64)
+    features: str = _agent("params")  # how actor/critic read the context: params | mean | sample
+    method: str = _agent("euler")  # euler | midpoint | heun | rk4 | dopri5
+    steps: int = _agent(1)  # solver sub-steps per interval
+    dt: float = _agent(0.1)  # constant interval on regular tasks (paper: 0.1)
+    use_env_dt: bool = False  # read the env's per-step interval instead (irregular tasks)
+    shared: bool = _agent(False, name="shared_encoder")  # one encoder for actor and critic
+    initial_state: str = _agent("zero")  # state at a slice start: zero | stored
+    burn_in: int = _agent(0)  # steps of burn-in before each slice
+    kl_weight: float = _agent(0.5)  # lambda
+    kl_prior: str = _agent("previous")  # previous | standard
+    kl_reduction: str = _agent("sum")  # sum over time | mean
+    target_encoders: bool = _agent(True)  # target critic (TD3: and actor) keep a Polyak copy
+    observation_embedding: int = _agent(32)  # 0 for action or reward: that input is not fed
+    action_embedding: int = _agent(16)
+    reward_embedding: int = _agent(16)
+
+
+@dataclass
+class AlgoConfig:
+    """The algorithm (``conf/algo/``): its name and the updates between two actor updates."""
+
+    name: str = _agent(name="algo")
+    policy_delay: int = 1
+
+
+@dataclass
+class SACConfig(AlgoConfig):
+    """SAC (paper Table 3): automatic entropy tuning from ``alpha_init``."""
+
+    name: str = _agent("sac", name="algo")
+    alpha_init: float = _agent(0.2)
+
+
+@dataclass
+class TD3Config(AlgoConfig):
+    """TD3 (paper Table 3): exploration noise, clipped target noise, a delayed actor."""
+
+    name: str = _agent("td3", name="algo")
+    exploration_noise: float = _agent(0.1)
+    policy_noise: float = _agent(0.2)
+    noise_clip: float = _agent(0.5)
+    policy_delay: int = 2
+
+
+@dataclass
+class LoggerConfig:
+    """A TorchRL logger (``conf/logger/``); fields other than ``backend`` go to ``make_logger``."""
+
+    backend: str = MISSING
+
+
+@dataclass
+class WandbLoggerConfig(LoggerConfig):
+    """Weights & Biases, offline by default (no network needed); needs the ``log`` extra."""
+
+    backend: str = "wandb"
+    offline: bool = True
+    project: str = "torchrl_gruode"
+
+
+@dataclass
+class TrainConfig:
+    """The root of ``conf/train.yaml``: run options and one node per group."""
+
+    seed: int = 0
+    device: str = _agent("cpu")
+    resume: Any = False  # true: continue from <run dir>/checkpoints (error if none); auto: if any
+    compile: bool = False  # torch.compile the loss computation
+    init: str = _agent("torch")  # network initialisation: torch | pomdp_baselines
+    precision: str = "fp32"  # fp32, or bf16: the update's matrix products in bf16
+    progress: bool = True  # progress bar
+    updates_per_frame: float = 1.0  # gradient updates per collected frame (after init_random)
+    log_every_updates: int = 100
+    frames: FramesConfig = field(default_factory=FramesConfig)
+    buffer: BufferConfig = field(default_factory=BufferConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    guard: GuardConfig = field(default_factory=GuardConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+
+#: Each algorithm's schema, by ``algo.name`` (``conf/algo/<name>.yaml`` inherits ``base_<name>``).
+ALGO_CONFIGS: dict[str, type[AlgoConfig]] = {"sac": SACConfig, "td3": TD3Config}
+
+#: Each logger backend's schema (``conf/logger/<backend>.yaml`` inherits ``base_<backend>``).
+LOGGER_CONFIGS: dict[str, LoggerConfig] = {
+    "csv": LoggerConfig(backend="csv"),
+    "tensorboard": LoggerConfig(backend="tensorboard"),
+    "wandb": WandbLoggerConfig(),
+    "none": LoggerConfig(backend="none"),
+}
+
+#: Keys moved since earlier runs were recorded: old dotted key -> new dotted key.
+RENAMED: dict[str, str] = {
+    "encoder.frame_stack": "env.frame_stack",
+    "encoder.full_observation": "env.full_observation",
+}
+
+
+def register_schemas(store: ConfigStore | None = None) -> ConfigStore:
+    """Store the schemas under the names the YAML defaults lists use (done on import).
+
+    Examples:
+        >>> store = register_schemas()
+        >>> sorted(store.list("algo"))
+        ['base_sac.yaml', 'base_td3.yaml']
+    """
+    store = ConfigStore.instance() if store is None else store
+    store.store(name="base_train", node=TrainConfig)
+    store.store(group="encoder", name="base_encoder", node=EncoderConfig)
+    for name, schema in ALGO_CONFIGS.items():
+        store.store(group="algo", name=f"base_{name}", node=schema)
+    for name, node in LOGGER_CONFIGS.items():
+        store.store(group="logger", name=f"base_{name}", node=node)
+    return store
+
+
+def upgrade_config(config: dict) -> dict:
+    """A copy of a plain config dict with the keys of :data:`RENAMED` moved to their new place.
+
+    Configs saved by earlier runs (checkpoints, ``run_info.json``) then compare
+    and rebuild like new ones; a config already in the new layout is unchanged.
+
+    Examples:
+        >>> upgrade_config({"encoder": {"name": "framestack", "frame_stack": 3}, "env": {"name": "X"}})
+        {'encoder': {'name': 'framestack'}, 'env': {'name': 'X', 'frame_stack': 3}}
+    """
+    config = copy.deepcopy(config)
+    for old, new in RENAMED.items():
+        (old_group, old_key), (new_group, new_key) = old.split("."), new.split(".")
+        source = config.get(old_group)
+        if isinstance(source, dict) and old_key in source:
+            value = source.pop(old_key)
+            config.setdefault(new_group, {}).setdefault(new_key, value)
+    return config
+
+
+def typed_config(config: DictConfig | dict) -> DictConfig:
+    """A train config checked against the schema: as composed, or a plain (saved) dict upgraded and merged.
+
+    Raises:
+        ValueError: ``algo.name`` or ``logger.backend`` names no schema.
+
+    Examples:
+        >>> cfg = typed_config({"algo": {"name": "td3"}, "encoder": {"name": "gru", "core": "gru"},
+        ...                     "env": {"name": "Pendulum-V"}})
+        >>> cfg.algo.policy_delay, cfg.encoder.hidden_size, OmegaConf.get_type(cfg.algo).__name__
+        (2, 128, 'TD3Config')
+    """
+    if isinstance(config, DictConfig) and OmegaConf.get_type(config) is TrainConfig:
+        return config
+    if isinstance(config, DictConfig):
+        config = OmegaConf.to_container(config, resolve=True)
+    config = upgrade_config(dict(config))
+    base = OmegaConf.structured(TrainConfig)
+    algo = (config.get("algo") or {}).get("name", "sac")
+    if algo not in ALGO_CONFIGS:
+        raise ValueError(f"unknown algo.name={algo!r}; choose one of {tuple(ALGO_CONFIGS)}")
+    backend = (config.get("logger") or {}).get("backend", "csv")
+    if backend not in LOGGER_CONFIGS:
+        raise ValueError(f"unknown logger.backend={backend!r}; choose one of {tuple(LOGGER_CONFIGS)}")
+    base.algo = OmegaConf.structured(ALGO_CONFIGS[algo])
+    base.logger = OmegaConf.structured(LOGGER_CONFIGS[backend])
+    return OmegaConf.merge(base, config)
+
+
+def agent_fields(node: DictConfig, prefix: str = "") -> dict[str, Any]:
+    """The ``make_agent`` arguments a typed config node holds (fields marked ``agent``), nested nodes too.
+
+    Lists become tuples. ``prefix`` is the node's dotted key (for error messages).
+
+    Raises:
+        ValueError: an ``agent`` field is missing (``???``).
+
+    Examples:
+        >>> agent_fields(OmegaConf.structured(OptimConfig))
+        {'gamma': 0.99, 'num_cells': (256, 256)}
+        >>> agent_fields(OmegaConf.structured(EncoderConfig), "encoder")
+        Traceback (most recent call last):
+        ...
+        ValueError: encoder.core is missing: give it a value
+    """
+    schema = OmegaConf.get_type(node)
+    out: dict[str, Any] = {}
+    if not is_dataclass(schema):
+        return out
+    for f in fields(schema):
+        key = f"{prefix}.{f.name}" if prefix else f.name
+        if OmegaConf.is_missing(node, f.name):
+            if f.metadata.get("agent"):
+                raise ValueError(f"{key} is missing: give it a value")
+            continue
+        value = node[f.name]
+        if isinstance(value, DictConfig):
+            out.update(agent_fields(value, key))
+        elif f.metadata.get("agent"):
+            name = f.name if f.metadata["agent"] is True else f.metadata["agent"]
+            value = OmegaConf.to_container(value) if OmegaConf.is_config(value) else value
+            out[name] = tuple(value) if isinstance(value, list) else value
+    return out
+
+
+register_schemas()
