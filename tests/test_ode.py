@@ -209,8 +209,10 @@ def test_a_solver_registered_from_outside_is_found_by_name_and_used_by_the_cell(
         assert get_solver("test_ralston").name == "test_ralston"
         y0 = torch.tensor([[1.0, 0.5]], dtype=torch.float64)
         exact = oscillator_exact(y0, torch.tensor(1.0, dtype=torch.float64))
-        errors = [(odesolve(oscillator, y0, 1.0, method="test_ralston", steps=n) - exact).norm().item()
-                  for n in (16, 32)]  # fmt: skip
+        errors = [
+            (odesolve(oscillator, y0, 1.0, method="test_ralston", steps=n) - exact).norm().item()
+            for n in (16, 32)
+        ]
         assert errors[0] / errors[1] == pytest.approx(4.0, rel=0.15)  # second order
         cell = GRUODECell(3, 4, method="test_ralston", steps=2).double()
         assert not cell.uses_fused_scan  # it declares no fused path: the reference loop
@@ -234,7 +236,8 @@ def test_register_solver_errors_name_the_bad_value():
 
     with pytest.raises(ValueError, match="name='not a name'"):
         register_solver("not a name")
-    with pytest.raises(TypeError, match=r"register_solver\('x'\) decorates Solver subclasses, got <class 'int'>"):
+    match = r"register_solver\('x'\) decorates Solver subclasses, got <class 'int'>"
+    with pytest.raises(TypeError, match=match):
         register_solver("x")(int)
 
 
@@ -246,8 +249,9 @@ def test_no_solver_name_is_tested_outside_ode_py():
     import torchrl_gruode
 
     package = Path(torchrl_gruode.__file__).parent
-    files = [*package.glob("modules/*.py"), *package.glob("cores/*.py"), *package.glob("training/*.py"),
-             package / "agents.py"]  # fmt: skip
+    files = [package / "agents.py"]
+    for pattern in ("modules/*.py", "cores/*.py", "training/*.py", "algorithms/*.py"):
+        files += package.glob(pattern)
     hits = []
     for path in files:
         for node in ast.walk(ast.parse(path.read_text())):

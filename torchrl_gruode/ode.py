@@ -217,9 +217,10 @@ class AdaptiveSolver(Solver):
         try:
             from torchdiffeq import odeint
         except ImportError as err:  # pragma: no cover - depends on the environment
+            fixed = [n for n, s in SOLVERS.items() if not s.adaptive]
             raise ImportError(
                 f"method={self.name!r} needs torchdiffeq: pip install torchdiffeq "
-                f"(or pick a fixed-grid method: {[n for n, s in SOLVERS.items() if not s.adaptive]})"
+                f"(or pick a fixed-grid method: {fixed})"
             ) from err
         grid = torch.tensor([0.0, 1.0], dtype=y0.dtype, device=y0.device)
 

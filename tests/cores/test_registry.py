@@ -74,7 +74,8 @@ def _private_imports(path: Path, own: str | None = None) -> list[str]:
         if isinstance(node, ast.ImportFrom) and node.module and node.module != "__future__":
             parts = node.module.split(".")
             package = ".".join(parts[:-1]) if parts[-1].startswith("_") else node.module
-            private = any(p.startswith("_") for p in parts) or any(a.name.startswith("_") for a in node.names)
+            private = any(p.startswith("_") for p in parts)
+            private = private or any(a.name.startswith("_") for a in node.names)
             if private and package != own:
                 hits.append(f"{path.name}:{node.lineno} {node.module}")
     return hits

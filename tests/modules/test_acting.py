@@ -129,13 +129,16 @@ def test_a_registered_memoryless_core_gets_its_interval_and_acts_as_the_full_pol
 
     try:
         torch.manual_seed(0)
-        agent = make_agent(1, 1, encoder="test_dt_scaled", dt_key="dt", hidden_size=16, context_size=4)
+        agent = make_agent(
+            1, 1, encoder="test_dt_scaled", dt_key="dt", hidden_size=16, context_size=4
+        )
         fast, full = agent.exploration_policy, agent.exploration_policy.full_policy
         td = env_step(agent, "Pendulum-V", dt_sampling="uniform")
         actions = []
         for dt in (0.01, 0.3):
             td["dt"] = torch.full_like(td["dt"], dt)
-            a, b = act(fast, td, ExplorationType.DETERMINISTIC), act(full, td, ExplorationType.DETERMINISTIC)
+            a = act(fast, td, ExplorationType.DETERMINISTIC)
+            b = act(full, td, ExplorationType.DETERMINISTIC)
             torch.testing.assert_close(a["action"], b["action"], atol=1e-6, rtol=1e-5)
             feats, states = agent.actor_encoder.step(td)
             assert states == [] and feats.shape[-1] == 8

@@ -474,13 +474,15 @@ def _count_dt_checks(monkeypatch):
 def test_dt_is_validated_once_per_call(monkeypatch, num_layers, method):
     """One check per module call, in sequential and recurrent mode, whatever the layers,
     solver (rk4 takes the step loop) and sub-steps; none per time step or sub-step."""
-    module = GRUODEModule(3, 6, num_layers, in_key="x", out_key="h", dt_key="dt", method=method).double()
+    module = GRUODEModule(3, 6, num_layers, in_key="x", out_key="h", dt_key="dt", method=method)
+    module = module.double()
     data = sequence_td()
     calls = _count_dt_checks(monkeypatch)
     with set_recurrent_mode(True):
         module(data.clone())
     assert calls == [(5, 12, 1)]
-    step = data[:, 1].clone().set("recurrent_state", torch.zeros(5, num_layers, 6, dtype=torch.float64))
+    step = data[:, 1].clone()
+    step["recurrent_state"] = torch.zeros(5, num_layers, 6, dtype=torch.float64)
     calls.clear()
     module(step)
     assert calls == [(5, 1)]

@@ -39,7 +39,9 @@ def torch_rnn_scan(core: Core, rnn, x: Tensor, is_init: Tensor, h0) -> tuple[Ten
     episode starts inside it, else TorchRL's module (which splits and pads at resets)."""
     lstm = len(core.state_names) == 2
     if bool(is_init[:, 1:].any()):
-        sub = TensorDict({keys.IS_INIT: is_init, core.settings.input_key: x}, batch_size=x.shape[:2])
+        sub = TensorDict(
+            {keys.IS_INIT: is_init, core.settings.input_key: x}, batch_size=x.shape[:2]
+        )
         for key, value in zip(core.state_keys, h0 or ()):
             stored = torch.zeros(*x.shape[:2], *value.shape[1:], dtype=value.dtype, device=value.device)
             stored[:, 0] = value

@@ -94,7 +94,8 @@ class GRUODECore(GRUODEModule, Core):
         h = gru_gate_step(xp, x, state[0], weights)
         cell = self.cell
         if "ode1_w" in weights and cell.solver.supports_arrays:
-            w1, b1, w2, b2 = weights["ode1_w"], weights["ode1_b"], weights["ode2_w"], weights["ode2_b"]
+            w1, b1 = weights["ode1_w"], weights["ode1_b"]
+            w2, b2 = weights["ode2_w"], weights["ode2_b"]
             h = cell.flow(h, dt, field=lambda y: ODEFunc.apply_transposed(xp, y, w1, b1, w2, b2))
         elif isinstance(dt, float):
             h = via_torch(xp, lambda y: cell.flow(y, dt), h)

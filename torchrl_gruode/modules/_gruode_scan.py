@@ -356,7 +356,7 @@ def _scan_forward(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b
     ys = xw.new_empty(nT, nK, B, H)  # the input of each Euler step
     us = xw.new_empty(nT, nK, B, Hh)  # tanh(W1 y + b1) of each Euler step
     hp_all = xw.new_empty(nT, B, H) if keep is not None else xw.new_empty(0)
-    f = xw.new_empty(B, H)  # the slope; also the last sub-step's result where padding may overrule it
+    f = xw.new_empty(B, H)  # the slope; also the last sub-step's result when padding may apply
     w_hh_t, w1_t, w2_t = (_step_weight(w, xw.dtype).t() for w in (w_hh, w1, w2))
     scalar_h = not isinstance(hs, Tensor)
 
@@ -367,11 +367,15 @@ def _scan_forward(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b
         return views if save else views * T
 
     x_rz, x_n = xw[..., : 2 * H].unbind(0), xw[..., 2 * H :].unbind(0)
-    gh_l, gh_rz, gh_n = per_step(gh_all), per_step(gh_all[..., : 2 * H]), per_step(gh_all[..., 2 * H :])
+    gh_l = per_step(gh_all)
+    gh_rz, gh_n = per_step(gh_all[..., : 2 * H]), per_step(gh_all[..., 2 * H :])
     rz_l, r_l, z_l = per_step(rz_all), per_step(rz_all[..., :H]), per_step(rz_all[..., H:])
     n_l, out_l = per_step(n_all), out.unbind(0)
-    ys_l = [y.unbind(0) for y in ys.unbind(0)] if save else [ys[0, 0:1].expand(steps, B, H).unbind(0)] * T
-    us_l = [u.unbind(0) for u in us.unbind(0)] if save else [us[0, 0:1].expand(steps, B, Hh).unbind(0)] * T
+    if save:  # [t][k]: the input of Euler sub-step k of step t, and its tanh(W1 y + b1)
+        ys_l, us_l = [y.unbind(0) for y in ys.unbind(0)], [u.unbind(0) for u in us.unbind(0)]
+    else:
+        ys_l = [ys[0, 0:1].expand(steps, B, H).unbind(0)] * T
+        us_l = [us[0, 0:1].expand(steps, B, Hh).unbind(0)] * T
     hp_l = per_step(hp_all) if keep is not None else None
     keep_l = keep.unbind(0) if keep is not None else None
     add_l = add.unbind(0) if add is not None else None
@@ -405,12 +409,14 @@ def _scan_forward(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b
 
 def _scan_saving(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
     """:func:`_scan_forward` keeping what the backward reads."""
-    return _scan_forward(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2, save=True)
+    args = (xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2)
+    return _scan_forward(*args, save=True)
 
 
 def _scan_no_grad(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2):
     """:func:`_scan_forward` keeping nothing for a backward pass (only the states)."""
-    return _scan_forward(xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2, save=False)
+    args = (xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2)
+    return _scan_forward(*args, save=False)
 
 
 # ---------------------------------------------------------------- torch.compile

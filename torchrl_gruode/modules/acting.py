@@ -144,7 +144,8 @@ class _EncoderStep:
         prev = [require_key(td, k, fix) for k in self.state_keys]
         hx = []
         if prev:
-            reset = xp.array(require_key(td, keys.IS_INIT, "Append InitTracker() to the env.")).reshape(n, 1)
+            is_init = require_key(td, keys.IS_INIT, "Append InitTracker() to the env.")
+            reset = xp.array(is_init).reshape(n, 1)
             hx = [xp.where(reset, 0.0, xp.array(p).reshape(n, -1)) for p in prev]
         dt = self.core.interval(td)  # validated there; a float, a tensor or None from here
         if isinstance(dt, Tensor):

@@ -269,7 +269,8 @@ class GRUODECell(nn.Module):
             >>> import torch
             >>> from torchrl_gruode.ode import odesolve
             >>> cell, h = GRUODECell(2, 4, method="rk4", steps=2), torch.randn(3, 4)
-            >>> torch.allclose(cell.flow(h, 0.1), odesolve(cell.ode_func, h, 0.1, method="rk4", steps=2))
+            >>> ref = odesolve(cell.ode_func, h, 0.1, method="rk4", steps=2)
+            >>> torch.allclose(cell.flow(h, 0.1), ref)
             True
         """
         if field is None:
@@ -297,7 +298,8 @@ class GRUODECell(nn.Module):
     @property
     def uses_fused_scan(self) -> bool:
         """Whether :meth:`forward_sequence` takes the fused scan: the default ``ODEFunc``,
-        ``fused=True`` and a solver that declares it (:meth:`~torchrl_gruode.ode.Solver.fused_scan_steps`)."""
+        ``fused=True`` and a solver that declares it
+        (:meth:`~torchrl_gruode.ode.Solver.fused_scan_steps`)."""
         return self._functional and self.solver.fused_scan_steps(self.steps) is not None
 
     def forward_sequence(
@@ -720,7 +722,9 @@ class GRUODEModule(TensorDictModuleBase):
             )
         return value
 
-    def interval(self, tensordict: TensorDictBase, batch: torch.Size | None = None) -> float | Tensor:
+    def interval(
+        self, tensordict: TensorDictBase, batch: torch.Size | None = None
+    ) -> float | Tensor:
         """The interval of a call, validated once here (the module's entry): the constant
         ``dt`` (checked when built), or the ``dt_key`` entry of shape ``[*batch, 1]``
         (``batch``: the tensordict's by default), finite and >= 0.
