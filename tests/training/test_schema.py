@@ -86,19 +86,23 @@ def test_a_typo_inside_a_yaml_file_fails_too(tmp_path):
     assert "full_key: eval.every_frame" in message and "EvalConfig" in message, message
 
 
-def test_every_env_and_encoder_composes_to_typed_nodes():
-    envs = sorted(p.stem for p in (CONF / "env").glob("*.yaml"))
+def test_every_task_family_and_encoder_composes_to_typed_nodes():
+    """One env per task family (tests/training/test_task_settings.py composes every env file)."""
+    families = {}
+    for path in sorted((CONF / "env").glob("*.yaml")):
+        families.setdefault(yaml.safe_load(path.read_text())["defaults"][0]["/task_family"], path.stem)
     encoders = sorted(p.stem for p in (CONF / "encoder").glob("*.yaml"))
-    assert len(envs) >= 36 and len(encoders) == 6
-    for env in envs:
-        cfg = config(f"env={env}")
-        assert OmegaConf.get_type(cfg) is TrainConfig and cfg.env.name, env
-        env_spec(cfg)  # a known env name
-    for encoder in encoders:
-        for algo, schema in ALGO_CONFIGS.items():
-            cfg = config(f"encoder={encoder}", f"algo={algo}")
-            assert OmegaConf.get_type(cfg.encoder) is EncoderConfig
-            assert OmegaConf.get_type(cfg.algo) is schema
+    assert len(families) == 6 and len(encoders) == 6
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        for env in families.values():
+            cfg = compose("train", overrides=[f"env={env}"])
+            assert OmegaConf.get_type(cfg) is TrainConfig and cfg.env.name, env
+            env_spec(cfg)  # a known env name
+        for encoder in encoders:
+            for algo, schema in ALGO_CONFIGS.items():
+                cfg = compose("train", overrides=[f"encoder={encoder}", f"algo={algo}"])
+                assert OmegaConf.get_type(cfg.encoder) is EncoderConfig
+                assert OmegaConf.get_type(cfg.algo) is schema
 
 
 def test_each_default_is_stated_once():
@@ -173,24 +177,32 @@ def test_a_saved_plain_config_is_upgraded_and_typed():
     assert SACConfig().policy_delay == 1 and TD3Config().policy_delay == 2
 
 
-def _recorded_runs():
-    runs = sorted((ROOT / "docs" / "results").rglob("run_info.json"))
-    return [r for r in runs  # those recipes/train.py made (not benchmarks/learn.py's)
-            if str(json.loads(r.read_text()).get("command", [""])[0]).endswith("train.py")]
+def _recorded_runs() -> dict[tuple, Path]:
+    """One run per distinct command line (seeds aside) that recipes/train.py recorded under
+    docs/results (benchmarks/learn.py's runs have no train.py command line)."""
+    runs = {}
+    for path in sorted((ROOT / "docs" / "results").rglob("run_info.json")):
+        command = json.loads(path.read_text()).get("command") or [""]
+        if str(command[0]).endswith("train.py"):
+            overrides = tuple(a for a in command[1:] if "=" in a and not a.startswith(
+                ("-", "hydra.", "resume=", "seed=")))  # fmt: skip
+            runs.setdefault(overrides, path)
+    return runs
 
 
 def test_recorded_runs_compare_with_the_configs_they_compose_now():
-    """Every run under docs/results, composed again from its command line: the resume
-    config-diff finds no difference but the keys added after the run (absent from it)."""
+    """Every kind of run under docs/results, composed again from its command line: the resume
+    config-diff finds no difference but the keys added after the run (absent from it), and
+    the run rebuilds the same env and agent."""
     runs = _recorded_runs()
-    assert len(runs) >= 20
-    for path in runs:
-        info = json.loads(path.read_text())
-        overrides = [a for a in info["command"][1:]
-                     if "=" in a and not a.startswith(("-", "hydra.", "resume="))]  # fmt: skip
-        now = OmegaConf.to_container(config(*overrides, f"resume={info['config']['resume']}"),
-                                     resolve=True)  # fmt: skip
-        diffs = config_differences(upgrade_config(info["config"]), now)
-        assert all("<absent> (saved)" in d for d in diffs), (path, diffs)
-        assert agent_kwargs(info["config"]) == agent_kwargs(now), path  # the same agent
-        assert env_spec(info["config"]) == env_spec(now), path
+    assert len(runs) >= 10
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        for overrides, path in runs.items():
+            saved = json.loads(path.read_text())["config"]
+            extra = [f"seed={saved['seed']}", f"resume={str(saved['resume']).lower()}"]
+            now = OmegaConf.to_container(compose("train", overrides=[*overrides, *extra]),
+                                         resolve=True)  # fmt: skip
+            diffs = config_differences(upgrade_config(saved), now)
+            assert all("<absent> (saved)" in d for d in diffs), (path, diffs)
+            assert agent_kwargs(saved) == agent_kwargs(now), path  # the same agent
+            assert env_spec(saved) == env_spec(now), path
