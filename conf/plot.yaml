@@ -12,7 +12,7 @@ mode: curves           # curves: curves.png | bars: curves.png and bars.png (fin
 name: null             # the mode's figure's file stem; null: the mode (curves.png, bars.png)
 tasks: null            # panels / rows to show, in this order; null: all, in the paper's order
 labels: null           # variants to show, in this order; null: all (gruode, gru, lstm, mlp, ... first)
-label_keys: []         # dotted config keys added to the variant, e.g. [encoder.target_encoders]
+label_keys: []         # dotted config keys added to the variant, e.g. [loss.target_encoders]
 names: {}              # raw variant -> its label in words, over the built-in rule (gruode: GRU-ODE)
 k: 5                   # last_k: the mean of each seed's last k evaluations
 compare: null          # pairs [a, b] compared (a - b) where a task has both; null: the defaults

@@ -4,7 +4,7 @@
 #   bash docs/results/reproduce.sh all         # everything below, the most telling runs first
 #   bash docs/results/reproduce.sh classic     # Pendulum-V/P, CartPole-V/P: gruode vs gru vs mlp, 3 seeds
 #   bash docs/results/reproduce.sh irregular   # irregular Pendulum-V, CartPole-V: gruode+dt vs gru+dt vs gru
-#   bash docs/results/reproduce.sh ablation    # Pendulum-V gruode with encoder.target_encoders=false
+#   bash docs/results/reproduce.sh ablation    # Pendulum-V gruode with loss.target_encoders=false
 #   bash docs/results/reproduce.sh peer        # pomdp-baselines' recurrent-TD3 protocol on Pendulum-V, 5 seeds
 #   bash docs/results/reproduce.sh peer_torch_init  # the same LSTM-TD3 with PyTorch's default initialisation
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
@@ -64,7 +64,7 @@ irregular() {  # $1: task
 }
 
 ablation() {  # the cheaper option of the update-speed issue: targets read the online encoders
-  run ablation "Pendulum-V/gruode-online-targets" env=Pendulum-V encoder=gruode encoder.target_encoders=false
+  run ablation "Pendulum-V/gruode-online-targets" env=Pendulum-V encoder=gruode loss.target_encoders=false
 }
 
 # pomdp-baselines' example notebook (REFERENCE.md section 5): embeddings 32/8/8, hidden 128,
@@ -82,9 +82,9 @@ PEER="frames.total=15000 frames.init_random=1000 frames.per_batch=200 updates_pe
 peer() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer Pendulum-V/lstm-td3 env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 encoder.kl_weight=0 init=pomdp_baselines $PEER
+  run peer Pendulum-V/lstm-td3 env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=pomdp_baselines $PEER
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 encoder.kl_weight=0 init=pomdp_baselines $PEER
+  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=pomdp_baselines $PEER
   # shellcheck disable=SC2086
   run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode encoder.steps=3 algo=td3 algo.policy_delay=1 init=pomdp_baselines $PEER
   # shellcheck disable=SC2086
@@ -93,7 +93,7 @@ peer() {
 peer_torch_init() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer Pendulum-V/lstm-td3-torch-init env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 encoder.kl_weight=0 init=torch $PEER
+  run peer Pendulum-V/lstm-td3-torch-init env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=torch $PEER
 }
 
 case "${1:-all}" in
@@ -110,7 +110,7 @@ case "${1:-all}" in
     python recipes/plot.py runs=docs/results/classic/runs out_dir=docs/results/classic
     python recipes/plot.py runs=docs/results/irregular/runs mode=bars out_dir=docs/results/irregular
     python recipes/plot.py runs=[docs/results/classic/runs/Pendulum-V/gruode,docs/results/ablation/runs] \
-      label_keys=[encoder.target_encoders] out_dir=docs/results/ablation
+      label_keys=[loss.target_encoders] out_dir=docs/results/ablation
     for enc in gruode gru; do  # the figure of seed 0; the probe's R^2 of every seed
       r2=""
       for seed in $SEEDS; do

@@ -19,6 +19,7 @@ from torchrl_gruode.training.config import agent_kwargs, env_spec, logger_kwargs
 from torchrl_gruode.training.resume import config_differences
 from torchrl_gruode.training.schema import (
     ALGO_CONFIGS,
+    RENAMED,
     EncoderConfig,
     SACConfig,
     TD3Config,
@@ -129,6 +130,14 @@ def test_env_options_live_in_the_env_group():
     assert env_spec(config("encoder=framestack", "env.frame_stack=2"))[1] == {"frame_stack": 2}
 
 
+def test_the_loss_section_holds_the_kl_and_the_target_encoders():
+    cfg = config("loss.kl_weight=0", "loss.target_encoders=false", "loss.kl_prior=standard")
+    kwargs = agent_kwargs(cfg)
+    assert (kwargs["kl_weight"], kwargs["target_encoders"], kwargs["kl_prior"]) == (0.0, False, "standard")
+    assert "kl_weight" not in cfg.encoder and "target_encoders" not in cfg.encoder
+    assert "encoder.kl_weight" in composition_error("encoder.kl_weight=0")  # moved: RENAMED
+
+
 def test_agent_kwargs_cover_make_agent_exactly():
     """Every make_agent keyword is reached by the schema (one algorithm's or the other's)."""
     params = inspect.signature(make_agent).parameters
@@ -190,6 +199,11 @@ def _recorded_runs() -> dict[tuple, Path]:
     return runs
 
 
+def _renamed(override: str) -> str:
+    key, _, value = override.partition("=")
+    return f"{RENAMED.get(key, key)}={value}"
+
+
 def test_recorded_runs_compare_with_the_configs_they_compose_now():
     """Every kind of run under docs/results, composed again from its command line: the resume
     config-diff finds no difference but the keys added after the run (absent from it), and
@@ -198,6 +212,7 @@ def test_recorded_runs_compare_with_the_configs_they_compose_now():
     assert len(runs) >= 10
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         for overrides, path in runs.items():
+            overrides = [_renamed(o) for o in overrides]  # as reproduce.sh now spells them
             saved = json.loads(path.read_text())["config"]
             extra = [f"seed={saved['seed']}", f"resume={str(saved['resume']).lower()}"]
             now = OmegaConf.to_container(compose("train", overrides=[*overrides, *extra]),

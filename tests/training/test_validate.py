@@ -64,7 +64,7 @@ BAD = [
     (["optim.tau=0"], "optim.tau", "0.0"),
     (["optim.tau=1.5"], "optim.tau", "1.5"),
     (["optim.grad_clip=0"], "optim.grad_clip", "0.0"),
-    (["encoder.kl_weight=-1"], "encoder.kl_weight", "-1.0"),
+    (["loss.kl_weight=-1"], "loss.kl_weight", "-1.0"),
     (["algo.alpha_init=0"], "algo.alpha_init", "0.0"),
     (["algo=td3", "algo.policy_delay=0"], "algo.policy_delay", "0"),
     (["algo=td3", "algo.policy_noise=-0.2"], "algo.policy_noise", "-0.2"),
@@ -95,7 +95,7 @@ def test_every_bad_value_names_the_key_the_value_and_the_range(overrides, key, v
     "overrides",
     [["encoder.observation_embedding=0"], ["encoder.reward_embedding=0", "encoder.action_embedding=0"],
      ["buffer.slice_len=-1"], ["optim.gamma=1"], ["optim.tau=1"], ["updates_per_frame=0"],
-     ["frames.init_random=0"], ["encoder.kl_weight=0"], ["seed=0"], ["resume=auto"], ["resume=true"],
+     ["frames.init_random=0"], ["loss.kl_weight=0"], ["seed=0"], ["resume=auto"], ["resume=true"],
      ["optim.encoder_lr=null"], ["guard.skip_nonfinite=3"]],
 )  # fmt: skip
 def test_allowed_edge_values_pass(overrides):

@@ -137,13 +137,17 @@ def _get(config: dict, dotted: str, default: Any = None) -> Any:
 
 
 def _read_config(run_dir: Path, info: dict) -> dict:
+    """The run's config, with keys moved since it was recorded at their new place."""
+    from torchrl_gruode.training.schema import upgrade_config
+
     config = info.get("config")
     if config:
-        return config
+        return upgrade_config(config)
     if (run_dir / "config.yaml").is_file():
         from omegaconf import OmegaConf
 
-        return OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml"), resolve=False)
+        config = OmegaConf.to_container(OmegaConf.load(run_dir / "config.yaml"), resolve=False)
+        return upgrade_config(config)
     return {}
 
 

@@ -55,6 +55,7 @@ __all__ = [
     "FramesConfig",
     "GuardConfig",
     "LoggerConfig",
+    "LossConfig",
     "OptimConfig",
     "SACConfig",
     "TD3Config",
@@ -156,13 +157,19 @@ class EncoderConfig:
     shared: bool = _agent(False, name="shared_encoder")  # one encoder for actor and critic
     initial_state: str = _agent("zero")  # state at a slice start: zero | stored
     burn_in: int = _agent(0)  # steps of burn-in before each slice
-    kl_weight: float = _agent(0.5)  # lambda
-    kl_prior: str = _agent("previous")  # previous | standard
-    kl_reduction: str = _agent("sum")  # sum over time | mean
-    target_encoders: bool = _agent(True)  # target critic (TD3: and actor) keep a Polyak copy
     observation_embedding: int = _agent(32)  # 0 for action or reward: that input is not fed
     action_embedding: int = _agent(16)
     reward_embedding: int = _agent(16)
+
+
+@dataclass
+class LossConfig:
+    """The context KL term added to the algorithm's loss, and the target encoders."""
+
+    kl_weight: float = _agent(0.5)  # lambda; 0: no KL term
+    kl_prior: str = _agent("previous")  # previous | standard
+    kl_reduction: str = _agent("sum")  # sum over time | mean
+    target_encoders: bool = _agent(True)  # target critic (TD3: and actor) keep a Polyak copy
 
 
 @dataclass
@@ -230,6 +237,7 @@ class TrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     algo: AlgoConfig = field(default_factory=AlgoConfig)
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
 
 
@@ -248,6 +256,10 @@ LOGGER_CONFIGS: dict[str, LoggerConfig] = {
 RENAMED: dict[str, str] = {
     "encoder.frame_stack": "env.frame_stack",
     "encoder.full_observation": "env.full_observation",
+    "encoder.kl_weight": "loss.kl_weight",
+    "encoder.kl_prior": "loss.kl_prior",
+    "encoder.kl_reduction": "loss.kl_reduction",
+    "encoder.target_encoders": "loss.target_encoders",
 }
 
 

@@ -62,7 +62,7 @@ def non_negative(key: str) -> Rule:
     """A number ``>= 0``.
 
     Examples:
-        >>> non_negative("encoder.kl_weight").check(0)
+        >>> non_negative("loss.kl_weight").check(0)
         True
     """
     return Rule(key, lambda v: _number(v) and v >= 0, "a finite number >= 0")
@@ -139,7 +139,7 @@ TRAIN_RULES: tuple[Rule, ...] = (
     non_negative("encoder.dt"),
     int_at_least("encoder.burn_in", 0),
     int_at_least("env.frame_stack", 1),
-    non_negative("encoder.kl_weight"),
+    non_negative("loss.kl_weight"),
     int_at_least("eval.episodes", 1),
     int_at_least("eval.every_frames", 1),
     int_at_least("checkpoint.every_frames", 1),
