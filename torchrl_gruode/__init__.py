@@ -20,13 +20,14 @@ from torchrl_gruode.modules import (
     context_features,
 )
 from torchrl_gruode.objectives import ContextKLLoss, gaussian_kl
-from torchrl_gruode.ode import SOLVERS, odesolve
+from torchrl_gruode.ode import SOLVERS, Solver, get_solver, odesolve, register_solver
 
 __version__ = "0.1.0"
 
 __all__ = [
     "CONTEXT_FEATURES",
     "SOLVERS",
+    "Solver",
     "Algorithm",
     "ContextKLLoss",
     "ContextModule",
@@ -39,9 +40,11 @@ __all__ = [
     "gaussian_kl",
     "get_algorithm",
     "get_core",
+    "get_solver",
     "list_algorithms",
     "list_cores",
     "odesolve",
     "register_algorithm",
     "register_core",
+    "register_solver",
 ]

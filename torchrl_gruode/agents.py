@@ -34,6 +34,7 @@ from torchrl_gruode.initialization import (
 )
 from torchrl_gruode.modules.encoders import CORES, ContextEncoder
 from torchrl_gruode.objectives.recurrent import ACTOR_CONTEXT, CRITIC_CONTEXT
+from torchrl_gruode.ode import DEFAULT_DT
 
 __all__ = [
     "ALGOS", "Agent", "make_agent", "make_actor_head", "make_critic_head", "fed_inputs",
@@ -187,7 +188,7 @@ def make_agent(
     features: Literal["params", "mean", "sample"] = "params",
     method: str = "euler",
     steps: int = 1,
-    dt: float = 0.1,
+    dt: float = DEFAULT_DT,
     dt_key: str | None = None,
     initial_state: Literal["zero", "stored"] = "zero",
     burn_in: int = 0,
@@ -220,7 +221,8 @@ def make_agent(
             :func:`~torchrl_gruode.algorithms.register_algorithm`), or an
             :class:`~torchrl_gruode.algorithms.Algorithm` instance.
         encoder: the core, one of ``gruode``, ``gru``, ``lstm``, ``mlp``.
-        shared_encoder: one encoder for actor and critic (ablation).
+        shared_encoder: one encoder for actor and critic (ablation; always for an
+            algorithm whose ``single_encoder`` is True, e.g. ``varibad``).
         inputs: what the encoders read (``"oar"``: observation, previous action,
             previous reward; see :func:`~torchrl_gruode.modules.encoders.check_inputs`).
         hidden_size, context_size, features: encoder sizes and how the context is read.
@@ -272,6 +274,8 @@ def make_agent(
     else:
         algorithm = get_algorithm(algo).from_options(algo_options, common=common)
     check_init(init)
+    # an algorithm with one encoder for actor and critic (VariBAD's belief) shares it
+    shared_encoder = shared_encoder or getattr(algorithm, "single_encoder", False)
     if encoder not in CORES:
         raise ValueError(f"unknown encoder={encoder!r}; choose one of {CORES}")
     spec = bounded_spec(action_spec, action_size)
