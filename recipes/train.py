@@ -24,25 +24,10 @@ from torchrl.collectors import Collector
 
 from torchrl_gruode.agents import make_agent
 from torchrl_gruode.envs import env_info
-from torchrl_gruode.training import (
-    Updater,
-    make_logger,
-    make_optimizer,
-    make_replay_buffer,
-    make_task_env,
-    stored_keys,
-)  # fmt: skip
+from torchrl_gruode.training import Updater, loop, make_logger, make_optimizer, make_task_env
+from torchrl_gruode.training.builders import make_replay_buffer, stored_keys
 from torchrl_gruode.training.config import agent_kwargs, env_spec, logger_kwargs
 from torchrl_gruode.training.guard import NonFiniteGuard
-from torchrl_gruode.training.loop import (
-    ProgressBar,
-    TrainingRun,
-    checkpoint,
-    collect,
-    evaluate_now,
-    restore,
-    update,
-)  # fmt: skip
 from torchrl_gruode.training.resume import resume_checkpoint, truncate_logs
 from torchrl_gruode.training.run_info import write_run_info
 from torchrl_gruode.training.signals import Interrupted, StopOnSignal
@@ -68,7 +53,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
         200
     """
     validate_config(cfg)  # ranges, before anything is built (keys and types: at composition)
-    run = TrainingRun(cfg, Path(run_dir))
+    run = loop.TrainingRun(cfg, Path(run_dir))
     (env_name, env_options), (eval_name, eval_options) = env_spec(cfg), env_spec(cfg, evaluation=True)
     run.buffer = make_replay_buffer(
         size=cfg.buffer.size, num_slices=cfg.buffer.num_slices, slice_len=cfg.buffer.slice_len,
@@ -98,7 +83,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
         agent, run.optimizer, tau=optim.tau, grad_clip=optim.grad_clip,
         policy_delay=cfg.algo.policy_delay, compile=cfg.compile, precision=cfg.precision,
     )  # fmt: skip
-    restore(run, state)
+    loop.restore(run, state)
     evaluated = bool(run.history["eval"]) and run.last_eval == run.frames
     final_eval_again = run.frames >= cfg.frames.total and not evaluated
     # rows logged after the checkpoint are logged again: cut them (no duplicates)
@@ -114,22 +99,23 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
         )  # fmt: skip
         if state is not None:  # its frame count and trajectory ids (new ones for new episodes)
             run.collector.load_state_dict(state["collector"])
-        bar = ProgressBar(run, total=cfg.frames.total, enabled=cfg.progress)
+        bar = loop.ProgressBar(run, total=cfg.frames.total, enabled=cfg.progress)
         with StopOnSignal() as stop:
             for data in run.collector:
-                collect(run, data)
+                loop.collect(run, data)
                 if run.frames >= cfg.frames.init_random:
-                    update(run, round(data.numel() * cfg.updates_per_frame), stop)
+                    loop.update(run, round(data.numel() * cfg.updates_per_frame), stop)
                 if stop.requested:  # SIGINT/SIGTERM: checkpoint what was done, then exit 130/143
-                    path = checkpoint(run)
-                    print(f"stopped at {run.frames} frames, {run.updater.num_updates} updates: {path}")
+                    path = loop.checkpoint(run)
+                    print(f"stopped at {run.frames} frames, {run.updater.num_updates} updates: "
+                          f"checkpoint {path}")  # fmt: skip
                     run.collector.shutdown()
                     raise Interrupted(stop.signum)
                 if run.frames - run.last_eval >= cfg.eval.every_frames:
-                    evaluate_now(run)
+                    loop.evaluate_now(run)
                 done = run.frames >= cfg.frames.total
                 if run.frames - run.last_ckpt >= cfg.checkpoint.every_frames or done:
-                    checkpoint(run)
+                    loop.checkpoint(run)
                     if not done:  # a fresh, seeded episode: a resumed run (which cannot
                         # restore the env's runtime state) then replays this one exactly
                         env.set_seed(cfg.seed + run.frames)
@@ -138,7 +124,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
         run.collector.shutdown()
         bar.close()
     if not run.history["eval"] or run.last_eval != run.frames:
-        evaluate_now(run)
+        loop.evaluate_now(run)
     summary = {"frames": run.frames, "updates": run.updater.num_updates,
                "final_eval": run.history["eval"][-1], "history": run.history}  # fmt: skip
     (run.run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
