@@ -99,7 +99,7 @@ def first_step(agent) -> TensorDict:
 def test_public_names():
     assert torchrl_gruode.register_algorithm is register_algorithm
     assert torchrl_gruode.get_algorithm is get_algorithm and torchrl_gruode.Algorithm is Algorithm
-    assert list_algorithms() == ("sac", "td3") == tuple(ALGOS)
+    assert list_algorithms()[:3] == ("sac", "td3", "varibad") and tuple(ALGOS) == list_algorithms()
     assert get_algorithm("sac") is SAC and get_algorithm("td3") is TD3
 
 
@@ -175,7 +175,7 @@ def test_parameter_groups_and_target_updaters():
 
 
 def test_registry_errors_name_the_bad_value():
-    with pytest.raises(ValueError, match="unknown algo='ppo'; choose one of \\('sac', 'td3'\\), or register one"):
+    with pytest.raises(ValueError, match="unknown algo='ppo'; choose one of \\('sac', 'td3', 'varibad'\\), or register one"):
         make_agent(OBS, ACT, algo="ppo")
     with pytest.raises(ValueError, match="unknown algo='ppo'"):
         make_actor_head(OBS, ACT, 4, algo="ppo")

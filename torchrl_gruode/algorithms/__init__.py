@@ -1,6 +1,7 @@
 """RL algorithms: one file per algorithm, registered by name.
 
-``sac`` (:class:`SAC`) and ``td3`` (:class:`TD3`) are built in. Add an algorithm from
+``sac`` (:class:`SAC`), ``td3`` (:class:`TD3`) and ``varibad`` (:class:`VariBAD`, off-policy
+VariBAD) are built in. Add an algorithm from
 any package with one :class:`Algorithm` subclass and :func:`register_algorithm`;
 ``make_agent(algo=name)`` then builds it (see :mod:`torchrl_gruode.algorithms.base`).
 
@@ -26,6 +27,7 @@ from torchrl_gruode.algorithms.base import (
 # isort: off
 from torchrl_gruode.algorithms.sac import SAC
 from torchrl_gruode.algorithms.td3 import TD3
+from torchrl_gruode.algorithms.varibad import VariBAD
 
 # isort: on
 
@@ -33,6 +35,7 @@ __all__ = [
     "ALGORITHMS",
     "SAC",
     "TD3",
+    "VariBAD",
     "TRAINING_KINDS",
     "Algorithm",
     "get_algorithm",

@@ -289,7 +289,7 @@ def unregister_algorithm(name: str) -> type[Algorithm]:
         >>> unregister_algorithm("nonexistent")
         Traceback (most recent call last):
         ...
-        ValueError: unknown algo='nonexistent'; choose one of ('sac', 'td3'), or register one with torchrl_gruode.algorithms.register_algorithm
+        ValueError: unknown algo='nonexistent'; choose one of ('sac', 'td3', 'varibad'), or register one with torchrl_gruode.algorithms.register_algorithm
     """
     cls = get_algorithm(name)
     del _REGISTRY[name]
@@ -305,7 +305,7 @@ def get_algorithm(name: str) -> type[Algorithm]:
         >>> get_algorithm("ppo")
         Traceback (most recent call last):
         ...
-        ValueError: unknown algo='ppo'; choose one of ('sac', 'td3'), or register one with torchrl_gruode.algorithms.register_algorithm
+        ValueError: unknown algo='ppo'; choose one of ('sac', 'td3', 'varibad'), or register one with torchrl_gruode.algorithms.register_algorithm
     """
     cls = _REGISTRY.get(name) if isinstance(name, str) else None
     if cls is None:

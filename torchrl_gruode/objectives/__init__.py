@@ -3,5 +3,6 @@
 from torchrl_gruode.objectives.context_kl import ContextKLLoss, gaussian_kl
 from torchrl_gruode.objectives.sac import RecurrentSACLoss
 from torchrl_gruode.objectives.td3 import RecurrentTD3Loss
+from torchrl_gruode.objectives.varibad import VariBADLoss
 
-__all__ = ["ContextKLLoss", "RecurrentSACLoss", "RecurrentTD3Loss", "gaussian_kl"]
+__all__ = ["ContextKLLoss", "RecurrentSACLoss", "RecurrentTD3Loss", "VariBADLoss", "gaussian_kl"]

@@ -1,0 +1,161 @@
+"""Off-policy VariBAD (Zintgraf et al. 2020, the SAC variant of Dorfman et al. 2021, "BOReL").
+
+One recurrent encoder of the trajectory (any registered core; ``gru`` in VariBAD)
+gives the belief ``q(m | tau_:t)`` as its Gaussian context; a reward decoder (and
+optionally a state decoder) and the KL to the previous belief form the ELBO that
+trains it (:class:`~torchrl_gruode.objectives.varibad.VariBADLoss`). SAC's actor and
+critic read the observation and the belief's mean and log-variance (the encoder's
+``features="params"``), detached: the RL loss does not train the encoder.
+
+The KL weight is the loss option ``kl_weight`` (``loss.kl_weight`` in the recipes;
+VariBAD's own default is 1.0, the library's 0.5), its prior ``kl_prior``
+(``"previous"``: VariBAD's; ``"standard"``: its ``kl_to_gauss_prior``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import ClassVar
+
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+from torchrl.data import TensorSpec
+
+from torchrl_gruode.algorithms.base import register_algorithm
+from torchrl_gruode.algorithms.sac import SAC
+from torchrl_gruode.modules.encoders import ContextEncoder
+from torchrl_gruode.objectives.varibad import TransitionDecoder, VariBADLoss, check_pred_type
+
+__all__ = ["VariBAD"]
+
+
+def _check_layers(layers, name: str) -> tuple[int, ...]:
+    layers = tuple(layers)
+    if not all(isinstance(n, int) and n >= 1 for n in layers):
+        raise ValueError(f"{name} must be a sequence of layer sizes >= 1, got {name}={list(layers)}")
+    return layers
+
+
+def _check_coeff(value: float, name: str) -> float:
+    if not value >= 0:
+        raise ValueError(f"{name} must be >= 0 (a loss weight), got {name}={value}")
+    return float(value)
+
+
+@register_algorithm("varibad")
+class VariBAD(SAC):
+    """Off-policy VariBAD: SAC on ``(observation, detached belief)``, the belief trained by the ELBO.
+
+    The agent has one encoder (the belief; :attr:`single_encoder`), which actor
+    and critic both read. Parameter groups: SAC's (``actor``, ``critic``,
+    ``encoders``, ``alpha``) and ``decoder``. Option names and defaults are
+    VariBAD's (its point-robot config).
+
+    Keyword Args:
+        alpha_init: SAC's initial entropy coefficient.
+        reward_decoder_layers: hidden sizes of the reward decoder.
+        rew_pred_type: ``"deterministic"`` (squared error, VariBAD's default) or
+            ``"gaussian"`` (a predicted mean and log-variance).
+        rew_loss_coeff: weight of the reward reconstruction term.
+        input_prev_state, input_action: the reward decoder also reads ``s_t`` and
+            ``a_t`` (it always reads ``s_{t+1}`` and the belief's sample).
+        decode_state: add a state decoder ``p(s_{t+1} | s_t, a_t, m)``.
+        state_decoder_layers, state_pred_type, state_loss_coeff: its sizes, kind, weight.
+        decode_only_past: a belief decodes only the transitions it has seen (VariBAD
+            decodes past and future).
+        sample_latent: decode from a sample of the belief (False: from its mean).
+
+    Examples:
+        >>> from torchrl_gruode.agents import make_agent
+        >>> agent = make_agent(2, 2, algo="varibad", encoder="gru", hidden_size=8, context_size=5,
+        ...                    reward_decoder_layers=(16,))
+        >>> len(agent.encoders), sorted(agent.parameter_groups())
+        (1, ['actor', 'alpha', 'critic', 'decoder', 'encoders'])
+        >>> VariBAD(rew_pred_type="categorical")
+        Traceback (most recent call last):
+        ...
+        ValueError: rew_pred_type='categorical' is not a prediction type; choose one of ('deterministic', 'gaussian')
+    """
+
+    #: One encoder for actor and critic: the belief (``make_agent`` then shares it).
+    single_encoder: ClassVar[bool] = True
+
+    def __init__(
+        self,
+        *,
+        alpha_init: float = 0.2,
+        reward_decoder_layers: Sequence[int] = (64, 32),
+        rew_pred_type: str = "deterministic",
+        rew_loss_coeff: float = 1.0,
+        input_prev_state: bool = False,
+        input_action: bool = False,
+        decode_state: bool = False,
+        state_decoder_layers: Sequence[int] = (64, 32),
+        state_pred_type: str = "deterministic",
+        state_loss_coeff: float = 1.0,
+        decode_only_past: bool = False,
+        sample_latent: bool = True,
+    ):
+        super().__init__(alpha_init=alpha_init)
+        self.reward_decoder_layers = _check_layers(reward_decoder_layers, "reward_decoder_layers")
+        self.rew_pred_type = check_pred_type(rew_pred_type, "rew_pred_type")
+        self.rew_loss_coeff = _check_coeff(rew_loss_coeff, "rew_loss_coeff")
+        self.input_prev_state = bool(input_prev_state)
+        self.input_action = bool(input_action)
+        self.decode_state = bool(decode_state)
+        self.state_decoder_layers = _check_layers(state_decoder_layers, "state_decoder_layers")
+        self.state_pred_type = check_pred_type(state_pred_type, "state_pred_type")
+        self.state_loss_coeff = _check_coeff(state_loss_coeff, "state_loss_coeff")
+        self.decode_only_past = bool(decode_only_past)
+        self.sample_latent = bool(sample_latent)
+
+    def make_loss(
+        self,
+        actor_head: TensorDictModuleBase,
+        critic_head: TensorDictModuleBase,
+        actor_encoder: ContextEncoder,
+        critic_encoder: ContextEncoder | None,
+        *,
+        action_spec: TensorSpec,
+        **loss_options,
+    ) -> VariBADLoss:
+        """:class:`~torchrl_gruode.objectives.varibad.VariBADLoss` on the belief encoder ``actor_encoder``.
+
+        ``target_encoders`` is dropped (the belief has no target copy).
+
+        Raises:
+            ValueError: a separate ``critic_encoder`` (VariBAD has one belief).
+        """
+        if critic_encoder is not None and critic_encoder is not actor_encoder:
+            raise ValueError(
+                "algo='varibad' keeps one belief encoder that actor and critic read: build the "
+                "agent with shared_encoder=True (make_agent does so for it), not a separate critic encoder"
+            )
+        loss_options.pop("target_encoders", None)
+        observation_size = actor_encoder.embed.observation[0].in_features
+        action_size = action_spec.shape[-1]
+        latent_size = actor_encoder.context.head.context_size
+        reward_inputs = observation_size * (1 + self.input_prev_state) + action_size * self.input_action
+        reward_decoder = TransitionDecoder(
+            latent_size, reward_inputs, 1, layers=self.reward_decoder_layers, pred_type=self.rew_pred_type
+        )
+        state_decoder = None
+        if self.decode_state:
+            state_decoder = TransitionDecoder(
+                latent_size, observation_size + action_size, observation_size,
+                layers=self.state_decoder_layers, pred_type=self.state_pred_type,
+            )  # fmt: skip
+        return VariBADLoss(
+            actor_head, critic_head, actor_encoder,
+            reward_decoder=reward_decoder, state_decoder=state_decoder,
+            rew_loss_coeff=self.rew_loss_coeff, state_loss_coeff=self.state_loss_coeff,
+            input_prev_state=self.input_prev_state, input_action=self.input_action,
+            decode_only_past=self.decode_only_past, sample_latent=self.sample_latent,
+            action_spec=action_spec, alpha_init=self.alpha_init, **loss_options,
+        )  # fmt: skip
+
+    def parameter_groups(self, loss, encoders) -> dict[str, list[nn.Parameter]]:
+        """SAC's groups and ``decoder``: the reward (and state) decoders."""
+        groups = super().parameter_groups(loss, encoders)
+        groups["decoder"] = loss.decoder_parameters()
+        return groups

@@ -1,0 +1,378 @@
+"""Off-policy VariBAD (BOReL): SAC on a belief that only the ELBO trains.
+
+VariBAD (Zintgraf et al. 2020) models the task as a latent ``m``: a recurrent
+encoder of the trajectory gives the belief ``q(m | tau_:t)`` (here the Gaussian
+context of a :class:`~torchrl_gruode.modules.ContextEncoder`, any registered
+core), and decoders reconstruct the rewards (optionally the next states) of the
+trajectory from a sample of each belief. The off-policy variant (BOReL, Dorfman
+et al. 2021) trains SAC on ``(observation, belief)`` from a replay buffer. The
+ELBO, for each belief ``m_t`` of a ``[slices, time]`` window,
+
+``sum_j E_q(m|tau_:t) [-log p(r_{j+1} | s_j, a_j, s_{j+1}, m)]
++ kl_weight * KL(q(m | tau_:t) || q(m | tau_:t-1))``
+
+with ``N(0, I)`` before the first step of an episode, trains the encoder and
+the decoders only: the actor and critic read the belief's parameters detached.
+
+What differs from VariBAD's own code, and why:
+
+* the transitions decoded are those of the sampled window (whole episodes with
+  ``buffer.slice_len=-1``, as the point-robot tasks), past and future, within the
+  belief's own episode; a transition whose next step is outside the window (the
+  last one of a slice or of a truncated episode) is not decoded;
+* the first belief has seen the first observation (the encoder reads
+  ``(o_t, a_{t-1}, r_t)``); VariBAD also decodes from a belief before any input;
+* the KL term is :class:`~torchrl_gruode.objectives.ContextKLLoss` (its
+  ``"previous"`` prior is exactly the one above; ``"standard"`` is VariBAD's
+  ``kl_to_gauss_prior``).
+
+The sums follow VariBAD's defaults (``vae_avg_elbo_terms=False``,
+``vae_avg_reconstruction_terms=False``): per sequence, the reconstruction terms
+are summed over decoded transitions and over beliefs, the KL over steps, then
+both are averaged over sequences (``kl_reduction="mean"``: averaged over the
+valid beliefs instead, for both).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Literal
+
+import torch
+from tensordict import TensorDictBase
+from torch import Tensor, nn
+from torchrl.modules import MLP
+
+from torchrl_gruode.modules.encoders import EncoderOutput
+from torchrl_gruode.objectives.recurrent import next_step_mask
+from torchrl_gruode.objectives.sac import RecurrentSACLoss
+
+__all__ = [
+    "PRED_TYPES",
+    "TransitionDecoder",
+    "check_pred_type",
+    "VariBADLoss",
+    "prediction_nll",
+    "reconstruction_pairs",
+    "window_reconstruction",
+]
+
+#: How a decoder's prediction is scored: ``"deterministic"`` (squared error, VariBAD's default)
+#: or ``"gaussian"`` (the negative log-likelihood of a predicted mean and log-variance).
+PRED_TYPES = ("deterministic", "gaussian")
+
+
+def check_pred_type(pred_type: str, name: str = "pred_type") -> str:
+    """``pred_type`` if it is one of :data:`PRED_TYPES`, else a ``ValueError`` naming ``name``.
+
+    Examples:
+        >>> check_pred_type("gaussian")
+        'gaussian'
+    """
+    if pred_type not in PRED_TYPES:
+        raise ValueError(f"{name}={pred_type!r} is not a prediction type; choose one of {PRED_TYPES}")
+    return pred_type
+
+
+class TransitionDecoder(nn.Module):
+    """``p(y | m, inputs)``: a ReLU MLP over ``concat(m, inputs)`` predicting ``y``.
+
+    VariBAD's reward decoder is one (``y = r_{t+1}``, inputs ``s_{t+1}`` and
+    optionally ``s_t``, ``a_t``), its state decoder another (``y = s_{t+1}``,
+    inputs ``s_t, a_t``). The inputs are concatenated, not embedded first.
+
+    Args:
+        latent_size: dimensions of ``m``.
+        input_size: features of the concatenated inputs.
+        output_size: features of ``y``.
+
+    Keyword Args:
+        layers: hidden layer sizes (VariBAD: ``[64, 32]``).
+        pred_type: ``"deterministic"`` (the MLP gives the mean) or ``"gaussian"``
+            (mean and log-variance), see :func:`prediction_nll`.
+
+    Examples:
+        >>> import torch
+        >>> dec = TransitionDecoder(5, 2, 1, layers=(8,), pred_type="gaussian")
+        >>> mean, log_var = dec(torch.zeros(4, 5), torch.zeros(4, 2))
+        >>> mean.shape, log_var.shape
+        (torch.Size([4, 1]), torch.Size([4, 1]))
+        >>> TransitionDecoder(5, 2, 1, pred_type="bernoulli")
+        Traceback (most recent call last):
+        ...
+        ValueError: pred_type='bernoulli' is not a prediction type; choose one of ('deterministic', 'gaussian')
+    """
+
+    def __init__(
+        self,
+        latent_size: int,
+        input_size: int,
+        output_size: int,
+        *,
+        layers: Sequence[int] = (64, 32),
+        pred_type: Literal["deterministic", "gaussian"] = "deterministic",
+    ):
+        super().__init__()
+        self.pred_type = check_pred_type(pred_type, "pred_type")
+        self.output_size = int(output_size)
+        out = self.output_size * (2 if pred_type == "gaussian" else 1)
+        self.mlp = MLP(
+            in_features=latent_size + input_size, out_features=out, num_cells=list(layers),
+            activation_class=nn.ReLU,
+        )  # fmt: skip
+
+    def forward(self, latent: Tensor, inputs: Tensor) -> tuple[Tensor, Tensor | None]:
+        """``(mean, log_var)`` of ``y``; ``log_var`` is None for ``"deterministic"``."""
+        out = self.mlp(latent, inputs)
+        if self.pred_type == "gaussian":
+            mean, log_var = out.chunk(2, -1)
+            return mean, log_var
+        return out, None
+
+
+def prediction_nll(mean: Tensor, log_var: Tensor | None, target: Tensor) -> Tensor:
+    """The reconstruction term of one prediction, averaged over the last dim (as VariBAD).
+
+    ``log_var=None``: the squared error ``(mean - target)**2``; else the Gaussian
+    negative log-likelihood ``(log(2 pi) + log_var + (target - mean)**2 / exp(log_var)) / 2``.
+
+    Examples:
+        >>> import torch
+        >>> prediction_nll(torch.tensor([1.0]), None, torch.tensor([3.0]))
+        tensor(4.)
+        >>> round(prediction_nll(torch.zeros(1), torch.zeros(1), torch.zeros(1)).item(), 4)  # log(2 pi)/2
+        0.9189
+    """
+    if log_var is None:
+        return (mean - target).pow(2).mean(-1)
+    return 0.5 * (math.log(2 * math.pi) + log_var + (target - mean).pow(2) * (-log_var).exp()).mean(-1)
+
+
+def reconstruction_pairs(
+    mask: Tensor, is_init: Tensor, *, decode_only_past: bool = False
+) -> tuple[Tensor, Tensor]:
+    """Which ``(belief t, transition j)`` pairs of a ``[B, T]`` window the ELBO decodes.
+
+    Transition ``j`` is ``(s_j, a_j, r_{j+1}, s_{j+1})``: it is decoded when step
+    ``j`` and its next step are real steps of the same episode. Belief ``t``
+    decodes the transitions of its own episode (``decode_only_past``: only those
+    it has seen, ``j < t``).
+
+    Returns:
+        ``(pairs, beliefs)``: ``[B, T, T]`` and ``[B, T]`` bool masks (the real beliefs).
+
+    Examples:
+        >>> import torch
+        >>> mask = torch.tensor([[True, True, True]])
+        >>> is_init = torch.tensor([[True, False, False]])
+        >>> pairs, beliefs = reconstruction_pairs(mask, is_init)
+        >>> pairs[0].int().tolist()  # every belief decodes transitions 0 and 1 (2's next is outside)
+        [[1, 1, 0], [1, 1, 0], [1, 1, 0]]
+        >>> reconstruction_pairs(mask, is_init, decode_only_past=True)[0][0].int().tolist()
+        [[0, 0, 0], [1, 0, 0], [1, 1, 0]]
+    """
+    is_init = is_init.reshape(mask.shape)
+    transitions = next_step_mask(mask, is_init, torch.zeros_like(mask))
+    episode = is_init.long().cumsum(-1)
+    pairs = mask.unsqueeze(-1) & transitions.unsqueeze(-2)
+    pairs = pairs & (episode.unsqueeze(-1) == episode.unsqueeze(-2))
+    if decode_only_past:
+        t = torch.arange(mask.shape[-1], device=mask.device)
+        pairs = pairs & (t.unsqueeze(-1) > t.unsqueeze(0))
+    return pairs, mask
+
+
+def window_reconstruction(
+    decoder: TransitionDecoder,
+    latent: Tensor,
+    inputs: Tensor,
+    target: Tensor,
+    pairs: Tensor,
+    beliefs: Tensor,
+    *,
+    reduction: Literal["sum", "mean"] = "sum",
+) -> Tensor:
+    """The reconstruction loss of a window: every belief decodes every transition of ``pairs``.
+
+    Args:
+        decoder: the decoder, called on ``[B, T, T, .]`` tensors.
+        latent: ``[B, T, C]`` samples (or means) of the beliefs.
+        inputs: ``[B, T, D]`` the decoder's inputs of each transition.
+        target: ``[B, T, K]`` what it predicts of each transition.
+        pairs, beliefs: from :func:`reconstruction_pairs`.
+
+    Keyword Args:
+        reduction: ``"sum"``: summed over transitions and beliefs, averaged over
+            sequences; ``"mean"``: summed over transitions, averaged over the real beliefs.
+
+    Examples:
+        >>> import torch
+        >>> torch.manual_seed(0)  # doctest: +ELLIPSIS
+        <...>
+        >>> dec = TransitionDecoder(2, 1, 1, layers=(4,))
+        >>> mask, is_init = torch.ones(3, 5, dtype=torch.bool), torch.zeros(3, 5, dtype=torch.bool)
+        >>> pairs, beliefs = reconstruction_pairs(mask, is_init)
+        >>> loss = window_reconstruction(dec, torch.randn(3, 5, 2), torch.randn(3, 5, 1),
+        ...                              torch.randn(3, 5, 1), pairs, beliefs)
+        >>> loss.shape, bool(loss > 0)
+        (torch.Size([]), True)
+    """
+    b, t, c = latent.shape
+    lat = latent.unsqueeze(2).expand(b, t, t, c)
+    inp = inputs.unsqueeze(1).expand(b, t, t, inputs.shape[-1])
+    tgt = target.unsqueeze(1).expand(b, t, t, target.shape[-1])
+    nll = prediction_nll(*decoder(lat, inp), tgt)  # [B, belief, transition]
+    per_belief = torch.where(pairs, nll, torch.zeros_like(nll)).sum(-1)
+    if reduction == "sum":
+        return per_belief.sum(-1).mean()
+    return per_belief.sum() / beliefs.sum().clamp_min(1)
+
+
+class VariBADLoss(RecurrentSACLoss):
+    """SAC on ``(observation, detached belief)`` plus VariBAD's ELBO on the belief encoder.
+
+    The belief encoder is the loss's one (shared) encoder: its context
+    ``N(loc_t, scale_t)`` is ``q(m | tau_:t)``. The SAC terms are
+    :class:`~torchrl_gruode.objectives.RecurrentSACLoss`'s, computed on the
+    encoder's features (``concat(loc, log scale**2)`` by default) detached, so no
+    RL gradient reaches the encoder; the next-step beliefs of the targets are the
+    same pass shifted (no target encoder). The ELBO (see the module's docstring)
+    adds ``loss_reward_reconstruction`` (``rew_loss_coeff`` times the reward
+    term), ``loss_state_reconstruction`` (with a state decoder) and
+    ``loss_kl_belief`` (``kl_weight`` times the KL, unweighted in ``kl_belief``).
+
+    Args:
+        actor_network, qvalue_network: SAC's heads (on the observation and the belief).
+        belief_encoder: the :class:`~torchrl_gruode.modules.ContextEncoder` of the belief.
+        reward_decoder: a :class:`TransitionDecoder` of ``r_{t+1}`` from
+            ``concat(s_{t+1}, [s_t], [a_t])`` (the inputs ``input_prev_state``,
+            ``input_action`` select).
+        state_decoder: a :class:`TransitionDecoder` of ``s_{t+1}`` from
+            ``concat(s_t, a_t)``, or None (VariBAD's default: no state decoder).
+
+    Keyword Args:
+        rew_loss_coeff, state_loss_coeff: weights of the reconstruction terms.
+        input_prev_state, input_action: the reward decoder also reads ``s_t``, ``a_t``.
+        decode_only_past: a belief decodes only the transitions it has seen.
+        sample_latent: decode from a reparameterised sample of each belief
+            (VariBAD); False decodes from its mean.
+        kl_weight, kl_prior, kl_reduction: the KL term (:class:`~torchrl_gruode.objectives.ContextKLLoss`).
+        others: as :class:`~torchrl_gruode.objectives.RecurrentSACLoss`, but no
+            ``target_encoders`` (the belief has no target copy).
+
+    Examples:
+        >>> from torchrl_gruode.agents import make_agent
+        >>> agent = make_agent(2, 2, algo="varibad", encoder="gru", hidden_size=8, context_size=3,
+        ...                    num_cells=(16,))
+        >>> loss = agent.loss
+        >>> type(loss).__name__, loss.shared_encoder, loss.target_encoders
+        ('VariBADLoss', True, False)
+        >>> loss.out_keys[-4:]
+        ['loss_kl_belief', 'kl_belief', 'loss_reward_reconstruction', 'reward_nll']
+    """
+
+    def __init__(
+        self,
+        actor_network,
+        qvalue_network,
+        belief_encoder,
+        *,
+        reward_decoder: TransitionDecoder,
+        state_decoder: TransitionDecoder | None = None,
+        rew_loss_coeff: float = 1.0,
+        state_loss_coeff: float = 1.0,
+        input_prev_state: bool = False,
+        input_action: bool = False,
+        decode_only_past: bool = False,
+        sample_latent: bool = True,
+        **sac_options,
+    ):
+        super().__init__(
+            actor_network, qvalue_network, belief_encoder, None, target_encoders=False, **sac_options
+        )
+        self.reward_decoder = reward_decoder
+        self.state_decoder = state_decoder
+        self.rew_loss_coeff = float(rew_loss_coeff)
+        self.state_loss_coeff = float(state_loss_coeff)
+        self.input_prev_state = bool(input_prev_state)
+        self.input_action = bool(input_action)
+        self.decode_only_past = bool(decode_only_past)
+        self.sample_latent = bool(sample_latent)
+
+    @property
+    def out_keys(self) -> list[str]:
+        """SAC's terms, the KL (``loss_kl_belief``, ``kl_belief``) and the reconstruction terms."""
+        selected = self.__dict__.get("_out_keys")
+        if selected is not None:
+            return selected
+        out = [*self._terms, "loss_kl_belief", "kl_belief", "loss_reward_reconstruction", "reward_nll"]
+        if getattr(self, "state_decoder", None) is not None:
+            out += ["loss_state_reconstruction", "state_nll"]
+        return out
+
+    @out_keys.setter
+    def out_keys(self, values) -> None:
+        self._out_keys = values
+
+    def decoder_parameters(self) -> list[nn.Parameter]:
+        """The decoders' parameters (the optimiser's ``decoder`` group)."""
+        decoders = [self.reward_decoder] + ([self.state_decoder] if self.state_decoder else [])
+        return [p for dec in decoders for p in dec.parameters()]
+
+    # ------------------------------------------------------------ the passes
+    def _encode(self, encoder, batch, valid, params=None) -> EncoderOutput:
+        """The encoder pass; what the heads read (``features``) is detached, ``loc``/``scale`` not."""
+        out = super()._encode(encoder, batch, valid, params)
+        return replace(out, features=out.features.detach())
+
+    def prepare(self, batch: TensorDictBase, *, actor: bool = True):
+        """As :meth:`RecurrentSACLoss.prepare`, and the ELBO's reconstruction terms in ``outputs``."""
+        td_value, td_actor, outputs = super().prepare(batch, actor=actor)
+        outputs["elbo"] = self.reconstruction_terms(td_value, outputs)
+        return td_value, td_actor, outputs
+
+    def reconstruction_terms(self, td: TensorDictBase, outputs: dict) -> dict[str, Tensor]:
+        """``loss_reward_reconstruction`` and ``reward_nll`` (and the state's) of one window.
+
+        ``td`` holds the steps (observation, action, ``("next", observation)``,
+        ``("next", reward)``), ``outputs`` the belief pass and the masks (as
+        :meth:`prepare` gives them).
+        """
+        k = self.tensor_keys
+        belief = outputs["critic"]
+        latent = belief.loc
+        if self.sample_latent:
+            latent = latent + belief.scale * torch.randn_like(belief.scale)
+        obs, next_obs = td.get(self.observation_key), td.get(("next", self.observation_key))
+        action = td.get(k.action)
+        pairs, beliefs = reconstruction_pairs(
+            outputs["mask"], outputs["is_init"], decode_only_past=self.decode_only_past
+        )
+        reduction = self.kl_critic.reduction
+        inputs = [next_obs] + ([obs] if self.input_prev_state else []) + ([action] if self.input_action else [])
+        reward_nll = window_reconstruction(
+            self.reward_decoder, latent, torch.cat(inputs, -1), td.get(("next", k.reward)),
+            pairs, beliefs, reduction=reduction,
+        )  # fmt: skip
+        out = {
+            "loss_reward_reconstruction": self.rew_loss_coeff * reward_nll,
+            "reward_nll": reward_nll.detach(),
+        }
+        if self.state_decoder is not None:
+            state_nll = window_reconstruction(
+                self.state_decoder, latent, torch.cat([obs, action], -1), next_obs,
+                pairs, beliefs, reduction=reduction,
+            )  # fmt: skip
+            out["loss_state_reconstruction"] = self.state_loss_coeff * state_nll
+            out["state_nll"] = state_nll.detach()
+        return out
+
+    def _kl_terms(self, outputs, *, actor: bool) -> dict[str, Tensor]:
+        kl = super()._kl_terms(outputs, actor=actor)  # the shared encoder's: the belief's KL
+        return {
+            "loss_kl_belief": kl["loss_kl_critic"],
+            "kl_belief": kl["kl_critic"],
+            **outputs["elbo"],
+        }
