@@ -1,0 +1,234 @@
+"""Off-policy VariBAD: the ELBO against a hand computation, where gradients go, the ELBO learning a
+task, and a tiny run through recipes/train.py."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+
+from torchrl_gruode.agents import make_agent
+from torchrl_gruode.algorithms import VariBAD
+from torchrl_gruode.algorithms.heads import bounded_spec
+from torchrl_gruode.objectives import VariBADLoss
+
+ROOT = Path(__file__).resolve().parents[2]
+OBS, ACT = 2, 2
+ELBO_TERMS = ("loss_reward_reconstruction", "loss_kl_belief")
+RL_TERMS = ("loss_qvalue", "loss_actor", "loss_alpha")
+
+
+def tiny_agent(**kwargs):
+    options = dict(encoder="gru", hidden_size=6, context_size=2, num_cells=(8,),
+                   reward_decoder_layers=(5,), observation_embedding=4, action_embedding=3,
+                   reward_embedding=3)  # fmt: skip
+    options.update(kwargs)
+    return make_agent(OBS, ACT, algo="varibad", **options)
+
+
+def window(b=2, t=5, *, seed=0):
+    """A [b, t] batch: sequence 0 holds two episodes (a reset at step 3), sequence 1 ends in padding."""
+    g = torch.Generator().manual_seed(seed)
+    is_init = torch.zeros(b, t, 1, dtype=torch.bool)
+    is_init[:, 0] = True
+    is_init[0, 3] = True
+    mask = torch.ones(b, t, dtype=torch.bool)
+    mask[1, -2:] = False
+    return TensorDict(
+        {
+            "observation": torch.randn(b, t, OBS, generator=g),
+            "prev_action": torch.rand(b, t, ACT, generator=g) * 2 - 1,
+            "prev_reward": torch.randn(b, t, 1, generator=g),
+            "is_init": is_init,
+            "action": torch.rand(b, t, ACT, generator=g) * 2 - 1,
+            ("next", "reward"): torch.randn(b, t, 1, generator=g),
+            ("next", "done"): torch.zeros(b, t, 1, dtype=torch.bool),
+            ("next", "terminated"): torch.zeros(b, t, 1, dtype=torch.bool),
+            ("collector", "mask"): mask,
+        },
+        [b, t],
+    )
+
+
+def hand_kl(loc, scale, is_init, mask):
+    """sum_t KL(q_t || q_{t-1}) (N(0, 1) at an episode start), one float per sequence, by loops."""
+    out = []
+    for b in range(loc.shape[0]):
+        total = 0.0
+        for t in range(loc.shape[1]):
+            if not mask[b, t]:
+                continue
+            start = t == 0 or bool(is_init[b, t])
+            for c in range(loc.shape[2]):
+                mq, sq = float(loc[b, t, c]), float(scale[b, t, c])
+                mp, sp = (0.0, 1.0) if start else (float(loc[b, t - 1, c]), float(scale[b, t - 1, c]))
+                total += math.log(sp / sq) + (sq**2 + (mq - mp) ** 2) / (2 * sp**2) - 0.5
+        out.append(total)
+    return out
+
+
+def hand_reconstruction(decoder, loc, td, pred_type):
+    """sum over beliefs t and transitions j of one episode of the reward's squared error / NLL."""
+    obs, reward = td["observation"], td["next", "reward"]
+    is_init, mask = td["is_init"].squeeze(-1), td["collector", "mask"]
+    b_size, t_size = mask.shape
+    out = []
+    for b in range(b_size):
+        episode = [int(is_init[b, : t + 1].sum()) for t in range(t_size)]
+        total = 0.0
+        for t in range(t_size):
+            if not mask[b, t]:
+                continue
+            for j in range(t_size - 1):
+                if not (mask[b, j] and mask[b, j + 1] and not is_init[b, j + 1]):
+                    continue  # no next step of the same episode in the window
+                if episode[j] != episode[t]:
+                    continue
+                pred = decoder.mlp(torch.cat([loc[b, t], obs[b, j + 1]])).tolist()
+                r = float(reward[b, j, 0])
+                if pred_type == "deterministic":
+                    total += (pred[0] - r) ** 2
+                else:
+                    mean, log_var = pred
+                    total += 0.5 * (math.log(2 * math.pi) + log_var + (r - mean) ** 2 / math.exp(log_var))
+        out.append(total)
+    return out
+
+
+@pytest.mark.parametrize("pred_type", ["deterministic", "gaussian"])
+def test_elbo_matches_a_hand_computation(pred_type):
+    torch.manual_seed(0)
+    agent = tiny_agent(rew_pred_type=pred_type, sample_latent=False, rew_loss_coeff=1.3, kl_weight=0.7)
+    td = window()
+    out = agent.loss.losses(td.clone())
+    with torch.no_grad():
+        enc = agent.actor_encoder.encode(td, valid=td["collector", "mask"])
+        kl = hand_kl(enc.loc, enc.scale, td["is_init"].squeeze(-1), td["collector", "mask"])
+        rec = hand_reconstruction(agent.loss.reward_decoder, enc.loc, td, pred_type)
+    expected_rec, expected_kl = sum(rec) / len(rec), sum(kl) / len(kl)  # summed over time, mean over sequences
+    assert out["reward_nll"].item() == pytest.approx(expected_rec, rel=1e-5)
+    assert out["loss_reward_reconstruction"].item() == pytest.approx(1.3 * expected_rec, rel=1e-5)
+    assert out["kl_belief"].item() == pytest.approx(expected_kl, rel=1e-5)
+    assert out["loss_kl_belief"].item() == pytest.approx(0.7 * expected_kl, rel=1e-5)
+
+
+def test_elbo_mean_reduction_and_sampled_latent():
+    torch.manual_seed(1)
+    td = window()
+    agent = tiny_agent(sample_latent=False, kl_reduction="mean")
+    out = agent.loss.losses(td.clone())
+    with torch.no_grad():
+        enc = agent.actor_encoder.encode(td, valid=td["collector", "mask"])
+        rec = hand_reconstruction(agent.loss.reward_decoder, enc.loc, td, "deterministic")
+    beliefs = int(td["collector", "mask"].sum())  # averaged over the real beliefs
+    assert out["reward_nll"].item() == pytest.approx(sum(rec) / beliefs, rel=1e-5)
+    # with sample_latent (the default), the decoded latent is loc + scale * eps, the loss's first draw
+    sampled = tiny_agent()
+    sampled.loss.load_state_dict(agent.loss.state_dict())
+    torch.manual_seed(5)
+    out_s = sampled.loss.losses(td.clone())
+    torch.manual_seed(5)
+    with torch.no_grad():
+        enc = sampled.actor_encoder.encode(td, valid=td["collector", "mask"])
+        latent = enc.loc + enc.scale * torch.randn_like(enc.scale)
+        rec = hand_reconstruction(sampled.loss.reward_decoder, latent, td, "deterministic")
+    assert out_s["reward_nll"].item() == pytest.approx(sum(rec) / len(rec), rel=1e-5)
+
+
+def _grads(loss, params):
+    grads = torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True)
+    return [g for g in grads if g is not None and g.abs().sum() > 0]
+
+
+def test_no_rl_gradient_reaches_the_encoder_the_elbos_does():
+    torch.manual_seed(0)
+    agent = tiny_agent(decode_state=True, state_decoder_layers=(4,))
+    out = agent.loss.losses(window())
+    groups = agent.parameter_groups()
+    assert len(agent.encoders) == 1 and agent.actor_encoder is agent.critic_encoder
+    encoder, decoder = groups["encoders"], groups["decoder"]
+    rl = sum(out[k] for k in RL_TERMS)
+    elbo = sum(out[k] for k in (*ELBO_TERMS, "loss_state_reconstruction"))
+    assert _grads(rl, encoder) == [] and _grads(rl, decoder) == []
+    assert len(_grads(rl, groups["actor"])) > 0 and len(_grads(rl, groups["critic"])) > 0
+    assert len(_grads(elbo, encoder)) > 0 and len(_grads(elbo, decoder)) == len(decoder)
+    assert _grads(elbo, groups["actor"] + groups["critic"]) == []
+    # every loss_* term is in out_keys, and the Updater's sum covers the ELBO
+    assert {k for k in out.keys() if k.startswith("loss_")} <= set(agent.loss.out_keys)
+
+
+def test_the_elbo_decreases_on_a_fixed_task():
+    """The reward is c * x_{t+1} with a hidden sign c per sequence, seen through the previous rewards."""
+    torch.manual_seed(0)
+    b, t = 16, 12
+    td = window(b, t, seed=3)
+    td["is_init"][:] = False
+    td["is_init"][:, 0] = True
+    td["collector", "mask"][:] = True
+    c = torch.where(torch.arange(b) % 2 == 0, 1.0, -1.0).view(b, 1)
+    next_x = torch.cat([td["observation"][:, 1:, 0], torch.zeros(b, 1)], 1)
+    reward = (c * next_x).unsqueeze(-1)
+    td["next", "reward"] = reward
+    td["prev_reward"] = torch.cat([torch.zeros(b, 1, 1), reward[:, :-1]], 1)
+    agent = tiny_agent(hidden_size=16, context_size=2, reward_decoder_layers=(32, 32), kl_weight=0.1)
+    groups = agent.parameter_groups()
+    opt = torch.optim.Adam(groups["encoders"] + groups["decoder"], lr=1e-2)
+    values = []
+    for _ in range(80):
+        out = agent.loss.losses(td.clone(), actor=False)
+        elbo = sum(out[k] for k in ELBO_TERMS)
+        opt.zero_grad()
+        elbo.backward()
+        opt.step()
+        values.append(elbo.item())
+    first, last = sum(values[:5]) / 5, sum(values[-5:]) / 5
+    assert last < 0.5 * first, (first, last)
+
+
+def test_options_are_checked():
+    with pytest.raises(ValueError, match=r"reward_decoder_layers must be .*got reward_decoder_layers=\[64, 0\]"):
+        VariBAD(reward_decoder_layers=(64, 0))
+    with pytest.raises(ValueError, match="rew_loss_coeff must be >= 0"):
+        VariBAD(rew_loss_coeff=-1.0)
+    with pytest.raises(ValueError, match="state_pred_type='beta' is not a prediction type"):
+        VariBAD(state_pred_type="beta")
+    agent = tiny_agent()
+    with pytest.raises(ValueError, match="keeps one belief encoder"):
+        VariBAD().make_loss(agent.actor_head, agent.critic_head, agent.actor_encoder,
+                            make_agent(OBS, ACT, encoder="gru", hidden_size=6).critic_encoder,
+                            action_spec=bounded_spec(None, ACT))  # fmt: skip
+    assert isinstance(agent.loss, VariBADLoss)
+
+
+def _load_train():
+    spec = importlib.util.spec_from_file_location("recipe_train_varibad", ROOT / "recipes" / "train.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.train
+
+
+def test_a_tiny_semicircle_run_through_the_recipe(tmp_path):
+    overrides = [
+        "algo=varibad", "env=SemiCircle", "frames.total=480", "frames.init_random=240",
+        "frames.per_batch=120", "updates_per_frame=0.025", "buffer.num_slices=4", "buffer.size=10000",
+        "eval.every_frames=480", "eval.episodes=1", "checkpoint.every_frames=480", "progress=false",
+        "log_every_updates=1", "encoder=gru", "encoder.hidden_size=8", "encoder.context_size=3",
+        "optim.num_cells=[16,16]", "algo.reward_decoder_layers=[8]", "loss.kl_weight=1.0",
+    ]  # fmt: skip
+    train = _load_train()  # importing the recipe stores the config schemas
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=overrides)
+    summary = train(cfg, tmp_path)
+    losses = summary["history"]["losses"]  # one row per update (log_every_updates=1)
+    assert summary["frames"] == 480 and summary["updates"] == len(losses) >= 3
+    for row in losses:
+        for key in ("loss_qvalue", "loss_reward_reconstruction", "loss_kl_belief"):
+            assert math.isfinite(row[key]), (key, row)
+    assert (tmp_path / "logs" / "scalars" / "eval" / "return.csv").read_text().strip()
+    assert json.loads((tmp_path / "summary.json").read_text())["final_eval"]["frames"] == 480
