@@ -17,6 +17,11 @@ from torchrl_gruode.agents import make_agent
 from torchrl_gruode.algorithms import VariBAD
 from torchrl_gruode.algorithms.heads import bounded_spec
 from torchrl_gruode.objectives import VariBADLoss
+from torchrl_gruode.objectives.varibad import (
+    TransitionDecoder,
+    reconstruction_pairs,
+    window_reconstruction,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 OBS, ACT = 2, 2
@@ -139,6 +144,29 @@ def test_elbo_mean_reduction_and_sampled_latent():
         latent = enc.loc + enc.scale * torch.randn_like(enc.scale)
         rec = hand_reconstruction(sampled.loss.reward_decoder, latent, td, "deterministic")
     assert out_s["reward_nll"].item() == pytest.approx(sum(rec) / len(rec), rel=1e-5)
+
+
+def test_subsampled_reconstruction_is_unbiased():
+    """Averaged over many draws, the subsampled (and rescaled) loss is the full one."""
+    torch.manual_seed(0)
+    dec = TransitionDecoder(2, 2, 1, layers=(4,))
+    td = window(3, 6)
+    mask, is_init = td["collector", "mask"], td["is_init"]
+    pairs, beliefs = reconstruction_pairs(mask, is_init)
+    latent, inputs, target = torch.randn(3, 6, 2), torch.randn(3, 6, 2), torch.randn(3, 6, 1)
+    with torch.no_grad():
+        for reduction in ("sum", "mean"):
+            full = window_reconstruction(dec, latent, inputs, target, pairs, beliefs, reduction=reduction)
+            draws = torch.stack([
+                window_reconstruction(dec, latent, inputs, target, pairs, beliefs, reduction=reduction,
+                                      subsample_elbos=2, subsample_decodes=3)
+                for _ in range(3000)
+            ])  # fmt: skip
+            stderr = draws.std() / math.sqrt(len(draws))
+            assert abs(draws.mean() - full) < 4 * stderr, (reduction, full, draws.mean(), stderr)
+            assert draws.std() > 0  # a draw differs from the full sum
+    with pytest.raises(ValueError, match="subsample_elbos must be None .*got subsample_elbos=0"):
+        VariBAD(subsample_elbos=0)
 
 
 def _grads(loss, params):

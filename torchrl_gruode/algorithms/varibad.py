@@ -64,6 +64,10 @@ class VariBAD(SAC):
         decode_only_past: a belief decodes only the transitions it has seen (VariBAD
             decodes past and future).
         sample_latent: decode from a sample of the belief (False: from its mean).
+        subsample_elbos, subsample_decodes: decode from this many beliefs and transitions
+            per sequence, drawn among the real ones, the sums rescaled to stay unbiased
+            (VariBAD's ``vae_subsample_elbos``/``vae_subsample_decodes``; None: all, its default).
+            All pairs of a 120-step episode cost about 3.5x SAC's update on the CPU.
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
@@ -95,6 +99,8 @@ class VariBAD(SAC):
         state_loss_coeff: float = 1.0,
         decode_only_past: bool = False,
         sample_latent: bool = True,
+        subsample_elbos: int | None = None,
+        subsample_decodes: int | None = None,
     ):
         super().__init__(alpha_init=alpha_init)
         self.reward_decoder_layers = _check_layers(reward_decoder_layers, "reward_decoder_layers")
@@ -108,6 +114,11 @@ class VariBAD(SAC):
         self.state_loss_coeff = _check_coeff(state_loss_coeff, "state_loss_coeff")
         self.decode_only_past = bool(decode_only_past)
         self.sample_latent = bool(sample_latent)
+        for name, value in (("subsample_elbos", subsample_elbos), ("subsample_decodes", subsample_decodes)):
+            if value is not None and not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"{name} must be None (all) or an int >= 1, got {name}={value!r}")
+        self.subsample_elbos = subsample_elbos
+        self.subsample_decodes = subsample_decodes
 
     def make_loss(
         self,
@@ -151,6 +162,7 @@ class VariBAD(SAC):
             rew_loss_coeff=self.rew_loss_coeff, state_loss_coeff=self.state_loss_coeff,
             input_prev_state=self.input_prev_state, input_action=self.input_action,
             decode_only_past=self.decode_only_past, sample_latent=self.sample_latent,
+            subsample_elbos=self.subsample_elbos, subsample_decodes=self.subsample_decodes,
             action_spec=action_spec, alpha_init=self.alpha_init, **loss_options,
         )  # fmt: skip
 

@@ -193,6 +193,8 @@ def window_reconstruction(
     beliefs: Tensor,
     *,
     reduction: Literal["sum", "mean"] = "sum",
+    subsample_elbos: int | None = None,
+    subsample_decodes: int | None = None,
 ) -> Tensor:
     """The reconstruction loss of a window: every belief decodes every transition of ``pairs``.
 
@@ -206,6 +208,11 @@ def window_reconstruction(
     Keyword Args:
         reduction: ``"sum"``: summed over transitions and beliefs, averaged over
             sequences; ``"mean"``: summed over transitions, averaged over the real beliefs.
+        subsample_elbos, subsample_decodes: decode from this many beliefs per sequence
+            and this many transitions per sequence only, drawn uniformly (with
+            replacement) among the real ones (VariBAD's ``vae_subsample_elbos`` and
+            ``vae_subsample_decodes``); unlike VariBAD's, the sums are rescaled by
+            ``real / drawn`` so that their expectation is the full loss. None: all.
 
     Examples:
         >>> import torch
@@ -219,15 +226,35 @@ def window_reconstruction(
         >>> loss.shape, bool(loss > 0)
         (torch.Size([]), True)
     """
-    b, t, c = latent.shape
-    lat = latent.unsqueeze(2).expand(b, t, t, c)
-    inp = inputs.unsqueeze(1).expand(b, t, t, inputs.shape[-1])
-    tgt = target.unsqueeze(1).expand(b, t, t, target.shape[-1])
+    belief_weight = torch.ones(latent.shape[0], device=latent.device)
+    decode_weight = torch.ones_like(belief_weight)
+    if subsample_elbos is not None:
+        idx, belief_weight = _draw(beliefs, subsample_elbos)  # [B, E]
+        latent = latent.gather(1, idx.unsqueeze(-1).expand(-1, -1, latent.shape[-1]))
+        pairs = pairs.gather(1, idx.unsqueeze(-1).expand(-1, -1, pairs.shape[-1]))
+    if subsample_decodes is not None:
+        idx, decode_weight = _draw(pairs.any(1), subsample_decodes)  # [B, D]
+        inputs = inputs.gather(1, idx.unsqueeze(-1).expand(-1, -1, inputs.shape[-1]))
+        target = target.gather(1, idx.unsqueeze(-1).expand(-1, -1, target.shape[-1]))
+        pairs = pairs.gather(2, idx.unsqueeze(1).expand(-1, pairs.shape[1], -1))
+    b, e, d = pairs.shape
+    lat = latent.unsqueeze(2).expand(b, e, d, latent.shape[-1])
+    inp = inputs.unsqueeze(1).expand(b, e, d, inputs.shape[-1])
+    tgt = target.unsqueeze(1).expand(b, e, d, target.shape[-1])
     nll = prediction_nll(*decoder(lat, inp), tgt)  # [B, belief, transition]
-    per_belief = torch.where(pairs, nll, torch.zeros_like(nll)).sum(-1)
+    per_sequence = torch.where(pairs, nll, torch.zeros_like(nll)).sum((-2, -1))
+    per_sequence = per_sequence * belief_weight * decode_weight
     if reduction == "sum":
-        return per_belief.sum(-1).mean()
-    return per_belief.sum() / beliefs.sum().clamp_min(1)
+        return per_sequence.mean()
+    return per_sequence.sum() / beliefs.sum().clamp_min(1)
+
+
+def _draw(valid: Tensor, n: int) -> tuple[Tensor, Tensor]:
+    """``n`` indices per row drawn uniformly among the True entries of ``valid`` [B, T] (with
+    replacement), and the weights ``real / n`` that make a sum over them unbiased."""
+    count = valid.sum(-1)
+    weights = torch.where(count.unsqueeze(-1) > 0, valid.float(), torch.ones_like(valid, dtype=torch.float))
+    return torch.multinomial(weights, n, replacement=True), count.float() / n
 
 
 class VariBADLoss(RecurrentSACLoss):
@@ -258,6 +285,8 @@ class VariBADLoss(RecurrentSACLoss):
         decode_only_past: a belief decodes only the transitions it has seen.
         sample_latent: decode from a reparameterised sample of each belief
             (VariBAD); False decodes from its mean.
+        subsample_elbos, subsample_decodes: decode from that many beliefs and
+            transitions per sequence (see :func:`window_reconstruction`); None: all.
         kl_weight, kl_prior, kl_reduction: the KL term (:class:`~torchrl_gruode.objectives.ContextKLLoss`).
         others: as :class:`~torchrl_gruode.objectives.RecurrentSACLoss`, but no
             ``target_encoders`` (the belief has no target copy).
@@ -287,6 +316,8 @@ class VariBADLoss(RecurrentSACLoss):
         input_action: bool = False,
         decode_only_past: bool = False,
         sample_latent: bool = True,
+        subsample_elbos: int | None = None,
+        subsample_decodes: int | None = None,
         **sac_options,
     ):
         super().__init__(
@@ -300,6 +331,11 @@ class VariBADLoss(RecurrentSACLoss):
         self.input_action = bool(input_action)
         self.decode_only_past = bool(decode_only_past)
         self.sample_latent = bool(sample_latent)
+        for name, value in (("subsample_elbos", subsample_elbos), ("subsample_decodes", subsample_decodes)):
+            if value is not None and not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"{name} must be None (all) or an int >= 1, got {name}={value!r}")
+        self.subsample_elbos = subsample_elbos
+        self.subsample_decodes = subsample_decodes
 
     @property
     def out_keys(self) -> list[str]:
@@ -351,10 +387,11 @@ class VariBADLoss(RecurrentSACLoss):
             outputs["mask"], outputs["is_init"], decode_only_past=self.decode_only_past
         )
         reduction = self.kl_critic.reduction
+        subsample = dict(subsample_elbos=self.subsample_elbos, subsample_decodes=self.subsample_decodes)
         inputs = [next_obs] + ([obs] if self.input_prev_state else []) + ([action] if self.input_action else [])
         reward_nll = window_reconstruction(
             self.reward_decoder, latent, torch.cat(inputs, -1), td.get(("next", k.reward)),
-            pairs, beliefs, reduction=reduction,
+            pairs, beliefs, reduction=reduction, **subsample,
         )  # fmt: skip
         out = {
             "loss_reward_reconstruction": self.rew_loss_coeff * reward_nll,
@@ -363,7 +400,7 @@ class VariBADLoss(RecurrentSACLoss):
         if self.state_decoder is not None:
             state_nll = window_reconstruction(
                 self.state_decoder, latent, torch.cat([obs, action], -1), next_obs,
-                pairs, beliefs, reduction=reduction,
+                pairs, beliefs, reduction=reduction, **subsample,
             )  # fmt: skip
             out["loss_state_reconstruction"] = self.state_loss_coeff * state_nll
             out["state_nll"] = state_nll.detach()
