@@ -67,7 +67,9 @@ class VariBAD(SAC):
         subsample_elbos, subsample_decodes: decode from this many beliefs and transitions
             per sequence, drawn among the real ones, the sums rescaled to stay unbiased
             (VariBAD's ``vae_subsample_elbos``/``vae_subsample_decodes``; None: all, its default).
-            All pairs of a 120-step episode cost about 3.5x SAC's update on the CPU.
+            Measured on one CPU thread (32 episodes of 121 steps, GRU 128, context 64): all
+            pairs cost about 3x SAC's update (SAC runs three encoder passes, this one);
+            ``subsample_elbos=16, subsample_decodes=32`` about 0.7x.
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
