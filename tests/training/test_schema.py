@@ -3,6 +3,7 @@ the structure routes the config to make_agent, and recorded runs still compare a
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import json
 import shutil
@@ -15,15 +16,19 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
 from torchrl_gruode.agents import make_agent
+from torchrl_gruode.algorithms import get_algorithm
 from torchrl_gruode.training.config import agent_kwargs, env_spec, logger_kwargs
 from torchrl_gruode.training.resume import config_differences
 from torchrl_gruode.training.schema import (
     ALGO_CONFIGS,
     RENAMED,
+    AlgoConfig,
     EncoderConfig,
     SACConfig,
     TD3Config,
     TrainConfig,
+    agent_fields,
+    register_algo_config,
     typed_config,
     upgrade_config,
 )
@@ -166,6 +171,33 @@ def test_agent_kwargs_match_a_hand_written_reference():
     assert agent_kwargs(config())["dt_key"] is None
 
 
+def test_each_algorithm_schema_holds_its_options_with_the_algorithm_s_defaults():
+    for name, schema in ALGO_CONFIGS.items():
+        algorithm = get_algorithm(name)
+        fields = {f.name for f in dataclasses.fields(schema)}
+        assert fields == {"name", "policy_delay", *algorithm.option_names()}, name
+        defaults = inspect.signature(algorithm.__init__).parameters
+        for option in algorithm.option_names():
+            assert getattr(schema(), option) == defaults[option].default, (name, option)
+
+
+def test_a_registered_algorithm_config_types_its_algo_node():
+    @dataclasses.dataclass
+    class ToyConfig(AlgoConfig):
+        name: str = dataclasses.field(default="toy", metadata={"agent": "algo"})
+        temperature: float = dataclasses.field(default=1.0, metadata={"agent": True})
+
+    register_algo_config(ToyConfig)
+    try:
+        cfg = typed_config({"algo": {"name": "toy", "temperature": 2}})
+        assert OmegaConf.get_type(cfg.algo) is ToyConfig and cfg.algo.temperature == 2.0
+        assert agent_fields(cfg.algo, "algo") == {"algo": "toy", "temperature": 2.0}
+        with pytest.raises(Exception, match="temprature"):
+            typed_config({"algo": {"name": "toy", "temprature": 2}})
+    finally:
+        ALGO_CONFIGS.pop("toy")
+
+
 def test_logger_kwargs_are_the_backend_fields():
     assert logger_kwargs(config()) == {}
     assert logger_kwargs(config("logger=wandb", "logger.project=p")) == {"offline": True, "project": "p"}
@@ -181,7 +213,7 @@ def test_a_saved_plain_config_is_upgraded_and_typed():
     assert agent_kwargs(saved) == agent_kwargs(config("encoder=framestack", "algo=td3"))
     assert env_spec(saved) == ("Pendulum-V", {"frame_stack": 3})
     assert upgrade_config(upgrade_config(saved)) == upgrade_config(saved)
-    with pytest.raises(ValueError, match=r"unknown algo.name='ppo'; choose one of \('sac', 'td3'\)"):
+    with pytest.raises(ValueError, match=r"unknown algo.name='ppo'; choose one of \('sac', 'td3'"):
         typed_config({"algo": {"name": "ppo"}})
     assert SACConfig().policy_delay == 1 and TD3Config().policy_delay == 2
 

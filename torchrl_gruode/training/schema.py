@@ -7,7 +7,8 @@ experiment's cadence) and inherit these through their defaults lists
 
 * ``conf/train.yaml`` starts with ``- base_train`` (:class:`TrainConfig`);
 * each ``conf/encoder/*.yaml`` starts with ``- base_encoder`` (:class:`EncoderConfig`);
-* each ``conf/algo/*.yaml`` with ``- base_<name>`` (:data:`ALGO_CONFIGS`);
+* each ``conf/algo/*.yaml`` with ``- base_<name>`` (:data:`ALGO_CONFIGS`; the
+  algorithm options' defaults are read from the algorithm classes, where they are stated);
 * each ``conf/logger/*.yaml`` with ``- base_<backend>`` (:data:`LOGGER_CONFIGS`).
 
 Since the composed config is typed, a misspelt key (``optim.lrr=1``) or a value
@@ -36,11 +37,14 @@ Examples:
 from __future__ import annotations
 
 import copy
+import inspect
 from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any, Dict, List, Optional  # noqa: UP035 (OmegaConf reads these at runtime)
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
+
+from torchrl_gruode.algorithms import get_algorithm
 
 __all__ = [
     "ALGO_CONFIGS",
@@ -62,6 +66,7 @@ __all__ = [
     "TrainConfig",
     "WandbLoggerConfig",
     "agent_fields",
+    "register_algo_config",
     "register_schemas",
     "typed_config",
     "upgrade_config",
@@ -180,22 +185,27 @@ class AlgoConfig:
     policy_delay: int = 1
 
 
+def _option(algo: str, option: str) -> Any:
+    """An algorithm option's default, where it is stated: its class's ``__init__``."""
+    return inspect.signature(get_algorithm(algo).__init__).parameters[option].default
+
+
 @dataclass
 class SACConfig(AlgoConfig):
-    """SAC (paper Table 3): automatic entropy tuning from ``alpha_init``."""
+    """SAC (paper Table 3): automatic entropy tuning from ``alpha_init`` (default: ``SAC``'s)."""
 
     name: str = _agent("sac", name="algo")
-    alpha_init: float = _agent(0.2)
+    alpha_init: float = _agent(_option("sac", "alpha_init"))
 
 
 @dataclass
 class TD3Config(AlgoConfig):
-    """TD3 (paper Table 3): exploration noise, clipped target noise, a delayed actor."""
+    """TD3 (paper Table 3): exploration noise, clipped target noise (defaults: ``TD3``'s), a delayed actor."""
 
     name: str = _agent("td3", name="algo")
-    exploration_noise: float = _agent(0.1)
-    policy_noise: float = _agent(0.2)
-    noise_clip: float = _agent(0.5)
+    exploration_noise: float = _agent(_option("td3", "exploration_noise"))
+    policy_noise: float = _agent(_option("td3", "policy_noise"))
+    noise_clip: float = _agent(_option("td3", "noise_clip"))
     policy_delay: int = 2
 
 
@@ -263,13 +273,37 @@ RENAMED: dict[str, str] = {
 }
 
 
+def register_algo_config(schema: type[AlgoConfig], store: ConfigStore | None = None) -> type[AlgoConfig]:
+    """Make an algorithm's config schema known: ``algo.name=<its name>`` configs are typed by it.
+
+    Its ``name`` default is the algorithm's registered name; its fields marked ``agent``
+    reach ``make_agent``. A ``conf/algo/<name>.yaml`` (or a config dir on Hydra's search
+    path) then starts its defaults list with ``base_<name>``.
+
+    Examples:
+        >>> from dataclasses import dataclass
+        >>> @dataclass
+        ... class ToyConfig(AlgoConfig):
+        ...     name: str = _agent("toy", name="algo")
+        >>> register_algo_config(ToyConfig) is ToyConfig and "toy" in ALGO_CONFIGS
+        True
+        >>> _ = ALGO_CONFIGS.pop("toy")
+    """
+    name = schema().name
+    ALGO_CONFIGS[name] = schema
+    (ConfigStore.instance() if store is None else store).store(
+        group="algo", name=f"base_{name}", node=schema
+    )
+    return schema
+
+
 def register_schemas(store: ConfigStore | None = None) -> ConfigStore:
     """Store the schemas under the names the YAML defaults lists use (done on import).
 
     Examples:
         >>> store = register_schemas()
-        >>> sorted(store.list("algo"))
-        ['base_sac.yaml', 'base_td3.yaml']
+        >>> {"base_sac.yaml", "base_td3.yaml"} <= set(store.list("algo"))
+        True
     """
     store = ConfigStore.instance() if store is None else store
     store.store(name="base_train", node=TrainConfig)
