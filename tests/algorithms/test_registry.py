@@ -148,10 +148,10 @@ def test_options_reach_the_algorithm_that_takes_them():
     sac = make_agent(OBS, ACT, algo="sac", hidden_size=8, policy_noise=0.0)
     assert sac.algorithm.options() == {"alpha_init": 0.2}
     td3 = make_agent(OBS, ACT, algo="td3", hidden_size=8, alpha_init=0.7, noise_clip=0.1)
-    assert td3.algorithm.options() == {"exploration_noise": 0.1, "policy_noise": 0.2, "noise_clip": 0.1}
+    assert td3.algorithm.options() == {"exploration_noise": 0.1, "policy_noise": 0.2, "noise_clip": 0.1, "actor_q": "first"}
     assert td3.loss.noise_clip == 0.1 and td3.loss.policy_noise == 0.2
     assert make_agent(OBS, ACT, algo="sac", hidden_size=8, alpha_init=0.5).loss.log_alpha.exp().item() == pytest.approx(0.5)
-    with pytest.raises(ValueError, match=r"algo='td3' takes no option 'alpha'; its options are \('exploration_noise', 'policy_noise', 'noise_clip'\)"):
+    with pytest.raises(ValueError, match=r"algo='td3' takes no option 'alpha'; its options are \('exploration_noise', 'policy_noise', 'noise_clip', 'actor_q'\)"):
         make_agent(OBS, ACT, algo="td3", alpha=0.1)
     with pytest.raises(ValueError, match=r"exploration_noise must be >= 0, got exploration_noise=-0.1"):
         make_agent(OBS, ACT, algo="td3", exploration_noise=-0.1)

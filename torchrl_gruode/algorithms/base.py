@@ -74,7 +74,7 @@ class Algorithm:
         >>> sac.name, sac.training, sac.has_targets, sac.options()
         ('sac', 'off_policy_slices', True, {'alpha_init': 0.1})
         >>> get_algorithm("td3").option_names()
-        ('exploration_noise', 'policy_noise', 'noise_clip')
+        ('exploration_noise', 'policy_noise', 'noise_clip', 'actor_q')
     """
 
     name: ClassVar[str] = ""

@@ -17,6 +17,7 @@ from torchrl_gruode.modules.acting import ActingPolicy
 from torchrl_gruode.modules.encoders import ContextEncoder
 from torchrl_gruode.objectives import RecurrentTD3Loss
 from torchrl_gruode.objectives.recurrent import ACTOR_CONTEXT
+from torchrl_gruode.objectives.td3 import ACTOR_Q
 
 __all__ = ["TD3"]
 
@@ -36,6 +37,8 @@ class TD3(Algorithm):
         exploration_noise: standard deviation of the collection noise (>= 0).
         policy_noise: standard deviation of the target policy smoothing noise (>= 0).
         noise_clip: its clipping bound (>= 0).
+        actor_q: what the actor maximises: ``"first"``, Q1 (Fujimoto et al., TorchRL's
+            ``TD3Loss``), or ``"min"``, min(Q1, Q2) (pomdp-baselines' recurrent TD3).
 
     Subclasses change the exploration by overriding :meth:`make_exploration_noise`.
 
@@ -43,14 +46,21 @@ class TD3(Algorithm):
         >>> from torchrl_gruode.agents import make_agent
         >>> agent = make_agent(3, 1, algo="td3", encoder="gru", hidden_size=8, exploration_noise=0.3)
         >>> agent.algorithm, round(float(agent.exploration_policy.noise.sigma), 6)
-        (TD3(exploration_noise=0.3, policy_noise=0.2, noise_clip=0.5), 0.3)
+        (TD3(exploration_noise=0.3, policy_noise=0.2, noise_clip=0.5, actor_q='first'), 0.3)
         >>> TD3(noise_clip=-1)
         Traceback (most recent call last):
         ...
         ValueError: noise_clip must be >= 0, got noise_clip=-1
     """
 
-    def __init__(self, *, exploration_noise: float = 0.1, policy_noise: float = 0.2, noise_clip: float = 0.5):
+    def __init__(
+        self,
+        *,
+        exploration_noise: float = 0.1,
+        policy_noise: float = 0.2,
+        noise_clip: float = 0.5,
+        actor_q: str = "first",
+    ):
         for key, value in (
             ("exploration_noise", exploration_noise), ("policy_noise", policy_noise), ("noise_clip", noise_clip),
         ):  # fmt: skip
@@ -59,6 +69,9 @@ class TD3(Algorithm):
         self.exploration_noise = float(exploration_noise)
         self.policy_noise = float(policy_noise)
         self.noise_clip = float(noise_clip)
+        if actor_q not in ACTOR_Q:
+            raise ValueError(f"actor_q must be one of {ACTOR_Q}, got actor_q={actor_q!r}")
+        self.actor_q = actor_q
 
     def make_actor_head(
         self,
@@ -88,7 +101,8 @@ class TD3(Algorithm):
         """:class:`~torchrl_gruode.objectives.RecurrentTD3Loss` with this algorithm's target noise."""
         return RecurrentTD3Loss(
             actor_head, critic_head, actor_encoder, critic_encoder, action_spec=action_spec,
-            policy_noise=self.policy_noise, noise_clip=self.noise_clip, **loss_options,
+            policy_noise=self.policy_noise, noise_clip=self.noise_clip, actor_q=self.actor_q,
+            **loss_options,
         )  # fmt: skip
 
     def make_exploration_noise(self, action_spec: TensorSpec, device="cpu") -> TensorDictModuleBase:

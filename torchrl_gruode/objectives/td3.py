@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from tensordict.utils import NestedKey
@@ -16,7 +17,10 @@ from torchrl_gruode.modules.encoders import ContextEncoder
 from torchrl_gruode.objectives.recurrent import RecurrentKeys, RecurrentLossMixin
 from torchrl_gruode.objectives.sac import masked_mean
 
-__all__ = ["RecurrentTD3Loss"]
+__all__ = ["ACTOR_Q", "RecurrentTD3Loss"]
+
+#: What the TD3 actor maximises: Q1 (Fujimoto et al., TorchRL) or min(Q1, Q2) (pomdp-baselines).
+ACTOR_Q = ("first", "min")
 
 
 class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
@@ -24,7 +28,9 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
 
     As :class:`~torchrl_gruode.objectives.RecurrentSACLoss`, on TorchRL's
     ``TD3Loss``: target policy noise 0.2 clipped at 0.5, a target actor (and a
-    target actor encoder when ``target_encoders``), the actor loss on Q1. Call
+    target actor encoder when ``target_encoders``), the actor loss on Q1
+    (``actor_q="first"``, Fujimoto et al.'s and TorchRL's) or on ``min(Q1, Q2)``
+    (``actor_q="min"``, pomdp-baselines' recurrent TD3). Call
     :meth:`losses` with ``actor=False`` on the steps between delayed actor
     updates: the actor encoder then runs without gradients (only the target's
     next actions need it) and ``loss_actor`` / ``loss_kl_actor`` are absent. The
@@ -41,6 +47,8 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
     Keyword Args:
         action_spec: the env's (bounded) action spec.
         gamma, policy_noise, noise_clip, num_qvalue_nets, loss_function: TD3's.
+        actor_q: ``"first"`` (the actor maximises Q1) or ``"min"`` (the smaller of the
+            twin Qs, as pomdp-baselines' TD3).
         kl_weight, kl_prior, kl_reduction, target_encoders, burn_in, observation_key:
             as in :class:`~torchrl_gruode.objectives.RecurrentSACLoss`.
 
@@ -74,6 +82,7 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
         noise_clip: float = 0.5,
         num_qvalue_nets: int = 2,
         loss_function: str = "l2",
+        actor_q: str = "first",
         kl_weight: float = 0.5,
         kl_prior: str = "previous",
         kl_reduction: str = "sum",
@@ -81,6 +90,8 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
         burn_in: int = 0,
         observation_key: NestedKey = keys.OBSERVATION,
     ):
+        if actor_q not in ACTOR_Q:
+            raise ValueError(f"actor_q must be one of {ACTOR_Q}, got actor_q={actor_q!r}")
         # TD3Loss.value_loss feeds the target Q with what it selected for the
         # target actor (its in_keys only): the critic context must ride along.
         passthrough = TensorDictModule(
@@ -107,6 +118,7 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
             observation_key=observation_key,
         )
         self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)  # one-step TD targets
+        self.actor_q = actor_q
 
     def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
         """The value loss (and, when ``actor``, the actor loss) for a ``[slices, time]`` batch."""
@@ -116,7 +128,43 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
             "loss_qvalue": loss_qvalue,
             "q_value": masked_mean(meta["pred_value"], td_value.get(keys.MASK)),
         }
-        if actor:
-            out["loss_actor"], _ = self.actor_loss(td_actor)
+        if actor and self.actor_q == "first":
+            out["loss_actor"], _ = self.actor_loss(td_actor)  # TorchRL's: -Q1
+        elif actor:
+            out["loss_actor"] = self.twin_actor_loss(td_actor, reduce="min")
         out.update(self._kl_terms(outputs, actor=actor))
         return TensorDict(out, batch_size=[])
+
+    def twin_actor_loss(self, td_actor: TensorDictBase, *, reduce: str = "min") -> torch.Tensor:
+        """``-Q(o, pi(o, c), c)`` masked-averaged, Q the ``min`` (or ``first``) of the twin heads.
+
+        The actor's action carries the gradient; the Q heads' parameters are detached
+        (the critic learns from the value loss only), as in TorchRL's ``actor_loss``,
+        which this equals with ``reduce="first"``.
+
+        Examples:
+            >>> import torch
+            >>> from torchrl_gruode.agents import make_agent
+            >>> loss = make_agent(3, 1, algo="td3", encoder="mlp", hidden_size=8, context_size=2).loss
+            >>> td = TensorDict({"observation": torch.randn(4, 5, 3),
+            ...     "actor_context": torch.randn(4, 5, 4), "critic_context": torch.randn(4, 5, 4),
+            ...     ("collector", "mask"): torch.ones(4, 5, dtype=torch.bool)}, [4, 5])
+            >>> mine, theirs = loss.twin_actor_loss(td, reduce="first"), loss.actor_loss(td)[0]
+            >>> torch.allclose(mine, theirs)
+            True
+            >>> bool(loss.twin_actor_loss(td, reduce="min") >= theirs)
+            True
+        """
+        if reduce not in ACTOR_Q:
+            raise ValueError(f"reduce must be one of {ACTOR_Q}, got reduce={reduce!r}")
+        td = td_actor.select(*self.actor_network.in_keys, strict=False)
+        with self.actor_network_params.to_module(self.actor_network):
+            td = self.actor_network(td)
+        q_in = td.select(*self.qvalue_network.in_keys, strict=False)
+        values = []
+        for params in self.qvalue_network_params.detach().unbind(0):
+            with params.to_module(self.qvalue_network):
+                out = self.qvalue_network(q_in.copy())
+            values.append(out.get(self.tensor_keys.state_action_value).squeeze(-1))
+        q = values[0] if reduce == "first" else torch.stack(values).amin(0)
+        return masked_mean(-q, td_actor.get(keys.MASK))
