@@ -64,6 +64,7 @@ __all__ = [
     "SACConfig",
     "TD3Config",
     "TrainConfig",
+    "VariBADConfig",
     "WandbLoggerConfig",
     "agent_fields",
     "register_algo_config",
@@ -210,6 +211,31 @@ class TD3Config(AlgoConfig):
 
 
 @dataclass
+class VariBADConfig(SACConfig):
+    """Off-policy VariBAD (BOReL): SAC on the belief, decoders trained by the ELBO (defaults:
+    ``VariBAD``'s; its KL weight is ``loss.kl_weight``, VariBAD's own 1.0)."""
+
+    name: str = _agent("varibad", name="algo")
+    reward_decoder_layers: List[int] = _agent(  # noqa: UP006
+        factory=lambda: _option("varibad", "reward_decoder_layers")
+    )
+    rew_pred_type: str = _agent(_option("varibad", "rew_pred_type"))  # deterministic | gaussian
+    rew_loss_coeff: float = _agent(_option("varibad", "rew_loss_coeff"))
+    input_prev_state: bool = _agent(_option("varibad", "input_prev_state"))  # reward decoder reads s_t
+    input_action: bool = _agent(_option("varibad", "input_action"))  # and a_t
+    decode_state: bool = _agent(_option("varibad", "decode_state"))  # p(s_{t+1} | s_t, a_t, m)
+    state_decoder_layers: List[int] = _agent(  # noqa: UP006
+        factory=lambda: _option("varibad", "state_decoder_layers")
+    )
+    state_pred_type: str = _agent(_option("varibad", "state_pred_type"))
+    state_loss_coeff: float = _agent(_option("varibad", "state_loss_coeff"))
+    decode_only_past: bool = _agent(_option("varibad", "decode_only_past"))
+    sample_latent: bool = _agent(_option("varibad", "sample_latent"))  # False: decode the mean
+    subsample_elbos: Optional[int] = _agent(_option("varibad", "subsample_elbos"))  # noqa: UP045
+    subsample_decodes: Optional[int] = _agent(_option("varibad", "subsample_decodes"))  # noqa: UP045
+
+
+@dataclass
 class LoggerConfig:
     """A TorchRL logger (``conf/logger/``); fields other than ``backend`` go to ``make_logger``."""
 
@@ -252,7 +278,9 @@ class TrainConfig:
 
 
 #: Each algorithm's schema, by ``algo.name`` (``conf/algo/<name>.yaml`` inherits ``base_<name>``).
-ALGO_CONFIGS: dict[str, type[AlgoConfig]] = {"sac": SACConfig, "td3": TD3Config}
+ALGO_CONFIGS: dict[str, type[AlgoConfig]] = {
+    "sac": SACConfig, "td3": TD3Config, "varibad": VariBADConfig,
+}  # fmt: skip
 
 #: Each logger backend's schema (``conf/logger/<backend>.yaml`` inherits ``base_<backend>``).
 LOGGER_CONFIGS: dict[str, LoggerConfig] = {
