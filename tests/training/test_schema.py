@@ -148,9 +148,11 @@ def test_agent_kwargs_cover_make_agent_exactly():
     params = inspect.signature(make_agent).parameters
     keywords = {n for n, p in params.items() if p.kind is p.KEYWORD_ONLY} - {"action_spec"}
     sac, td3 = agent_kwargs(config("algo=sac")), agent_kwargs(config("algo=td3"))
-    assert set(sac) <= keywords and set(td3) <= keywords
-    assert set(sac) | set(td3) == keywords
-    assert set(sac) ^ set(td3) == {"alpha_init", "exploration_noise", "policy_noise", "noise_clip"}
+    # an option make_agent does not name goes through its **algo_options to the algorithm
+    options = {a: set(get_algorithm(a).option_names()) for a in ("sac", "td3")}
+    assert set(sac) <= keywords | options["sac"] and set(td3) <= keywords | options["td3"]
+    assert keywords <= set(sac) | set(td3)
+    assert set(sac) ^ set(td3) == {"alpha_init", "exploration_noise", "policy_noise", "noise_clip", "actor_q"}
 
 
 def test_agent_kwargs_match_a_hand_written_reference():
@@ -162,7 +164,7 @@ def test_agent_kwargs_match_a_hand_written_reference():
         initial_state="zero", burn_in=0, observation_embedding=32, action_embedding=8,
         reward_embedding=8, kl_weight=0.5, kl_prior="previous", kl_reduction="sum",
         target_encoders=True, gamma=0.95, num_cells=(128, 128), init="pomdp_baselines",
-        device="cpu", exploration_noise=0.1, policy_noise=0.2, noise_clip=0.5,
+        device="cpu", exploration_noise=0.1, policy_noise=0.2, noise_clip=0.5, actor_q="first",
     )  # fmt: skip
     kwargs = agent_kwargs(cfg)
     assert kwargs == reference

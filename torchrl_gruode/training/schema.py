@@ -207,6 +207,7 @@ class TD3Config(AlgoConfig):
     exploration_noise: float = _agent(_option("td3", "exploration_noise"))
     policy_noise: float = _agent(_option("td3", "policy_noise"))
     noise_clip: float = _agent(_option("td3", "noise_clip"))
+    actor_q: str = _agent(_option("td3", "actor_q"))  # first (Q1) | min (min(Q1, Q2))
     policy_delay: int = 2
 
 
