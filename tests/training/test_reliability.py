@@ -255,10 +255,13 @@ def test_sigterm_through_the_cli_writes_a_checkpoint_and_exits_143(tmp_path):
     cmd = [sys.executable, str(ROOT / "recipes" / "train.py"), *TINY, "frames.total=100000",
            f"hydra.run.dir={run_dir}"]  # fmt: skip
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    _wait_for_checkpoint(run_dir, proc.pid, timeout=120)
-    proc.send_signal(signal.SIGTERM)
-    out, _ = proc.communicate(timeout=120)
+    log = tmp_path / "out.log"  # a file, not a pipe: an unread pipe that fills would block the run
+    with open(log, "w") as sink:
+        proc = subprocess.Popen(cmd, stdout=sink, stderr=subprocess.STDOUT, text=True, env=env)
+        _wait_for_checkpoint(run_dir, proc.pid, timeout=300)  # generous: a loaded machine
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=300)
+    out = log.read_text()
     assert proc.returncode == 143, out[-2000:]
     assert "received SIGTERM" in out and "stopped at" in out
     state, _ = checkpoint.load_checkpoint(run_dir / "checkpoints")
