@@ -336,7 +336,12 @@ class Updater:
         grad_clip: max gradient norm per parameter group, or None (norms are
             logged either way).
         policy_delay: TD3's delayed actor (and target) update; 1 for SAC.
-        compile: wrap the loss computation in ``torch.compile``.
+        compile: run each encoder's whole-window scan (``core.scan``) under
+            ``torch.compile``. Measured on this project's 2-core CPU at the paper's
+            sizes (GRU-ODE SAC, 64 x 65 windows, one thread): compiling the scans gives
+            1.03x the eager update time, compiling the whole loss computation 1.52x (and
+            a 39 s first step), so the scans are what is compiled; eager stays the
+            default (the recipes' ``compile=false``).
         precision: ``"fp32"``, or ``"bf16"``: the loss computation runs under
             ``torch.autocast(dtype=torch.bfloat16)``, so the matrix products (heads,
             input projections, the GRU-ODE scan's recurrent products and weight
@@ -377,8 +382,10 @@ class Updater:
         self.policy_delay = policy_delay
         self.num_updates = 0
         self._losses = agent.loss.losses
+        self.compiled = bool(compile)
         if compile:
-            self._losses = torch.compile(self._losses)
+            for encoder in agent.encoders:
+                encoder.core.scan = torch.compile(encoder.core.scan)
 
     def step(self, batch: TensorDictBase) -> TensorDict:
         """One update on a ``[slices, time]`` batch; returns the logged metrics (detached)."""

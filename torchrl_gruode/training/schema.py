@@ -259,7 +259,7 @@ class TrainConfig:
     seed: int = 0
     device: str = _agent("cpu")
     resume: Any = False  # true: continue from <run dir>/checkpoints (error if none); auto: if any
-    compile: bool = False  # torch.compile the loss computation
+    compile: bool = False  # torch.compile the encoders' scans (eager is as fast on CPU: see Updater)
     init: str = _agent("torch")  # network initialisation: torch | pomdp_baselines
     precision: str = "fp32"  # fp32, or bf16: the update's matrix products in bf16
     progress: bool = True  # progress bar
