@@ -255,3 +255,15 @@ def test_recorded_runs_compare_with_the_configs_they_compose_now():
             assert all("<absent> (saved)" in d for d in diffs), (path, diffs)
             assert agent_kwargs(saved) == agent_kwargs(now), path  # the same agent
             assert env_spec(saved) == env_spec(now), path
+
+
+def test_an_irregular_task_with_an_encoder_that_ignores_dt_warns():
+    with pytest.warns(UserWarning, match=r"irregular observation times .*dt_sampling='uniform'.*experiment=irregular"):
+        kw = agent_kwargs(config("env=Pendulum-V-irregular"))
+    assert kw["dt_key"] is None
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning once the encoder reads dt, or on a regular task
+        assert agent_kwargs(config("env=Pendulum-V-irregular", "experiment=irregular"))["dt_key"] == "dt"
+        assert agent_kwargs(config("env=Pendulum-V"))["dt_key"] is None

@@ -16,6 +16,7 @@ from torch import nn
 from torchrl.data import LazyTensorStorage, SliceSampler, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
+from torchrl_gruode import keys
 from torchrl_gruode.agents import Agent
 from torchrl_gruode.envs import make_env
 
@@ -33,8 +34,8 @@ __all__ = [
     "Updater",
 ]
 
-TRAJ_KEY = ("collector", "traj_ids")
-MASK_KEY = ("collector", "mask")
+TRAJ_KEY = keys.TRAJ_IDS
+MASK_KEY = keys.MASK
 
 
 def task_name(name: str, *, full_observation: bool = False) -> str:
@@ -84,13 +85,13 @@ def stored_keys(agent: Agent) -> list:
         >>> "observation" in keys and ("next", "observation") not in keys
         True
     """
-    keys = {"action", "is_init", TRAJ_KEY}
-    keys |= {("next", k) for k in ("reward", "done", "terminated", "truncated")}
+    stored = {keys.ACTION, keys.IS_INIT, TRAJ_KEY}
+    stored |= {("next", k) for k in (keys.REWARD, keys.DONE, keys.TERMINATED, keys.TRUNCATED)}
     for enc in agent.encoders:
-        keys |= {k for k in enc.in_keys if k not in enc.state_keys}
+        stored |= {k for k in enc.in_keys if k not in enc.state_keys}
         if enc.initial_state == "stored":
-            keys |= set(enc.state_keys)
-    return sorted(keys, key=str)
+            stored |= set(enc.state_keys)
+    return sorted(stored, key=str)
 
 
 def make_replay_buffer(

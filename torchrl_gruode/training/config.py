@@ -9,6 +9,7 @@ first (:func:`~torchrl_gruode.training.schema.typed_config`).
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
@@ -60,6 +61,9 @@ def agent_kwargs(cfg) -> dict[str, Any]:
     The one derived argument: ``dt_key="dt"`` when the encoder reads the env's
     interval (``encoder.use_env_dt`` or ``"d"`` in ``encoder.inputs``).
 
+    Warns when the env has irregular observation times (``env.options.dt_sampling``)
+    and the encoder ignores the env's interval.
+
     Raises:
         ValueError: ``encoder.core`` is not a registered core.
 
@@ -73,6 +77,15 @@ def agent_kwargs(cfg) -> dict[str, Any]:
         raise ValueError(f"unknown encoder.core={cfg.encoder.core!r}; choose one of {CORES}")
     kwargs = agent_fields(cfg)
     kwargs["dt_key"] = "dt" if (cfg.encoder.use_env_dt or "d" in cfg.encoder.inputs) else None
+    sampling = (cfg.env.options or {}).get("dt_sampling")
+    if sampling is not None and kwargs["dt_key"] is None:
+        warnings.warn(
+            f"env {cfg.env.name!r} has irregular observation times (env.options.dt_sampling="
+            f"{sampling!r}) but the encoder ignores the env's dt (it assumes the constant "
+            f"encoder.dt={cfg.encoder.dt}); add experiment=irregular (or encoder.use_env_dt=true) "
+            "for the encoder to read it",
+            stacklevel=2,
+        )
     return kwargs
 
 

@@ -45,6 +45,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from torchrl_gruode.algorithms import get_algorithm
+from torchrl_gruode.ode import DEFAULT_DT
 
 __all__ = [
     "ALGO_CONFIGS",
@@ -158,7 +159,7 @@ class EncoderConfig:
     features: str = _agent("params")  # how actor/critic read the context: params | mean | sample
     method: str = _agent("euler")  # euler | midpoint | heun | rk4 | dopri5
     steps: int = _agent(1)  # solver sub-steps per interval
-    dt: float = _agent(0.1)  # constant interval on regular tasks (paper: 0.1)
+    dt: float = _agent(DEFAULT_DT)  # constant interval on regular tasks (paper: 0.1)
     use_env_dt: bool = False  # read the env's per-step interval instead (irregular tasks)
     shared: bool = _agent(False, name="shared_encoder")  # one encoder for actor and critic
     initial_state: str = _agent("zero")  # state at a slice start: zero | stored
