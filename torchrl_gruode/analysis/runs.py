@@ -195,7 +195,8 @@ def variant_label(config: dict, label_keys: Sequence[str] = ()) -> str:
 
     ``encoder.name``; ``+dt`` when the encoder reads the env's interval
     (``encoder.use_env_dt`` true or ``"d"`` in ``encoder.inputs``); then
-    `` key=value`` for each dotted key of ``label_keys``. (:func:`load_runs` appends
+    `` key=value`` for each dotted key of ``label_keys`` (a key the run's config
+    predates reads as the schema's default, the value the run had). (:func:`load_runs` appends
     ``-<algo.name>`` when a run it loads uses another algorithm than SAC.)
 
     Examples:
@@ -207,14 +208,29 @@ def variant_label(config: dict, label_keys: Sequence[str] = ()) -> str:
         'gru+dt algo.name=td3'
         >>> variant_label({"encoder": {"name": "gruode", "inputs": "oar", "use_env_dt": False}})
         'gruode'
+        >>> variant_label({"encoder": {"name": "lstm"}}, ["init"])  # recorded before `init` existed
+        'lstm init=torch'
     """
     enc = _get(config, "encoder", {}) or {}
     label = str(enc.get("name"))
     if enc.get("use_env_dt") or "d" in str(enc.get("inputs", "")):
         label += "+dt"
     for key in label_keys:
-        label += f" {key}={_get(config, key)}"
+        value = _get(config, key, _MISSING)
+        label += f" {key}={_schema_default(key) if value is _MISSING else value}"
     return label
+
+
+_MISSING = object()
+
+
+def _schema_default(dotted: str) -> Any:
+    """The training schema's default of a dotted key (None where the schema has none)."""
+    from omegaconf import OmegaConf
+
+    from torchrl_gruode.training.schema import TrainConfig
+
+    return OmegaConf.select(OmegaConf.structured(TrainConfig), dotted, default=None)
 
 
 def _rank(order: Sequence[str], name: str, base: str) -> tuple[int, str]:
