@@ -77,7 +77,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
     run.guard = NonFiniteGuard(skip=cfg.guard.skip_nonfinite)
     run.guard.watch(agent.loss)
     optim = cfg.optim
-    run.optimizer = make_optimizer(agent, lr=optim.lr, encoder_lr=optim.encoder_lr, alpha_lr=optim.alpha_lr)
+    run.optimizer = make_optimizer(agent, lr=optim.lr, encoder_lr=optim.encoder_lr,
+                                   alpha_lr=optim.alpha_lr, decoder_lr=optim.decoder_lr)
     run.guard.watch_optimizer(run.optimizer)
     run.updater = Updater(
         agent, run.optimizer, tau=optim.tau, grad_clip=optim.grad_clip,

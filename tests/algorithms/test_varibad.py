@@ -260,3 +260,13 @@ def test_a_tiny_semicircle_run_through_the_recipe(tmp_path):
             assert math.isfinite(row[key]), (key, row)
     assert (tmp_path / "logs" / "scalars" / "eval" / "return.csv").read_text().strip()
     assert json.loads((tmp_path / "summary.json").read_text())["final_eval"]["frames"] == 480
+
+
+def test_the_decoder_learns_at_its_own_rate():
+    from torchrl_gruode.training.builders import make_optimizer
+
+    agent = make_agent(3, 1, algo="varibad", encoder="gru", hidden_size=8, context_size=2)
+    rates = {g["name"]: g["lr"] for g in make_optimizer(agent, lr=3e-4, decoder_lr=1e-3).param_groups}
+    assert rates["decoder"] == 1e-3 and rates["actor"] == rates["encoders"] == 3e-4
+    rates = {g["name"]: g["lr"] for g in make_optimizer(agent, lr=3e-4).param_groups}
+    assert rates["decoder"] == 3e-4  # None: the base rate

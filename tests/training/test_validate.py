@@ -60,6 +60,7 @@ BAD = [
     (["optim.lr=-1"], "optim.lr", "-1.0"),
     (["optim.lr=0"], "optim.lr", "0.0"),
     (["optim.alpha_lr=0"], "optim.alpha_lr", "0.0"),
+    (["optim.decoder_lr=-1e-3"], "optim.decoder_lr", "-0.001"),
     (["optim.encoder_lr=-1e-4"], "optim.encoder_lr", "-0.0001"),
     (["optim.tau=0"], "optim.tau", "0.0"),
     (["optim.tau=1.5"], "optim.tau", "1.5"),

@@ -235,9 +235,16 @@ def trim_padding(batch: TensorDictBase) -> TensorDictBase:
 
 
 def make_optimizer(
-    agent: Agent, *, lr: float, encoder_lr: float | None = None, alpha_lr: float | None = None
+    agent: Agent,
+    *,
+    lr: float,
+    encoder_lr: float | None = None,
+    alpha_lr: float | None = None,
+    decoder_lr: float | None = None,
 ) -> torch.optim.Adam:
-    """One Adam with a parameter group per role (actor, critic, encoders, alpha).
+    """One Adam with a parameter group per role (actor, critic, encoders, alpha; VariBAD's decoder).
+
+    A rate left None is ``lr``; a group an algorithm adds under another name gets ``lr``.
 
     The losses are detached where roles meet (the actor loss reads detached critic
     contexts and Q parameters; the target is computed without gradients), so one
@@ -255,6 +262,7 @@ def make_optimizer(
         "critic": lr,
         "encoders": lr if encoder_lr is None else encoder_lr,
         "alpha": lr if alpha_lr is None else alpha_lr,
+        "decoder": lr if decoder_lr is None else decoder_lr,
     }
     param_groups = [
         {"params": params, "lr": rates.get(name, lr), "name": name} for name, params in groups.items() if params

@@ -108,6 +108,7 @@ class OptimConfig:
     lr: float = 3.0e-4
     encoder_lr: Optional[float] = None  # None: same as lr  # noqa: UP045
     alpha_lr: float = 3.0e-4
+    decoder_lr: Optional[float] = None  # VariBAD's decoders (None: lr; VariBAD's lr_vae 1e-3)  # noqa: UP045
     tau: float = 0.005
     gamma: float = _agent(0.99)
     grad_clip: Optional[float] = None  # max gradient norm per parameter group  # noqa: UP045

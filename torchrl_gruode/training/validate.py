@@ -121,6 +121,7 @@ TRAIN_RULES: tuple[Rule, ...] = (
     positive("optim.lr"),
     positive("optim.encoder_lr"),
     positive("optim.alpha_lr"),
+    positive("optim.decoder_lr"),
     in_unit_interval("optim.tau"),
     in_unit_interval("optim.gamma"),
     positive("optim.grad_clip"),
