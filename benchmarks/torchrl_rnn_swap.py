@@ -89,10 +89,8 @@ class SwappedGRUModule(GRUODEModule):
         )  # fmt: skip
         if gru is not None:
             with torch.no_grad():
-                for layer, cell in enumerate(self.cells):
-                    names = ("weight_ih", "weight_hh") + (("bias_ih", "bias_hh") if bias else ())
-                    for name in names:
-                        getattr(cell.gru_cell, name).copy_(getattr(gru, f"{name}_l{layer}"))
+                for mine, theirs in _weight_pairs(self.cells, gru):
+                    mine.copy_(theirs)
 
     @property
     def gru(self) -> nn.GRU:
@@ -102,11 +100,17 @@ class SwappedGRUModule(GRUODEModule):
         gru = nn.GRU(first.input_size, first.hidden_size, len(self.cells), bias=bias,
                      batch_first=True)  # fmt: skip
         with torch.no_grad():
-            for layer, cell in enumerate(self.cells):
-                names = ("weight_ih", "weight_hh") + (("bias_ih", "bias_hh") if bias else ())
-                for name in names:
-                    getattr(gru, f"{name}_l{layer}").copy_(getattr(cell.gru_cell, name))
+            for mine, theirs in _weight_pairs(self.cells, gru):
+                theirs.copy_(mine)
         return gru.to(first.weight_hh.device)
+
+
+def _weight_pairs(cells, gru: nn.GRU):
+    """``(cell parameter, nn.GRU parameter)`` of every layer: the same weights in each layout."""
+    names = ("weight_ih", "weight_hh") + (("bias_ih", "bias_hh") if gru.bias else ())
+    for layer, cell in enumerate(cells):
+        for name in names:
+            yield getattr(cell.gru_cell, name), getattr(gru, f"{name}_l{layer}")
 
 
 class _Swap:

@@ -25,6 +25,7 @@ Examples:
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import warnings
 from collections.abc import Iterable, Sequence
@@ -228,9 +229,17 @@ def _schema_default(dotted: str) -> Any:
     """The training schema's default of a dotted key (None where the schema has none)."""
     from omegaconf import OmegaConf
 
+    return OmegaConf.select(_schema_defaults(), dotted, default=None)
+
+
+@functools.cache
+def _schema_defaults():
+    """The training schema with its defaults, built once (not once per run and key)."""
+    from omegaconf import OmegaConf
+
     from torchrl_gruode.training.schema import TrainConfig
 
-    return OmegaConf.select(OmegaConf.structured(TrainConfig), dotted, default=None)
+    return OmegaConf.structured(TrainConfig)
 
 
 def _rank(order: Sequence[str], name: str, base: str) -> tuple[int, str]:
