@@ -24,7 +24,12 @@ from torchrl.data import TensorSpec
 from torchrl_gruode.algorithms.base import register_algorithm
 from torchrl_gruode.algorithms.sac import SAC
 from torchrl_gruode.modules.encoders import ContextEncoder
-from torchrl_gruode.objectives.varibad import TransitionDecoder, VariBADLoss, check_pred_type
+from torchrl_gruode.objectives.varibad import (
+    TransitionDecoder,
+    VariBADLoss,
+    check_pred_type,
+    check_subsample,
+)
 
 __all__ = ["VariBAD"]
 
@@ -116,11 +121,8 @@ class VariBAD(SAC):
         self.state_loss_coeff = _check_coeff(state_loss_coeff, "state_loss_coeff")
         self.decode_only_past = bool(decode_only_past)
         self.sample_latent = bool(sample_latent)
-        for name, value in (("subsample_elbos", subsample_elbos), ("subsample_decodes", subsample_decodes)):
-            if value is not None and not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"{name} must be None (all) or an int >= 1, got {name}={value!r}")
-        self.subsample_elbos = subsample_elbos
-        self.subsample_decodes = subsample_decodes
+        self.subsample_elbos = check_subsample(subsample_elbos, "subsample_elbos")
+        self.subsample_decodes = check_subsample(subsample_decodes, "subsample_decodes")
 
     def make_loss(
         self,

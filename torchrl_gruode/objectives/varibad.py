@@ -53,6 +53,7 @@ __all__ = [
     "PRED_TYPES",
     "TransitionDecoder",
     "check_pred_type",
+    "check_subsample",
     "VariBADLoss",
     "prediction_nll",
     "reconstruction_pairs",
@@ -62,6 +63,22 @@ __all__ = [
 #: How a decoder's prediction is scored: ``"deterministic"`` (squared error, VariBAD's default)
 #: or ``"gaussian"`` (the negative log-likelihood of a predicted mean and log-variance).
 PRED_TYPES = ("deterministic", "gaussian")
+
+
+def check_subsample(value: int | None, name: str) -> int | None:
+    """A subsample count: None (all) or an int >= 1.
+
+    Examples:
+        >>> check_subsample(None, "subsample_elbos"), check_subsample(16, "subsample_elbos")
+        (None, 16)
+        >>> check_subsample(0, "subsample_decodes")
+        Traceback (most recent call last):
+        ...
+        ValueError: subsample_decodes must be None (all) or an int >= 1, got subsample_decodes=0
+    """
+    if value is not None and not (isinstance(value, int) and value >= 1):
+        raise ValueError(f"{name} must be None (all) or an int >= 1, got {name}={value!r}")
+    return value
 
 
 def check_pred_type(pred_type: str, name: str = "pred_type") -> str:
@@ -331,11 +348,8 @@ class VariBADLoss(RecurrentSACLoss):
         self.input_action = bool(input_action)
         self.decode_only_past = bool(decode_only_past)
         self.sample_latent = bool(sample_latent)
-        for name, value in (("subsample_elbos", subsample_elbos), ("subsample_decodes", subsample_decodes)):
-            if value is not None and not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"{name} must be None (all) or an int >= 1, got {name}={value!r}")
-        self.subsample_elbos = subsample_elbos
-        self.subsample_decodes = subsample_decodes
+        self.subsample_elbos = check_subsample(subsample_elbos, "subsample_elbos")
+        self.subsample_decodes = check_subsample(subsample_decodes, "subsample_decodes")
 
     @property
     def out_keys(self) -> list[str]:
