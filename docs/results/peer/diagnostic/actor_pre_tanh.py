@@ -5,9 +5,14 @@
 Used on lstm-td3-pomdp-init-2k-saturation (commit 056aa80, its checkpoints are not
 committed: rerun that run's config.yaml with checkpoint.every_frames=1000).
 """
-import sys, glob, torch
+import glob
+import sys
+
+import torch
 from torchrl.envs import ExplorationType, set_exploration_type
+
 from torchrl_gruode.training.restore import load_agent
+
 for ck in sorted(glob.glob(sys.argv[1] + "/checkpoints/step_*")):
     agent, env, cfg, state = load_agent(ck + "/state.pt")
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
