@@ -289,11 +289,13 @@ def make_agent(
         initial_state=initial_state, observation_embedding=observation_embedding,
         action_embedding=action_embedding, reward_embedding=reward_embedding,
     )  # fmt: skip
-    actor_encoder = ContextEncoder(observation_size, action_size, name="actor", **enc_kwargs)
+    # an algorithm with its own kind of encoder (PEARL's) builds it: its make_encoder
+    make_encoder = getattr(algorithm, "make_encoder", None) or ContextEncoder
+    actor_encoder = make_encoder(observation_size, action_size, name="actor", **enc_kwargs)
     critic_encoder = (
         actor_encoder
         if shared_encoder
-        else ContextEncoder(observation_size, action_size, name="critic", **enc_kwargs)
+        else make_encoder(observation_size, action_size, name="critic", **enc_kwargs)
     )
     actor_head = algorithm.make_actor_head(
         observation_size, action_size, actor_encoder.out_features,

@@ -28,11 +28,13 @@ from torchrl_gruode.algorithms.base import (
 from torchrl_gruode.algorithms.sac import SAC
 from torchrl_gruode.algorithms.td3 import TD3
 from torchrl_gruode.algorithms.varibad import VariBAD
+from torchrl_gruode.algorithms.pearl import PEARL
 
 # isort: on
 
 __all__ = [
     "ALGORITHMS",
+    "PEARL",
     "SAC",
     "TD3",
     "VariBAD",

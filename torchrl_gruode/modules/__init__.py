@@ -7,6 +7,7 @@ from torchrl_gruode.modules.context import (
     context_features,
 )
 from torchrl_gruode.modules.gruode import GRUODECell, GRUODEModule, ODEFunc
+from torchrl_gruode.modules.pearl_context import PEARLContextEncoder
 
 __all__ = [
     "CONTEXT_FEATURES",
@@ -15,5 +16,6 @@ __all__ = [
     "GRUODECell",
     "GRUODEModule",
     "ODEFunc",
+    "PEARLContextEncoder",
     "context_features",
 ]

@@ -1,0 +1,198 @@
+"""PEARL (Rakelly et al. 2019): SAC on ``(observation, z)`` with a permutation-invariant context encoder.
+
+The agent's one encoder is PEARL's
+(:class:`~torchrl_gruode.modules.pearl_context.PEARLContextEncoder`, built by
+:meth:`PEARL.make_encoder` in place of the library's recurrent ``ContextEncoder``): a
+Gaussian factor per transition ``(o, a, r, o')``, the posterior ``q(z | c)`` their
+product. The loss (:class:`~torchrl_gruode.objectives.pearl.PEARLLoss`) is SAC on
+``z ~ q(z | c)`` plus ``kl_lambda * KL(q(z | c) || N(0, I))``; the critic's gradient
+trains the encoder, the actor's does not (``z`` detached).
+
+Where the context comes from, and why. PEARL draws a task's context from that task's
+recent transitions. In this library a task is fixed for an episode and a new episode
+draws a new task (:mod:`torchrl_gruode.envs.meta`); the replay buffer knows episodes,
+not task ids. So a task is an episode: in training, the context of a sampled slice is a
+random subset of ``context_transitions`` transitions of that slice (with
+``buffer.slice_len=-1``, the point-robot tasks' setting, the whole episode: the
+task's transitions, past and future); while acting, ``z`` is drawn from the prior at the
+episode start and then from the posterior of the transitions collected so far in the
+episode, every ``resample_every`` steps (posterior sampling; PEARL holds ``z`` for a
+trajectory: ``resample_every`` = the rollout length, 60 on SemiCircle, does that). The
+evaluation policy draws ``z`` the same way and acts deterministically
+(``tanh(loc)``), as PEARL's evaluation samples ``z`` and takes the policy's mean.
+
+What the encoder options of the recipes (``encoder.*``: core, sizes, embeddings) and the
+context KL options (``loss.kl_weight``, ``kl_prior``, ``kl_reduction``,
+``target_encoders``) set does not apply: PEARL's encoder and KL have their own options
+here (``algo.latent_size``, ``algo.encoder_layers``, ``algo.kl_lambda``, ...).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import ClassVar, List, Optional  # noqa: UP035 (OmegaConf reads these at runtime)
+
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import TensorSpec
+
+from torchrl_gruode.algorithms.base import register_algorithm
+from torchrl_gruode.algorithms.sac import SAC
+from torchrl_gruode.modules.pearl_context import PEARLContextEncoder
+from torchrl_gruode.objectives.pearl import PEARLLoss, check_context_transitions
+
+__all__ = ["PEARL", "PEARLConfig"]
+
+
+@register_algorithm("pearl")
+class PEARL(SAC):
+    """PEARL: SAC with a product-of-Gaussians context encoder, posterior sampling of ``z``.
+
+    One encoder (:attr:`single_encoder`), PEARL's, which actor and critic both read.
+    Parameter groups: SAC's (``actor``, ``critic``, ``encoders``: the context encoder,
+    PEARL's ``context_lr`` is ``optim.encoder_lr``; ``alpha``). Defaults are PEARL's
+    (its ``default.py``), except ``next_obs_in_context`` and ``resample_every`` (see
+    the module's docstring).
+
+    Keyword Args:
+        alpha_init: SAC's initial entropy coefficient (tuned, as SAC here; PEARL fixes it
+            through a reward scale).
+        latent_size: dimensions of ``z`` (PEARL: 5).
+        encoder_layers: hidden sizes of the per-transition MLP (PEARL: ``[200, 200, 200]``).
+        next_obs_in_context: a transition is ``(o, a, r, o')`` (False: ``(o, a, r)``,
+            PEARL's ``use_next_obs_in_context=False``).
+        kl_lambda: weight of ``KL(q(z | c) || N(0, I))`` (PEARL: 0.1).
+        context_transitions: transitions of a slice in its context (PEARL's
+            ``embedding_batch_size``: 64); None: all of them.
+        resample_every: while acting, steps between two draws of ``z`` from the posterior.
+
+    Examples:
+        >>> from torchrl_gruode.agents import make_agent
+        >>> agent = make_agent(2, 2, algo="pearl", latent_size=3, encoder_layers=(16,), num_cells=(16,))
+        >>> type(agent.actor_encoder).__name__, len(agent.encoders), sorted(agent.parameter_groups())
+        ('PEARLContextEncoder', 1, ['actor', 'alpha', 'critic', 'encoders'])
+        >>> PEARL(kl_lambda=-1)
+        Traceback (most recent call last):
+        ...
+        ValueError: kl_lambda must be >= 0 (a loss weight), got kl_lambda=-1
+    """
+
+    #: One encoder for actor and critic: PEARL's context encoder.
+    single_encoder: ClassVar[bool] = True
+
+    def __init__(
+        self,
+        *,
+        alpha_init: float = 0.2,
+        latent_size: int = 5,
+        encoder_layers: Sequence[int] = (200, 200, 200),
+        next_obs_in_context: bool = True,
+        kl_lambda: float = 0.1,
+        context_transitions: int | None = 64,
+        resample_every: int = 1,
+    ):
+        super().__init__(alpha_init=alpha_init)
+        for name, value in (("latent_size", latent_size), ("resample_every", resample_every)):
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+                raise ValueError(f"{name} must be an int >= 1, got {name}={value!r}")
+        layers = tuple(encoder_layers)
+        if not all(isinstance(n, int) and n >= 1 for n in layers):
+            raise ValueError(
+                f"encoder_layers must be a sequence of layer sizes >= 1, got encoder_layers={list(layers)}"
+            )
+        if not kl_lambda >= 0:
+            raise ValueError(f"kl_lambda must be >= 0 (a loss weight), got kl_lambda={kl_lambda}")
+        self.latent_size = latent_size
+        self.encoder_layers = layers
+        self.next_obs_in_context = bool(next_obs_in_context)
+        self.kl_lambda = float(kl_lambda)
+        self.context_transitions = check_context_transitions(context_transitions)
+        self.resample_every = resample_every
+
+    def make_encoder(
+        self, observation_size: int, action_size: int, *, name: str = "actor", **encoder_options
+    ) -> PEARLContextEncoder:
+        """PEARL's context encoder (``make_agent`` calls this in place of building a
+        ``ContextEncoder``; the recurrent encoders' ``encoder_options`` do not apply)."""
+        return PEARLContextEncoder(
+            observation_size, action_size, latent_size=self.latent_size, layers=self.encoder_layers,
+            next_observation=self.next_obs_in_context, resample_every=self.resample_every, name=name,
+        )  # fmt: skip
+
+    def make_loss(
+        self,
+        actor_head: TensorDictModuleBase,
+        critic_head: TensorDictModuleBase,
+        actor_encoder: PEARLContextEncoder,
+        critic_encoder: PEARLContextEncoder | None,
+        *,
+        action_spec: TensorSpec,
+        **loss_options,
+    ) -> PEARLLoss:
+        """:class:`~torchrl_gruode.objectives.pearl.PEARLLoss` on the context encoder ``actor_encoder``.
+
+        The context KL options of the recurrent losses (``kl_weight``, ``kl_prior``,
+        ``kl_reduction``, ``target_encoders``) are dropped: PEARL's KL is ``kl_lambda``'s.
+
+        Raises:
+            ValueError: a separate ``critic_encoder`` (PEARL has one context encoder).
+        """
+        if critic_encoder is not None and critic_encoder is not actor_encoder:
+            raise ValueError(
+                "algo='pearl' keeps one context encoder that actor and critic read: build the "
+                "agent with shared_encoder=True (make_agent does so for it), not a separate critic encoder"
+            )
+        for key in ("kl_weight", "kl_prior", "kl_reduction", "target_encoders"):
+            loss_options.pop(key, None)
+        return PEARLLoss(
+            actor_head, critic_head, actor_encoder, kl_lambda=self.kl_lambda,
+            context_transitions=self.context_transitions, action_spec=action_spec,
+            alpha_init=self.alpha_init, **loss_options,
+        )  # fmt: skip
+
+    def make_exploration_policy(
+        self,
+        encoders: list,
+        actor_head: TensorDictModuleBase,
+        policy: TensorDictModuleBase,
+        *,
+        action_spec: TensorSpec,
+        device="cpu",
+    ) -> TensorDictModuleBase:
+        """The evaluation policy itself (encoder step, then the tanh-Gaussian actor): it samples
+        the action when exploring and ``z`` always (posterior sampling)."""
+        return policy
+
+
+def _default(option: str):
+    import inspect
+
+    return inspect.signature(PEARL.__init__).parameters[option].default
+
+
+def _agent(default=None, *, factory=None):
+    if factory is not None:
+        return field(default_factory=factory, metadata={"agent": True})
+    return field(default=default, metadata={"agent": True})
+
+
+# The recipes' schema of algo=pearl (conf/algo/pearl.yaml inherits base_pearl); the defaults are
+# PEARL's above. Imported here so that the algorithm is one file (schema -> algorithms is the
+# other direction of the import: the schema module only needs the registry, defined by now).
+from torchrl_gruode.training.schema import SACConfig, register_algo_config  # noqa: E402
+
+
+@dataclass
+class PEARLConfig(SACConfig):
+    """PEARL's options in the recipes (``algo=pearl``); defaults: :class:`PEARL`'s."""
+
+    name: str = field(default="pearl", metadata={"agent": "algo"})
+    latent_size: int = _agent(_default("latent_size"))
+    encoder_layers: List[int] = _agent(factory=lambda: _default("encoder_layers"))  # noqa: UP006
+    next_obs_in_context: bool = _agent(_default("next_obs_in_context"))  # False: (o, a, r)
+    kl_lambda: float = _agent(_default("kl_lambda"))
+    context_transitions: Optional[int] = _agent(_default("context_transitions"))  # noqa: UP045 (None: all)
+    resample_every: int = _agent(_default("resample_every"))  # acting: steps between draws of z
+
+
+register_algo_config(PEARLConfig)
