@@ -29,6 +29,7 @@ from torchrl_gruode.algorithms.sac import SAC
 from torchrl_gruode.algorithms.td3 import TD3
 from torchrl_gruode.algorithms.varibad import VariBAD
 from torchrl_gruode.algorithms.pearl import PEARL
+from torchrl_gruode.algorithms.slac import SLAC
 
 # isort: on
 
@@ -36,6 +37,7 @@ __all__ = [
     "ALGORITHMS",
     "PEARL",
     "SAC",
+    "SLAC",
     "TD3",
     "VariBAD",
     "TRAINING_KINDS",

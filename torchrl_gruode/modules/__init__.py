@@ -8,6 +8,7 @@ from torchrl_gruode.modules.context import (
 )
 from torchrl_gruode.modules.gruode import GRUODECell, GRUODEModule, ODEFunc
 from torchrl_gruode.modules.pearl_context import PEARLContextEncoder
+from torchrl_gruode.modules.slac_model import SLACModel
 
 __all__ = [
     "CONTEXT_FEATURES",
@@ -17,5 +18,6 @@ __all__ = [
     "GRUODEModule",
     "ODEFunc",
     "PEARLContextEncoder",
+    "SLACModel",
     "context_features",
 ]

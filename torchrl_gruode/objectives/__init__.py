@@ -3,7 +3,8 @@
 from torchrl_gruode.objectives.context_kl import ContextKLLoss, gaussian_kl
 from torchrl_gruode.objectives.pearl import PEARLLoss
 from torchrl_gruode.objectives.sac import RecurrentSACLoss
+from torchrl_gruode.objectives.slac import SLACLoss
 from torchrl_gruode.objectives.td3 import RecurrentTD3Loss
 from torchrl_gruode.objectives.varibad import VariBADLoss
 
-__all__ = ["ContextKLLoss", "PEARLLoss", "RecurrentSACLoss", "RecurrentTD3Loss", "VariBADLoss", "gaussian_kl"]
+__all__ = ["ContextKLLoss", "PEARLLoss", "RecurrentSACLoss", "RecurrentTD3Loss", "SLACLoss", "VariBADLoss", "gaussian_kl"]

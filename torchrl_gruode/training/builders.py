@@ -244,7 +244,8 @@ def make_optimizer(
 ) -> torch.optim.Adam:
     """One Adam with a parameter group per role (actor, critic, encoders, alpha; VariBAD's decoder).
 
-    A rate left None is ``lr``; a group an algorithm adds under another name gets ``lr``.
+    A rate left None is ``lr``; a group an algorithm adds under another name gets the rate its
+    ``learning_rates()`` gives (if it has that method), else ``lr``.
 
     The losses are detached where roles meet (the actor loss reads detached critic
     contexts and Q parameters; the target is computed without gradients), so one
@@ -263,6 +264,8 @@ def make_optimizer(
         "encoders": lr if encoder_lr is None else encoder_lr,
         "alpha": lr if alpha_lr is None else alpha_lr,
         "decoder": lr if decoder_lr is None else decoder_lr,
+        # an algorithm's own groups at its own rates (SLAC's model: algo.model_lr)
+        **getattr(agent.algorithm, "learning_rates", dict)(),
     }
     param_groups = [
         {"params": params, "lr": rates.get(name, lr), "name": name} for name, params in groups.items() if params

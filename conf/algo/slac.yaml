@@ -1,0 +1,8 @@
+# SLAC (Lee et al. 2020) on vector observations: a two-level latent model (z1 32, z2 256,
+# MLPs [256, 256], learning rate 1e-4) trained by its ELBO; SAC's critic on the detached
+# latent samples, the actor on the history through the encoder (encoder=...). The model's
+# transitions read dt when the encoder does (experiment=irregular).
+# The keys and defaults: SLACConfig in torchrl_gruode/algorithms/slac.py.
+defaults:
+  - base_slac
+  - _self_

@@ -1,0 +1,258 @@
+"""SLAC's sequential latent variable model (Lee et al. 2020), for vector observations.
+
+Two latent levels per step, ``z1_t`` (small) and ``z2_t`` (large), as SLAC's
+model:
+
+* first step of an episode (or of a window):
+  prior ``p(z1_1) = N(0, I)``, posterior ``q(z1_1 | x_1)``;
+* later steps: prior ``p(z1_t | z2_{t-1}, a_{t-1})``, posterior
+  ``q(z1_t | x_t, z2_{t-1}, a_{t-1})``;
+* ``z2`` is Gaussian given ``z1`` and the previous step, ``p(z2_1 | z1_1)`` and
+  ``p(z2_t | z1_t, z2_{t-1}, a_{t-1})``, one network **shared** by the prior and the
+  posterior (as in SLAC: only ``z1`` has a separate posterior);
+* decoders: ``p(x_t | z1_t, z2_t)`` (a Gaussian of fixed scale ``observation_std``,
+  as SLAC's image decoder) and ``p(r_t | z_{t-1}, a_{t-1}, z_t)`` with
+  ``z = (z1, z2)`` (a Gaussian whose scale is predicted, as SLAC's reward model).
+
+Every conditional is a ReLU MLP (SLAC's convolutional image encoder and decoder
+become MLPs on the observation vector, as Han et al. 2019 do for their vector
+tasks). **Irregular observation times:** with ``use_dt=True`` the interval ``dt_t``
+between observation ``t - 1`` and ``t`` is an extra input of every transition
+(the ``z1`` prior and posterior, the ``z2`` transition and the reward model), the
+way the encoders of this library receive it; the first step has no interval.
+
+Tensors in, tensors out: the TensorDict plumbing is the loss's
+(:class:`~torchrl_gruode.objectives.slac.SLACLoss`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+from torchrl.modules import MLP
+
+__all__ = ["GaussianMLP", "LatentSequence", "SLACModel", "shift_right"]
+
+
+def shift_right(x: Tensor) -> Tensor:
+    """``y[:, t] = x[:, t - 1]`` along the time dim (dim 1), zeros at the first step.
+
+    Examples:
+        >>> shift_right(torch.arange(3.0).view(1, 3, 1)).flatten().tolist()
+        [0.0, 0.0, 1.0]
+    """
+    return torch.cat([torch.zeros_like(x[:, :1]), x[:, :-1]], 1)
+
+
+class GaussianMLP(nn.Module):
+    """A diagonal Gaussian whose parameters a ReLU MLP reads off the concatenated inputs.
+
+    Args:
+        in_features: features of the concatenated inputs.
+        out_features: dimensions of the Gaussian.
+        layers: hidden layer sizes.
+
+    Keyword Args:
+        fixed_scale: a constant scale (the MLP then gives only the mean), or None:
+            the scale is ``softplus(.) + min_scale``, predicted with the mean.
+        min_scale: the floor of a predicted scale.
+
+    Examples:
+        >>> net = GaussianMLP(3, 2, (8,))
+        >>> loc, scale = net(torch.zeros(5, 1), torch.zeros(5, 2))
+        >>> loc.shape, bool((scale > 0).all())
+        (torch.Size([5, 2]), True)
+        >>> GaussianMLP(3, 2, (8,), fixed_scale=0.5)(torch.zeros(1, 3))[1].tolist()
+        [[0.5, 0.5]]
+    """
+
+    def __init__(
+        self,
+        in_features: int,
+        out_features: int,
+        layers: Sequence[int],
+        *,
+        fixed_scale: float | None = None,
+        min_scale: float = 1e-5,
+    ):
+        super().__init__()
+        self.out_features = int(out_features)
+        self.fixed_scale = None if fixed_scale is None else float(fixed_scale)
+        self.min_scale = float(min_scale)
+        out = self.out_features * (1 if fixed_scale is not None else 2)
+        self.mlp = MLP(
+            in_features=in_features, out_features=out, num_cells=list(layers), activation_class=nn.ReLU
+        )
+
+    def forward(self, *inputs: Tensor) -> tuple[Tensor, Tensor]:
+        """``(loc, scale)`` of the Gaussian given the inputs (concatenated along the last dim)."""
+        out = self.mlp(torch.cat(inputs, -1) if len(inputs) > 1 else inputs[0])
+        if self.fixed_scale is not None:
+            return out, torch.full_like(out, self.fixed_scale)
+        loc, raw = out.chunk(2, -1)
+        return loc, nn.functional.softplus(raw) + self.min_scale
+
+
+@dataclass
+class LatentSequence:
+    """What :meth:`SLACModel.infer` gives for a ``[B, T]`` window (every tensor ``[B, T, .]``).
+
+    Attributes:
+        z1, z2: reparameterised posterior samples of the two latent levels.
+        posterior_loc, posterior_scale: ``q(z1_t | ...)``.
+        prior_loc, prior_scale: ``p(z1_t | ...)`` (``N(0, I)`` at first steps), evaluated
+            at the posterior samples of the previous step.
+        first: ``[B, T]`` the steps that started from the first-step distributions.
+    """
+
+    z1: Tensor
+    z2: Tensor
+    posterior_loc: Tensor
+    posterior_scale: Tensor
+    prior_loc: Tensor
+    prior_scale: Tensor
+    first: Tensor
+
+    @property
+    def latent(self) -> Tensor:
+        """``concat(z1, z2)``: what SLAC's critic reads."""
+        return torch.cat([self.z1, self.z2], -1)
+
+
+class SLACModel(nn.Module):
+    """SLAC's two-level latent model of observations and rewards (see the module's docstring).
+
+    Args:
+        observation_size: features of the observation ``x``.
+        action_size: features of the action.
+
+    Keyword Args:
+        z1_size, z2_size: dimensions of the two latent levels (SLAC: 32 and 256).
+        layers: hidden sizes of every conditional's MLP (SLAC: [256, 256]).
+        observation_std: the observation decoder's fixed scale (SLAC's image decoder:
+            ``sqrt(0.1)``).
+        use_dt: the transitions also read the step's interval ``dt`` (irregular tasks).
+
+    Examples:
+        >>> model = SLACModel(3, 1, z1_size=2, z2_size=4, layers=(8,))
+        >>> obs, act = torch.randn(2, 5, 3), torch.randn(2, 5, 1)
+        >>> is_init = torch.zeros(2, 5, dtype=torch.bool)
+        >>> seq = model.infer(obs, shift_right(act), is_init)
+        >>> seq.latent.shape, seq.first[:, 0].all().item()  # a window's first step starts afresh
+        (torch.Size([2, 5, 6]), True)
+        >>> SLACModel(3, 1, z1_size=0)
+        Traceback (most recent call last):
+        ...
+        ValueError: z1_size must be an int >= 1, got z1_size=0
+    """
+
+    def __init__(
+        self,
+        observation_size: int,
+        action_size: int,
+        *,
+        z1_size: int = 32,
+        z2_size: int = 256,
+        layers: Sequence[int] = (256, 256),
+        observation_std: float = math.sqrt(0.1),
+        use_dt: bool = False,
+    ):
+        super().__init__()
+        for name, value in (("observation_size", observation_size), ("action_size", action_size),
+                            ("z1_size", z1_size), ("z2_size", z2_size)):  # fmt: skip
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"{name} must be an int >= 1, got {name}={value!r}")
+        layers = tuple(layers)
+        if not all(isinstance(n, int) and n >= 1 for n in layers):
+            raise ValueError(f"layers must be a sequence of layer sizes >= 1, got layers={list(layers)}")
+        if not observation_std > 0:
+            raise ValueError(f"observation_std must be > 0, got observation_std={observation_std}")
+        self.observation_size, self.action_size = observation_size, action_size
+        self.z1_size, self.z2_size = z1_size, z2_size
+        self.use_dt = bool(use_dt)
+        d = int(self.use_dt)
+        step = action_size + d  # what every transition reads besides the latents: a_{t-1}, [dt_t]
+        self.z1_first_posterior = GaussianMLP(observation_size, z1_size, layers)
+        self.z2_first = GaussianMLP(z1_size, z2_size, layers)
+        self.z1_prior = GaussianMLP(z2_size + step, z1_size, layers)
+        self.z1_posterior = GaussianMLP(observation_size + z2_size + step, z1_size, layers)
+        self.z2_transition = GaussianMLP(z1_size + z2_size + step, z2_size, layers)
+        self.observation_decoder = GaussianMLP(
+            z1_size + z2_size, observation_size, layers, fixed_scale=observation_std
+        )
+        self.reward_decoder = GaussianMLP(2 * (z1_size + z2_size) + step, 1, layers)
+
+    @property
+    def latent_size(self) -> int:
+        """``z1_size + z2_size``."""
+        return self.z1_size + self.z2_size
+
+    def _step_inputs(self, prev_action: Tensor, dt: Tensor | None) -> Tensor:
+        if self.use_dt:
+            if dt is None:
+                raise ValueError("this SLACModel was built with use_dt=True: pass the steps' dt")
+            return torch.cat([prev_action, dt.reshape(*prev_action.shape[:-1], 1)], -1)
+        return prev_action
+
+    def infer(
+        self, observation: Tensor, prev_action: Tensor, is_init: Tensor, dt: Tensor | None = None
+    ) -> LatentSequence:
+        """Filter a ``[B, T]`` window: posterior samples of ``z1``, ``z2`` and the ``z1`` priors.
+
+        Args:
+            observation: ``[B, T, obs]``.
+            prev_action: ``[B, T, act]``, ``a_{t-1}`` (read only where a step is not first).
+            is_init: ``[B, T]`` or ``[B, T, 1]`` episode starts; the window's first step is
+                a first step too (no state crosses a window start).
+            dt: ``[B, T, 1]`` intervals since the previous observation (with ``use_dt``).
+        """
+        b, t = observation.shape[:2]
+        first = is_init.reshape(b, t).clone()
+        first[:, 0] = True
+        step_in = self._step_inputs(prev_action, dt)
+        # the first-step posterior reads x_t only: all steps at once
+        first_loc, first_scale = self.z1_first_posterior(observation)
+        eps1 = torch.randn(b, t, self.z1_size, device=observation.device, dtype=observation.dtype)
+        eps2 = torch.randn(b, t, self.z2_size, device=observation.device, dtype=observation.dtype)
+        z2_prev = observation.new_zeros(b, self.z2_size)
+        z1s, z2s, locs, scales = [], [], [], []
+        for i in range(t):
+            f = first[:, i].unsqueeze(-1)
+            loc, scale = first_loc[:, i], first_scale[:, i]
+            if not bool(f.all()):
+                t_loc, t_scale = self.z1_posterior(observation[:, i], z2_prev, step_in[:, i])
+                loc, scale = torch.where(f, loc, t_loc), torch.where(f, scale, t_scale)
+            z1 = loc + scale * eps1[:, i]
+            z2_loc, z2_scale = self.z2_first(z1)
+            if not bool(f.all()):
+                t_loc, t_scale = self.z2_transition(z1, z2_prev, step_in[:, i])
+                z2_loc, z2_scale = torch.where(f, z2_loc, t_loc), torch.where(f, z2_scale, t_scale)
+            z2 = z2_loc + z2_scale * eps2[:, i]
+            z1s.append(z1), z2s.append(z2), locs.append(loc), scales.append(scale)
+            z2_prev = z2
+        z1, z2 = torch.stack(z1s, 1), torch.stack(z2s, 1)
+        # the learned priors read the previous step's posterior samples: all steps at once
+        p_loc, p_scale = self.z1_prior(shift_right(z2), step_in)
+        f = first.unsqueeze(-1)
+        prior_loc = torch.where(f, torch.zeros_like(p_loc), p_loc)
+        prior_scale = torch.where(f, torch.ones_like(p_scale), p_scale)
+        return LatentSequence(
+            z1=z1, z2=z2, posterior_loc=torch.stack(locs, 1), posterior_scale=torch.stack(scales, 1),
+            prior_loc=prior_loc, prior_scale=prior_scale, first=first,
+        )  # fmt: skip
+
+    def decode_observation(self, seq: LatentSequence) -> tuple[Tensor, Tensor]:
+        """``(loc, scale)`` of ``p(x_t | z1_t, z2_t)`` at every step."""
+        return self.observation_decoder(seq.latent)
+
+    def decode_reward(
+        self, seq: LatentSequence, prev_action: Tensor, dt: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """``(loc, scale)`` of ``p(r_t | z_{t-1}, a_{t-1}, [dt_t], z_t)``, the reward received on
+        arriving at step ``t`` (meaningless at first steps, which have no previous latent)."""
+        z = seq.latent
+        return self.reward_decoder(shift_right(z), self._step_inputs(prev_action, dt), z)

@@ -1,0 +1,264 @@
+"""SLAC (Lee et al. 2020) on vector observations: the latent model's ELBO and SAC on its latents.
+
+**The ELBO** of a ``[slices, time]`` window, for the model of
+:class:`~torchrl_gruode.modules.slac_model.SLACModel` (steps ``t`` of the window,
+``z_t = (z1_t, z2_t)`` sampled from the filtering posterior):
+
+``sum_t E_q[log p(x_t | z_t)] + sum_{t not first} E_q[log p(r_t | z_{t-1}, a_{t-1}, z_t)]
+- model_kl_weight * sum_t KL(q(z1_t | .) || p(z1_t | .))``
+
+with the KL of the two diagonal Gaussians in closed form (``N(0, I)`` the prior
+at a first step) and the likelihoods those of the decoders' Gaussians, one
+reparameterised sample per step. Padded steps are left out; ``r_t`` is the
+reward received on arriving at step ``t`` (``("next", "reward")`` of step
+``t - 1``). As SLAC's code, the terms are summed over the steps of a window
+and averaged over windows; the negative ELBO trains the model only.
+
+**SAC** (TorchRL's ``SACLoss`` terms): the critic ``Q(z_t, a_t)`` reads the
+model's posterior samples **detached** (the RL losses give the model no
+gradient), with the target ``r + gamma * (min_j Q'_j(z_{t+1}, a') - alpha log
+pi(a' | h_{t+1}))``; the actor ``pi(a | o_t, h_t)`` reads the history of
+observations, actions and rewards through the library's context encoder (any
+core: ``encoder=gru``, ``gruode``, ... on the command line; SLAC's own actor is
+a feed-forward net over the last observations and actions) and is trained by
+the actor loss (plus the encoder's context KL, ``loss.kl_weight``); the model
+gets no gradient from it either. The critic has no encoder, so there are no
+target encoders (only the Q heads' Polyak copies).
+
+**Pre-training.** For its first ``pretrain_updates`` updates the loss returns the
+model's terms only (SLAC pre-trains its model on the random-action data
+before the RL updates start); the count is a buffer of the loss, saved with it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+from torch import Tensor, nn
+
+from torchrl_gruode import keys
+from torchrl_gruode.modules.slac_model import LatentSequence, SLACModel, shift_right
+from torchrl_gruode.objectives.context_kl import gaussian_kl
+from torchrl_gruode.objectives.recurrent import shift_left, slice_mask
+from torchrl_gruode.objectives.sac import RecurrentSACLoss
+
+__all__ = ["MODEL_TERMS", "SLACLoss", "gaussian_log_likelihood", "latent_elbo"]
+
+#: The model's loss terms (``loss_*``) and their unweighted logged values.
+MODEL_TERMS = (
+    "loss_observation_reconstruction", "observation_nll",
+    "loss_reward_reconstruction", "reward_nll",
+    "loss_kl_latent", "kl_latent",
+)  # fmt: skip
+
+
+def gaussian_log_likelihood(x: Tensor, loc: Tensor, scale: Tensor) -> Tensor:
+    """``log N(x; loc, diag(scale**2))``, summed over the last dim (closed form).
+
+    ``-(x - loc)**2 / (2 scale**2) - log(scale) - log(2 pi) / 2`` per dimension.
+
+    Examples:
+        >>> round(gaussian_log_likelihood(torch.zeros(1), torch.zeros(1), torch.ones(1)).item(), 4)
+        -0.9189
+        >>> gaussian_log_likelihood(torch.zeros(2, 3), torch.zeros(2, 3), torch.ones(2, 3)).shape
+        torch.Size([2])
+    """
+    z = (x - loc) / scale
+    return (-0.5 * z.pow(2) - scale.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+def latent_elbo(
+    model: SLACModel,
+    seq: LatentSequence,
+    observation: Tensor,
+    prev_action: Tensor,
+    prev_reward: Tensor,
+    mask: Tensor,
+    dt: Tensor | None = None,
+) -> dict[str, Tensor]:
+    """The three ELBO terms of a window, each summed over its steps and averaged over windows.
+
+    Args:
+        model: the model that filtered the window into ``seq``.
+        seq: :meth:`SLACModel.infer`'s output.
+        observation, prev_action: ``[B, T, .]``, as given to ``infer``.
+        prev_reward: ``[B, T, 1]``, the reward received on arriving at each step.
+        mask: ``[B, T]`` real (not padded) steps.
+        dt: the intervals (models with ``use_dt``).
+
+    Returns:
+        ``{"observation_nll", "reward_nll", "kl"}``: ``-sum_t log p(x_t | z_t)``,
+        ``-sum_t log p(r_t | .)`` over steps with a previous step, ``sum_t KL_t``.
+
+    Examples:
+        >>> from torchrl_gruode.modules.slac_model import SLACModel
+        >>> model = SLACModel(2, 1, z1_size=2, z2_size=3, layers=(4,))
+        >>> obs, act, rew = torch.randn(3, 4, 2), torch.randn(3, 4, 1), torch.randn(3, 4, 1)
+        >>> mask = torch.ones(3, 4, dtype=torch.bool)
+        >>> seq = model.infer(obs, act, torch.zeros(3, 4, dtype=torch.bool))
+        >>> terms = latent_elbo(model, seq, obs, act, rew, mask)
+        >>> sorted(terms), bool(terms["kl"] >= 0)
+        (['kl', 'observation_nll', 'reward_nll'], True)
+    """
+    n = mask.shape[0]
+    zero = torch.zeros((), device=mask.device)
+    obs_ll = gaussian_log_likelihood(observation, *model.decode_observation(seq))
+    rew_ll = gaussian_log_likelihood(prev_reward, *model.decode_reward(seq, prev_action, dt))
+    kl = gaussian_kl(seq.posterior_loc, seq.posterior_scale, seq.prior_loc, seq.prior_scale)
+    with_prev = mask & ~seq.first
+    return {
+        "observation_nll": -torch.where(mask, obs_ll, zero).sum() / n,
+        "reward_nll": -torch.where(with_prev, rew_ll, zero).sum() / n,
+        "kl": torch.where(mask, kl, zero).sum() / n,
+    }
+
+
+class SLACLoss(RecurrentSACLoss):
+    """SAC on SLAC's latents, plus the model's ELBO (see the module's docstring).
+
+    Args:
+        actor_network: the SAC actor head on ``(observation, actor context)``.
+        qvalue_network: the Q head on ``(latent, action)``, reading the latent at the
+            critic context key.
+        actor_encoder: the :class:`~torchrl_gruode.modules.ContextEncoder` of the actor's
+            history (the loss's one encoder).
+
+    Keyword Args:
+        model: the :class:`~torchrl_gruode.modules.slac_model.SLACModel`.
+        model_kl_weight: the weight of the KL term of the ELBO (1: the ELBO).
+        pretrain_updates: updates with the model's terms only, before SAC starts.
+        dt_key: where the model reads the intervals (a model with ``use_dt``).
+        others: as :class:`~torchrl_gruode.objectives.RecurrentSACLoss` (``kl_weight``,
+            ``kl_prior``, ``kl_reduction``: the actor encoder's context KL), but no
+            ``target_encoders`` (the critic reads the model, which has no target copy).
+
+    Output terms: SAC's (``loss_qvalue``, ``loss_actor``, ``loss_alpha``, ...), the actor
+    encoder's ``loss_kl_critic`` (the shared encoder's name), and the model's
+    :data:`MODEL_TERMS`; ``model_updates`` counts the updates the model had so far.
+
+    Examples:
+        >>> from torchrl_gruode.agents import make_agent
+        >>> agent = make_agent(3, 1, algo="slac", encoder="gru", hidden_size=8, z1_size=2,
+        ...                    z2_size=4, model_layers=(8,), num_cells=(8,))
+        >>> loss = agent.loss
+        >>> type(loss).__name__, loss.shared_encoder, loss.model.latent_size
+        ('SLACLoss', True, 6)
+        >>> loss.out_keys[-6:] == list(MODEL_TERMS)
+        True
+    """
+
+    @dataclass
+    class _AcceptedKeys(RecurrentSACLoss._AcceptedKeys):
+        """The recurrent SAC keys and ``dt``, the interval the model reads (``use_dt``)."""
+
+        dt: NestedKey = keys.DT
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+
+    def __init__(
+        self,
+        actor_network,
+        qvalue_network,
+        actor_encoder,
+        *,
+        model: SLACModel,
+        model_kl_weight: float = 1.0,
+        pretrain_updates: int = 0,
+        **sac_options,
+    ):
+        sac_options.pop("target_encoders", None)
+        super().__init__(actor_network, qvalue_network, actor_encoder, None, target_encoders=False,
+                         **sac_options)  # fmt: skip
+        self.model = model
+        self.model_kl_weight = float(model_kl_weight)
+        self.pretrain_updates = int(pretrain_updates)
+        self.register_buffer("model_updates", torch.zeros((), dtype=torch.long))
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        """SAC's batch keys, and ``dt`` when the model reads it."""
+        base = super().in_keys
+        model = self.__dict__.get("_modules", {}).get("model")
+        if model is not None and model.use_dt and self.tensor_keys.dt not in base:
+            base.append(self.tensor_keys.dt)
+        return base
+
+    @property
+    def out_keys(self) -> list[str]:
+        """SAC's terms, the actor encoder's KL and :data:`MODEL_TERMS`."""
+        selected = self.__dict__.get("_out_keys")
+        if selected is not None:
+            return selected
+        return [*self._terms, "loss_kl_critic", "kl_critic", *MODEL_TERMS]
+
+    @out_keys.setter
+    def out_keys(self, values) -> None:
+        self._out_keys = values
+
+    def model_parameters(self) -> list[nn.Parameter]:
+        """The latent model's parameters (the optimiser's ``model`` group)."""
+        return list(self.model.parameters())
+
+    # --------------------------------------------------------------- model
+    def infer(self, batch: TensorDictBase) -> LatentSequence:
+        """The model's posterior over a ``[slices, time]`` batch (after ``burn_in`` steps)."""
+        k = self.tensor_keys
+        batch = batch[:, self.burn_in :]
+        action = batch.get(k.action)
+        dt = batch.get(k.dt) if self.model.use_dt else None
+        return self.model.infer(batch.get(k.observation), shift_right(action), batch.get(k.is_init), dt)
+
+    def model_terms(self, batch: TensorDictBase, seq: LatentSequence | None = None) -> dict[str, Tensor]:
+        """The model's weighted ``loss_*`` terms and their unweighted values (:data:`MODEL_TERMS`)."""
+        k = self.tensor_keys
+        seq = self.infer(batch) if seq is None else seq
+        batch = batch[:, self.burn_in :]
+        mask = slice_mask(batch, k.mask)
+        dt = batch.get(k.dt) if self.model.use_dt else None
+        terms = latent_elbo(
+            self.model, seq, batch.get(k.observation), shift_right(batch.get(k.action)),
+            shift_right(batch.get(("next", k.reward))), mask, dt,
+        )  # fmt: skip
+        return {
+            "loss_observation_reconstruction": terms["observation_nll"],
+            "observation_nll": terms["observation_nll"].detach(),
+            "loss_reward_reconstruction": terms["reward_nll"],
+            "reward_nll": terms["reward_nll"].detach(),
+            "loss_kl_latent": self.model_kl_weight * terms["kl"],
+            "kl_latent": terms["kl"].detach(),
+        }
+
+    # ----------------------------------------------------------------- SAC
+    def prepare(self, batch: TensorDictBase, *, actor: bool = True):
+        """As :meth:`RecurrentSACLoss.prepare`, with the critic's contexts replaced by the model's
+        detached latents ``z_t`` (and ``z_{t+1}`` for the targets); the model's terms in ``outputs``."""
+        td_value, td_actor, outputs = super().prepare(batch, actor=actor)
+        seq = self.infer(batch)
+        latent = seq.latent.detach()
+        key = self.critic_context_key
+        for td in (td_value, td_actor):
+            if td is not None:
+                td.set(key, latent)
+                td.set(("next", key), shift_left(latent))
+        outputs["model"] = self.model_terms(batch, seq)
+        return td_value, td_actor, outputs
+
+    def _kl_terms(self, outputs, *, actor: bool) -> dict[str, Tensor]:
+        return {**super()._kl_terms(outputs, actor=actor), **outputs["model"]}
+
+    def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
+        """All terms of one update; during pre-training the model's only."""
+        pretraining = int(self.model_updates) < self.pretrain_updates
+        if pretraining:
+            out = TensorDict(self.model_terms(batch), batch_size=[])
+        else:
+            out = super().losses(batch, actor=actor)
+        with torch.no_grad():
+            self.model_updates += 1
+        out.set("model_updates", self.model_updates.detach().clone().float())
+        return out
