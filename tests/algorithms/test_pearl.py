@@ -1,0 +1,287 @@
+"""PEARL: the product of Gaussians against numpy, invariance to the context's order, the KL against
+torch.distributions, which losses train the encoder, the acting posterior, bad options, and a
+tiny run through recipes/train.py and recipes/evaluate.py."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+from torch.distributions import Normal, kl_divergence
+
+from torchrl_gruode import keys
+from torchrl_gruode.agents import make_agent
+from torchrl_gruode.algorithms import PEARL
+from torchrl_gruode.algorithms.heads import bounded_spec
+from torchrl_gruode.modules.pearl_context import (
+    PEARLContextEncoder,
+    context_subset,
+    product_of_gaussians,
+    standard_normal_kl,
+)
+from torchrl_gruode.objectives.pearl import PEARLLoss
+
+ROOT = Path(__file__).resolve().parents[2]
+B, T, OBS, ACT, LATENT = 3, 7, 2, 2, 3
+
+
+def small_agent(**options):
+    return make_agent(OBS, ACT, algo="pearl", latent_size=LATENT, encoder_layers=(16, 16),
+                      num_cells=(16,), **options)  # fmt: skip
+
+
+def window(seed: int = 0) -> TensorDict:
+    """A [B, T] batch of slices: row 1 padded after 4 steps, row 2 a new episode at step 5."""
+    g = torch.Generator().manual_seed(seed)
+    is_init = torch.zeros(B, T, 1, dtype=torch.bool)
+    is_init[:, 0] = True
+    is_init[2, 5] = True
+    mask = torch.ones(B, T, dtype=torch.bool)
+    mask[1, 4:] = False
+    flags = torch.zeros(B, T, 1, dtype=torch.bool)
+    return TensorDict(
+        {
+            keys.OBSERVATION: torch.randn(B, T, OBS, generator=g),
+            keys.ACTION: torch.rand(B, T, ACT, generator=g) * 2 - 1,
+            keys.PREV_ACTION: torch.zeros(B, T, ACT),
+            keys.PREV_REWARD: torch.zeros(B, T, 1),
+            keys.IS_INIT: is_init,
+            "next": {keys.REWARD: torch.randn(B, T, 1, generator=g), keys.DONE: flags,
+                     keys.TERMINATED: flags.clone(), keys.TRUNCATED: flags.clone()},
+            keys.MASK: mask,
+        },
+        batch_size=[B, T],
+    )  # fmt: skip
+
+
+def test_product_of_gaussians_matches_a_precision_weighted_mean_in_numpy():
+    g = torch.Generator().manual_seed(0)
+    mean = torch.randn(4, 9, 5, generator=g, dtype=torch.float64)
+    var = torch.rand(4, 9, 5, generator=g, dtype=torch.float64) * 2 + 0.05
+    weight = torch.rand(4, 9, generator=g) < 0.6
+    weight[0] = False  # an empty context: the prior
+    got_mean, got_var = product_of_gaussians(mean, var, weight)
+    m, v, w = mean.numpy(), var.numpy(), weight.numpy()
+    for b in range(4):
+        factors = np.flatnonzero(w[b])
+        if factors.size == 0:
+            want_mean, want_var = np.zeros(5), np.ones(5)
+        else:
+            precisions = 1.0 / v[b, factors]  # [n, C]
+            want_var = 1.0 / precisions.sum(0)
+            want_mean = want_var * (precisions * m[b, factors]).sum(0)
+        np.testing.assert_allclose(got_mean[b].numpy(), want_mean, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(got_var[b].numpy(), want_var, rtol=1e-12, atol=1e-12)
+    # two factors by hand: N(1, 1) x N(3, 1/3) -> precision 4, mean (1 + 9) / 4
+    m2, v2 = product_of_gaussians(torch.tensor([[1.0], [3.0]]), torch.tensor([[1.0], [1 / 3]]), dim=0)
+    assert m2.item() == pytest.approx(2.5) and v2.item() == pytest.approx(0.25)
+
+
+def test_the_encoder_posterior_is_the_product_of_its_factors_and_ignores_order():
+    torch.manual_seed(0)
+    enc = PEARLContextEncoder(OBS, ACT, latent_size=LATENT, layers=(16,))
+    g = torch.Generator().manual_seed(1)
+    obs, nxt = torch.randn(B, T, OBS, generator=g), torch.randn(B, T, OBS, generator=g)
+    act, rew = torch.randn(B, T, ACT, generator=g), torch.randn(B, T, 1, generator=g)
+    weight = torch.rand(B, T, generator=g) < 0.7
+    mean, var = enc.posterior(obs, act, rew, nxt, weight)
+    f_mean, f_var = (x.detach().double().numpy() for x in enc.factors(obs, act, rew, nxt))
+    for b in range(B):
+        sel = weight[b].numpy()
+        want_var = 1.0 / (1.0 / f_var[b, sel]).sum(0)
+        want_mean = want_var * (f_mean[b, sel] / f_var[b, sel]).sum(0)
+        np.testing.assert_allclose(mean[b].detach().numpy(), want_mean, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(var[b].detach().numpy(), want_var, rtol=1e-5, atol=1e-7)
+    for seed in range(3):  # the context as a set: any order of its transitions, same posterior
+        perm = torch.randperm(T, generator=torch.Generator().manual_seed(seed))
+        p_mean, p_var = enc.posterior(obs[:, perm], act[:, perm], rew[:, perm], nxt[:, perm], weight[:, perm])
+        torch.testing.assert_close(p_mean, mean, rtol=0, atol=1e-6)
+        torch.testing.assert_close(p_var, var, rtol=0, atol=1e-6)
+    # the variance is a softplus, clamped below
+    assert (enc.factors(obs, act, rew, nxt)[1] >= enc.min_variance).all()
+
+
+def test_kl_to_the_standard_normal_matches_torch_distributions():
+    g = torch.Generator().manual_seed(2)
+    mean, var = torch.randn(6, 4, generator=g), torch.rand(6, 4, generator=g) * 3 + 0.01
+    want = kl_divergence(Normal(mean, var.sqrt()), Normal(torch.zeros(4), torch.ones(4))).sum(-1)
+    torch.testing.assert_close(standard_normal_kl(mean, var), want, rtol=1e-5, atol=1e-6)
+    # the loss's term: kl_lambda x the KL of each slice's posterior, summed over slices (PEARL)
+    torch.manual_seed(0)
+    agent = small_agent(kl_lambda=0.3, context_transitions=None)
+    batch = window()
+    out = agent.loss.losses(batch)
+    mean, var, context = agent.loss.window_posterior(batch, batch[keys.MASK])  # all transitions: no draw
+    want = kl_divergence(Normal(mean, var.sqrt()), Normal(0.0, 1.0)).sum()
+    assert out["kl_posterior"].item() == pytest.approx(want.item(), rel=1e-5)
+    assert out["loss_kl_posterior"].item() == pytest.approx(0.3 * want.item(), rel=1e-5)
+    assert out["posterior_std"].item() == pytest.approx(var.sqrt().mean().item(), rel=1e-5)
+
+
+def test_the_context_is_drawn_from_the_slice_s_own_transitions():
+    batch = window()
+    agent = small_agent(context_transitions=3)
+    mask = batch[keys.MASK]
+    torch.manual_seed(0)
+    _, _, context = agent.loss.window_posterior(batch, mask)
+    # transitions: a real next step of the same episode (not the last step, padding, or step 4 of row 2)
+    assert context.sum(-1).tolist() == [3, 3, 3]
+    assert not context[:, -1].any() and not context[1, 3:].any() and not context[2, 4]
+    torch.manual_seed(1)
+    assert not torch.equal(agent.loss.window_posterior(batch, mask)[2], context)  # drawn again
+    drawn = context_subset(torch.tensor([[True, False, True]]), 5)  # fewer than asked: all
+    assert drawn.tolist() == [[True, False, True]]
+
+
+def _encoder_grad(agent, term: str, actor: bool = True) -> float:
+    agent.loss.zero_grad(set_to_none=True)
+    out = agent.loss.losses(window(), actor=actor)
+    out[term].backward()
+    grads = [p.grad for p in agent.actor_encoder.parameters()]
+    return sum(0.0 if g is None else g.abs().sum().item() for g in grads)
+
+
+def test_the_critic_trains_the_encoder_and_the_actor_does_not():
+    torch.manual_seed(0)
+    agent = small_agent()
+    assert agent.actor_encoder is agent.critic_encoder and len(agent.loss.encoders) == 1
+    assert _encoder_grad(agent, "loss_actor") == 0.0
+    assert _encoder_grad(agent, "loss_qvalue") > 0.0
+    assert _encoder_grad(agent, "loss_kl_posterior") > 0.0
+    assert _encoder_grad(agent, "loss_qvalue", actor=False) > 0.0
+    # the actor's own parameters do get the actor loss's gradient
+    agent.loss.zero_grad(set_to_none=True)
+    agent.loss.losses(window())["loss_actor"].backward()
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in agent.loss.actor_network_params.values(True, True))
+
+
+def _acting_steps(enc, obs, act, rew, init):
+    """Run the acting step over a [T] sequence; the written tensordicts."""
+    state = {k: spec.zero() for k, spec in enc.make_tensordict_primer().primers.items(True, True)}
+    outs = []
+    for t in range(obs.shape[0]):
+        td = TensorDict({keys.OBSERVATION: obs[t], keys.PREV_ACTION: act[t - 1] if t else torch.zeros(ACT),
+                         keys.PREV_REWARD: rew[t - 1] if t else torch.zeros(1),
+                         keys.IS_INIT: torch.tensor([init[t]]), **state}, [])  # fmt: skip
+        td = enc(td)
+        state = {k: td["next", k] for k in enc.state_keys}
+        outs.append(td)
+    return outs
+
+
+def test_acting_draws_z_from_the_prior_then_from_the_posterior_of_the_episode_so_far():
+    torch.manual_seed(0)
+    enc = PEARLContextEncoder(OBS, ACT, latent_size=LATENT, layers=(16,), resample_every=2)
+    g = torch.Generator().manual_seed(3)
+    n = 6
+    obs, act, rew = torch.randn(n, OBS, generator=g), torch.randn(n, ACT, generator=g), torch.randn(n, 1, generator=g)
+    init = [True, False, False, False, True, False]  # a new episode at step 4
+    outs = _acting_steps(enc, obs, act, rew, init)
+    for t in (0, 4):  # episode starts: the prior
+        assert torch.equal(outs[t]["actor_context_loc"], torch.zeros(LATENT))
+        assert torch.equal(outs[t]["actor_context_scale"], torch.ones(LATENT))
+    for t, start in ((1, 0), (2, 0), (3, 0), (5, 4)):  # the product of the episode's transitions so far
+        sl = slice(start, t)
+        mean, var = enc.posterior(obs[sl][None], act[sl][None], rew[sl][None], obs[start + 1 : t + 1][None])
+        torch.testing.assert_close(outs[t]["actor_context_loc"], mean[0], rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(outs[t]["actor_context_scale"], var[0].sqrt(), rtol=1e-5, atol=1e-6)
+    z = [o["actor_context"] for o in outs]
+    # resample_every=2: drawn at 0 (prior), held at 1, drawn at 2, held at 3, drawn at 4 (prior)
+    assert torch.equal(z[1], z[0]) and torch.equal(z[3], z[2])
+    assert not torch.equal(z[2], z[1]) and not torch.equal(z[4], z[3])
+
+
+def test_the_agent_acts_through_the_env_with_its_primers():
+    from torchrl.envs import ExplorationType, set_exploration_type
+
+    from torchrl_gruode.training import make_task_env
+
+    torch.manual_seed(0)
+    agent = make_agent(2, 2, algo="pearl", latent_size=LATENT, encoder_layers=(8,), num_cells=(8,))
+    env = make_task_env("SemiCircle", seed=0, agent=agent)
+    with set_exploration_type(ExplorationType.RANDOM):
+        rollout = env.rollout(5, agent.exploration_policy)
+    assert rollout["action"].shape == (5, 2) and (rollout["action"].abs() <= 1).all()
+    assert torch.equal(rollout["actor_context_scale"][0], torch.ones(LATENT))  # the prior at the start
+    assert (rollout["actor_context_scale"][1:] < 1).all()  # the posterior narrows with transitions
+
+
+def test_bad_options_raise_clear_errors():
+    with pytest.raises(ValueError, match=r"latent_size must be an int >= 1, got latent_size=0"):
+        PEARL(latent_size=0)
+    with pytest.raises(ValueError, match=r"resample_every must be an int >= 1, got resample_every=0"):
+        PEARL(resample_every=0)
+    with pytest.raises(ValueError, match=r"encoder_layers must be a sequence of layer sizes >= 1, got encoder_layers=\[64, 0\]"):
+        PEARL(encoder_layers=(64, 0))
+    with pytest.raises(ValueError, match=r"kl_lambda must be >= 0 \(a loss weight\), got kl_lambda=-0.1"):
+        PEARL(kl_lambda=-0.1)
+    with pytest.raises(ValueError, match=r"context_transitions must be None .* or an int >= 1, got context_transitions=0"):
+        make_agent(OBS, ACT, algo="pearl", context_transitions=0)
+    with pytest.raises(ValueError, match=r"burn_in must be 0, got burn_in=2"):
+        small_agent(burn_in=2)
+    agent = small_agent()
+    with pytest.raises(ValueError, match="keeps one context encoder"):
+        PEARL().make_loss(agent.actor_head, agent.critic_head, agent.actor_encoder,
+                          make_agent(OBS, ACT, encoder="gru", hidden_size=6).critic_encoder,
+                          action_spec=bounded_spec(None, ACT))  # fmt: skip
+    with pytest.raises(TypeError, match="PEARLLoss needs a PEARLContextEncoder, got ContextEncoder"):
+        PEARLLoss(agent.actor_head, agent.critic_head, make_agent(OBS, ACT, hidden_size=6).actor_encoder,
+                  action_spec=bounded_spec(None, ACT))  # fmt: skip
+    with pytest.raises(KeyError, match=r"PEARLLoss reads \['action'\]"):
+        agent.loss.losses(window().exclude(keys.ACTION))
+
+
+def _load(recipe: str):
+    spec = importlib.util.spec_from_file_location(f"recipe_{recipe}_pearl", ROOT / "recipes" / f"{recipe}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+TINY = [
+    "algo=pearl", "env=SemiCircle", "frames.total=480", "frames.init_random=240",
+    "frames.per_batch=120", "updates_per_frame=0.025", "buffer.num_slices=4", "buffer.size=10000",
+    "eval.every_frames=480", "eval.episodes=1", "checkpoint.every_frames=480", "progress=false",
+    "log_every_updates=1", "optim.num_cells=[16,16]", "algo.encoder_layers=[8]", "algo.latent_size=2",
+    "algo.context_transitions=16",
+]  # fmt: skip
+
+
+def test_a_tiny_semicircle_run_through_the_recipes(tmp_path):
+    train = _load("train").train  # importing the recipe stores the config schemas
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=TINY)
+    assert cfg.algo.kl_lambda == 0.1 and cfg.algo.latent_size == 2
+    summary = train(cfg, tmp_path)
+    losses = summary["history"]["losses"]
+    assert summary["frames"] == 480 and summary["updates"] == len(losses) >= 3
+    for row in losses:
+        for key in ("loss_qvalue", "loss_actor", "loss_kl_posterior", "kl_posterior"):
+            assert math.isfinite(row[key]), (key, row)
+        assert row["grad_norm_encoders"] > 0
+    assert json.loads((tmp_path / "summary.json").read_text())["final_eval"]["frames"] == 480
+    evaluate = _load("evaluate")
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        eval_cfg = compose("evaluate", overrides=[f"ckpt_path={tmp_path}", "episodes=2"])
+    result = evaluate.run(eval_cfg)
+    assert math.isfinite(result["mean"]) and (tmp_path / "evaluation.json").exists()
+
+
+def test_bad_config_values_fail_before_training(tmp_path):
+    train = _load("train").train
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        with pytest.raises(Exception, match="kl_lambda"):
+            compose("train", overrides=[*TINY, "algo.kl_lambda=abc"])  # a wrong type: at composition
+        with pytest.raises(Exception, match="context_size_typo"):
+            compose("train", overrides=[*TINY, "algo.context_size_typo=3"])
+        cfg = compose("train", overrides=[*TINY, "algo.resample_every=0"])
+    with pytest.raises(ValueError, match="resample_every must be an int >= 1, got resample_every=0"):
+        train(cfg, tmp_path)
+    assert not (tmp_path / "checkpoints").exists()
