@@ -23,8 +23,9 @@ from omegaconf import DictConfig
 from torchrl.collectors import Collector
 
 from torchrl_gruode.agents import make_agent
+from torchrl_gruode.algorithms import get_algorithm
 from torchrl_gruode.envs import env_info
-from torchrl_gruode.training import Updater, loop, make_logger, make_optimizer, make_task_env
+from torchrl_gruode.training import Updater, loop, make_logger, make_optimizer, make_task_env, on_policy
 from torchrl_gruode.training.builders import make_replay_buffer, stored_keys
 from torchrl_gruode.training.config import agent_kwargs, env_spec, logger_kwargs
 from torchrl_gruode.training.guard import NonFiniteGuard
@@ -52,6 +53,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
         >>> train(cfg, tempfile.mkdtemp())["frames"]
         200
     """
+    if get_algorithm(cfg.algo.name).training == "on_policy_rollouts":  # fresh rollouts, PPO epochs
+        return on_policy.train(cfg, run_dir)
     validate_config(cfg)  # ranges, before anything is built (keys and types: at composition)
     run = loop.TrainingRun(cfg, Path(run_dir))
     (env_name, env_options), (eval_name, eval_options) = env_spec(cfg), env_spec(cfg, evaluation=True)

@@ -175,7 +175,7 @@ def test_parameter_groups_and_target_updaters():
 
 
 def test_registry_errors_name_the_bad_value():
-    with pytest.raises(ValueError, match="unknown algo='ppo'; choose one of \\('sac', 'td3', 'varibad'\\), or register one"):
+    with pytest.raises(ValueError, match="unknown algo='ppo'; choose one of \\('sac', 'td3', 'varibad', .*\\), or register one"):
         make_agent(OBS, ACT, algo="ppo")
     with pytest.raises(ValueError, match="unknown algo='ppo'"):
         make_actor_head(OBS, ACT, 4, algo="ppo")

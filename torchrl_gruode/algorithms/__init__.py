@@ -30,12 +30,14 @@ from torchrl_gruode.algorithms.td3 import TD3
 from torchrl_gruode.algorithms.varibad import VariBAD
 from torchrl_gruode.algorithms.pearl import PEARL
 from torchrl_gruode.algorithms.slac import SLAC
+from torchrl_gruode.algorithms.rl2 import RL2
 
 # isort: on
 
 __all__ = [
     "ALGORITHMS",
     "PEARL",
+    "RL2",
     "SAC",
     "SLAC",
     "TD3",

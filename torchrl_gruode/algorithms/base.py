@@ -286,10 +286,10 @@ def unregister_algorithm(name: str) -> type[Algorithm]:
     """Remove a registered algorithm and return its class (e.g. a test's toy algorithm).
 
     Examples:
-        >>> unregister_algorithm("nonexistent")
+        >>> unregister_algorithm("nonexistent")  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
-        ValueError: unknown algo='nonexistent'; choose one of ('sac', 'td3', 'varibad'), or register one with torchrl_gruode.algorithms.register_algorithm
+        ValueError: unknown algo='nonexistent'; choose one of ('sac', 'td3', 'varibad', ...), or register one with torchrl_gruode.algorithms.register_algorithm
     """
     cls = get_algorithm(name)
     del _REGISTRY[name]
@@ -302,10 +302,10 @@ def get_algorithm(name: str) -> type[Algorithm]:
     Examples:
         >>> get_algorithm("sac").__name__
         'SAC'
-        >>> get_algorithm("ppo")
+        >>> get_algorithm("ppo")  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
-        ValueError: unknown algo='ppo'; choose one of ('sac', 'td3', 'varibad'), or register one with torchrl_gruode.algorithms.register_algorithm
+        ValueError: unknown algo='ppo'; choose one of ('sac', 'td3', 'varibad', ...), or register one with torchrl_gruode.algorithms.register_algorithm
     """
     cls = _REGISTRY.get(name) if isinstance(name, str) else None
     if cls is None:

@@ -1,0 +1,419 @@
+"""RL2 (Duan et al. 2016): on-policy PPO whose recurrent core keeps its state across a trial.
+
+A *trial* is ``episodes_per_trial`` episodes of one task. The recurrent state of the
+actor (and critic) encoder is carried from step to step across the episodes of a
+trial and reset only where a trial starts (``is_init``), so the policy can adapt to
+the task it is in: that is the RL2 meta-learner. On the meta tasks
+(``SemiCircle``, ``Wind``, ``HalfCheetahDir``) one env episode already is the task's
+rollouts (e.g. 2 rollouts of 60 steps of one goal), so ``episodes_per_trial=1``
+gives the paper's trial; ``episodes_per_trial=k`` chains ``k`` such episodes on one
+task (:class:`~torchrl_gruode.training.on_policy.TrialEnv`). The on-policy loop
+that collects and updates is :mod:`torchrl_gruode.training.on_policy`.
+
+Pieces, all TorchRL's where TorchRL has them:
+
+* the actor: encoder -> MLP -> ``(loc, scale)`` -> ``TanhNormal`` over the action box,
+  a ``ProbabilisticActor`` that writes ``log pi(a | history)`` at :attr:`RL2.log_prob_key`
+  when collecting. TanhNormal rather than a clipped Normal: the sampled action is
+  the action the env executes (every task's box is ``[-1, 1]``), so the stored
+  log-probability is that of the executed action, and it matches the heads of
+  SAC in this library; its entropy has no closed form, so ``ClipPPOLoss`` estimates
+  it by one reparameterised sample per step.
+* the critic: encoder -> MLP -> ``state_value`` (a ``ValueOperator``).
+* the loss: TorchRL's ``ClipPPOLoss`` on the heads (:class:`RL2Loss` runs the
+  encoders over whole trials first and feeds it the contexts), advantages by
+  TorchRL's ``GAE`` (``value_network=None``: the values come from one encoder pass
+  over the collected rows).
+* a trial's end is terminal for the advantage (RL2's objective is the return of the
+  trial, a finite horizon); a trial cut by the end of a collected batch bootstraps
+  from the value of its next step, whose state continues the trial.
+
+The context KL term of the library (``loss.kl_weight``) is added for the actor and
+critic encoders as in every algorithm here (``loss.kl_weight=0`` for Duan et al.'s RL2).
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModuleBase
+from tensordict.utils import NestedKey
+from torch import Tensor, nn
+from torchrl.data import TensorSpec
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import ClipPPOLoss, LossModule
+from torchrl.objectives.value import GAE
+
+from torchrl_gruode import keys
+from torchrl_gruode.algorithms.base import Algorithm, register_algorithm
+from torchrl_gruode.algorithms.heads import MLPHead, fp32_output
+from torchrl_gruode.modules.encoders import ContextEncoder
+from torchrl_gruode.objectives.context_kl import ContextKLLoss
+from torchrl_gruode.objectives.recurrent import ACTOR_CONTEXT, CRITIC_CONTEXT, slice_mask
+
+__all__ = ["LOG_PROB_KEY", "RL2", "RL2Config", "RL2Loss"]
+
+#: Where the collection policy writes ``log pi(a | history)`` (TorchRL's default name).
+LOG_PROB_KEY = "action_log_prob"
+STATE_VALUE = "state_value"
+ADVANTAGE = "advantage"
+VALUE_TARGET = "value_target"
+
+
+def _check(value, name: str, rule: str, ok: bool):
+    if not ok:
+        raise ValueError(f"{name} must be {rule}, got {name}={value!r}")
+    return value
+
+
+def _positive_int(value, name: str) -> int:
+    return int(_check(value, name, "an int >= 1", isinstance(value, int) and value >= 1))
+
+
+class RL2Loss(LossModule):
+    """PPO on recurrent encoders: TorchRL's ``ClipPPOLoss`` and ``GAE`` fed by encoder passes.
+
+    Two calls per collected batch: :meth:`advantages` (no gradient) writes the values,
+    ``advantage`` and ``value_target`` of every step of the ``[rows, time]`` batch the
+    collector returned; :meth:`losses` (with gradients) runs the encoders over a
+    minibatch of whole trials ``[trials, time]`` (padded, ``("collector", "mask")``),
+    then ``ClipPPOLoss`` on the real steps, plus the context KL terms.
+
+    Args:
+        actor_head: a ``ProbabilisticActor`` on ``(observation, actor context)``.
+        value_head: a ``ValueOperator`` on ``(observation, critic context)`` writing ``state_value``.
+        actor_encoder, critic_encoder: the encoders (``critic_encoder=None``: one shared encoder).
+
+    Keyword Args:
+        clip_epsilon, entropy_coef, critic_coef, normalize_advantage: ``ClipPPOLoss``'s
+            (``loss_critic_type="l2"``: ``critic_coef * (V - target)^2``).
+        gamma, gae_lambda: ``GAE``'s.
+        kl_weight, kl_prior, kl_reduction: the context KL terms
+            (:class:`~torchrl_gruode.objectives.ContextKLLoss`).
+
+    Examples:
+        >>> from torchrl_gruode.agents import make_agent
+        >>> loss = make_agent(3, 1, algo="rl2", encoder="gru", hidden_size=8).loss
+        >>> type(loss.ppo).__name__, type(loss.gae).__name__, loss.shared_encoder
+        ('ClipPPOLoss', 'GAE', False)
+    """
+
+    def __init__(
+        self,
+        actor_head: ProbabilisticActor,
+        value_head: TensorDictModuleBase,
+        actor_encoder: ContextEncoder,
+        critic_encoder: ContextEncoder | None = None,
+        *,
+        clip_epsilon: float = 0.2,
+        entropy_coef: float = 0.01,
+        critic_coef: float = 0.5,
+        normalize_advantage: bool = True,
+        gamma: float = 0.99,
+        gae_lambda: float = 0.95,
+        kl_weight: float = 0.0,
+        kl_prior: str = "previous",
+        kl_reduction: str = "sum",
+    ):
+        super().__init__()
+        self.shared_encoder = critic_encoder is None or critic_encoder is actor_encoder
+        self.actor_encoder = actor_encoder
+        self.critic_encoder = actor_encoder if self.shared_encoder else critic_encoder
+        self.ppo = ClipPPOLoss(
+            actor_head, value_head, clip_epsilon=clip_epsilon, entropy_coeff=entropy_coef,
+            critic_coeff=critic_coef, loss_critic_type="l2", normalize_advantage=normalize_advantage,
+        )  # fmt: skip
+        self.ppo.set_keys(sample_log_prob=LOG_PROB_KEY, value=STATE_VALUE)
+        self.gae = GAE(gamma=gamma, lmbda=gae_lambda, value_network=None)
+        self.kl_weight = float(kl_weight)
+        self.kl = ContextKLLoss(weight=kl_weight, prior=kl_prior, reduction=kl_reduction)
+
+    @property
+    def encoders(self) -> list[ContextEncoder]:
+        """The distinct encoders (one when shared)."""
+        return [self.actor_encoder] if self.shared_encoder else [self.actor_encoder, self.critic_encoder]
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """The loss terms of a minibatch of trials (see :meth:`losses`)."""
+        return self.losses(tensordict)
+
+    # ------------------------------------------------------------- values
+    def _value(self, td: TensorDictBase, features: Tensor) -> Tensor:
+        head_in = TensorDict(
+            {keys.OBSERVATION: td.get(keys.OBSERVATION), CRITIC_CONTEXT: features}, batch_size=td.shape
+        )
+        return self.ppo.critic_network(head_in).get(STATE_VALUE)
+
+    @torch.no_grad()
+    def advantages(self, data: TensorDictBase) -> TensorDictBase:
+        """Write ``state_value``, ``("next", "state_value")``, ``advantage``, ``value_target``.
+
+        ``data`` is what the collector returned, ``[rows, time]`` (or ``[time]``), each
+        row consecutive steps of one env that start at a trial start. The critic
+        encoder runs once over each row plus the row's last next step (so a trial the
+        batch cuts bootstraps from a state that continues it); the end of a trial is
+        terminal. Returns ``data`` (2-D).
+        """
+        rows = data if data.ndim == 2 else data.unsqueeze(0)
+        enc = self.critic_encoder
+        inputs = [k for k in enc.in_keys if k not in enc.state_keys and k != keys.IS_INIT]
+        seq = rows.select(*inputs, keys.IS_INIT)
+        last = rows.get("next")[:, -1:].select(*inputs)
+        last.set(keys.IS_INIT, torch.zeros(*last.shape, 1, dtype=torch.bool, device=last.device))
+        seq = torch.cat([seq, last], 1)
+        values = self._value(seq, enc.encode(seq).features)
+        rows.set(STATE_VALUE, values[:, :-1])
+        rows.set(("next", STATE_VALUE), values[:, 1:])
+        done = rows.get(("next", keys.DONE))
+        est = TensorDict(
+            {
+                STATE_VALUE: values[:, :-1],
+                "next": {
+                    STATE_VALUE: values[:, 1:], keys.REWARD: rows.get(("next", keys.REWARD)),
+                    keys.DONE: done, keys.TERMINATED: done,  # the trial's end is its horizon
+                },
+            },
+            batch_size=rows.shape,
+        )  # fmt: skip
+        est = self.gae(est, time_dim=1)
+        rows.set(ADVANTAGE, est.get(ADVANTAGE))
+        rows.set(VALUE_TARGET, est.get(VALUE_TARGET))
+        return rows
+
+    # --------------------------------------------------------------- loss
+    def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDictBase:
+        """``loss_objective``, ``loss_critic``, ``loss_entropy`` (and ``loss_kl_*``) of trials.
+
+        ``batch`` is ``[trials, time]``, each row one trial from its start (padded where
+        ``("collector", "mask")`` is False), with the collected ``action`` and its
+        ``action_log_prob`` and the ``advantage``/``value_target`` of :meth:`advantages`.
+        ``actor`` is accepted for :class:`~torchrl_gruode.training.Updater` (PPO
+        always updates the actor).
+        """
+        mask = slice_mask(batch)
+        actor_out = self.actor_encoder.encode(batch, valid=mask)
+        critic_out = actor_out if self.shared_encoder else self.critic_encoder.encode(batch, valid=mask)
+        td = TensorDict(
+            {
+                keys.OBSERVATION: batch.get(keys.OBSERVATION),
+                ACTOR_CONTEXT: actor_out.features,
+                CRITIC_CONTEXT: critic_out.features,
+                keys.ACTION: batch.get(keys.ACTION),
+                LOG_PROB_KEY: batch.get(LOG_PROB_KEY),
+                ADVANTAGE: batch.get(ADVANTAGE),
+                VALUE_TARGET: batch.get(VALUE_TARGET),
+                STATE_VALUE: batch.get(STATE_VALUE),
+            },
+            batch_size=batch.shape,
+        )[mask]
+        out = self.ppo(td)
+        terms = {k: out.get(k) for k in ("loss_objective", "loss_critic", "loss_entropy") if k in out.keys()}
+        for k in ("entropy", "clip_fraction", "kl_approx"):
+            if k in out.keys():
+                terms[k] = out.get(k).detach()
+        if self.kl_weight > 0:
+            names = ["critic"] if self.shared_encoder else ["actor", "critic"]
+            for name, enc_out in zip(names, [critic_out] if self.shared_encoder else [actor_out, critic_out]):
+                kl_td = TensorDict(
+                    {self.kl.tensor_keys.loc: enc_out.loc, self.kl.tensor_keys.scale: enc_out.scale,
+                     self.kl.tensor_keys.is_init: batch.get(keys.IS_INIT), self.kl.tensor_keys.mask: mask},
+                    batch_size=batch.shape,
+                )  # fmt: skip
+                kl = self.kl(kl_td)
+                terms[f"loss_kl_{name}"] = kl["loss_kl_context"]
+                terms[f"kl_{name}"] = kl["kl_context"]
+        return TensorDict(terms, batch_size=[])
+
+
+@register_algorithm("rl2")
+class RL2(Algorithm):
+    """RL2: PPO with a trial-level recurrent state (Duan et al. 2016), trained on fresh rollouts.
+
+    The loss is :class:`RL2Loss` (TorchRL's ``ClipPPOLoss`` and ``GAE``); the loop is
+    :func:`torchrl_gruode.training.on_policy.train` (``recipes/train.py algo=rl2``).
+    Collection samples the tanh-Gaussian and writes its log-probability at
+    :attr:`log_prob_key`; evaluation takes its deterministic action. Parameter groups:
+    ``actor`` (the policy head), ``critic`` (the value head), ``encoders``.
+
+    Keyword Args:
+        clip_epsilon: PPO's clipping range (> 0).
+        entropy_coef: weight of the entropy bonus (>= 0).
+        critic_coef: weight of the squared value error (>= 0).
+        gae_lambda: GAE's lambda, in [0, 1].
+        normalize_advantage: standardise the advantages of each minibatch.
+        ppo_epochs: passes over each collected batch (>= 1).
+        num_minibatches: minibatches of whole trials per pass (>= 1).
+        episodes_per_trial: episodes of one task the recurrent state is carried across
+            (>= 1; on the meta tasks one episode already holds the task's rollouts).
+        num_envs: envs collecting side by side (>= 1; > 1: a TorchRL batched env).
+        parallel_envs: with ``num_envs > 1``, TorchRL's ``ParallelEnv`` (one process
+            per env) instead of ``SerialEnv`` (all in this process).
+
+    Examples:
+        >>> from torchrl_gruode.agents import make_agent
+        >>> agent = make_agent(2, 2, algo="rl2", encoder="gruode", hidden_size=8, ppo_epochs=4)
+        >>> agent.training, agent.algorithm.ppo_epochs, sorted(agent.parameter_groups())
+        ('on_policy_rollouts', 4, ['actor', 'critic', 'encoders'])
+        >>> RL2(gae_lambda=1.5)
+        Traceback (most recent call last):
+        ...
+        ValueError: gae_lambda must be in [0, 1], got gae_lambda=1.5
+        >>> RL2(episodes_per_trial=0)
+        Traceback (most recent call last):
+        ...
+        ValueError: episodes_per_trial must be an int >= 1, got episodes_per_trial=0
+    """
+
+    training = "on_policy_rollouts"
+    has_targets = False
+    log_prob_key = LOG_PROB_KEY
+
+    def __init__(
+        self,
+        *,
+        clip_epsilon: float = 0.2,
+        entropy_coef: float = 0.01,
+        critic_coef: float = 0.5,
+        gae_lambda: float = 0.95,
+        normalize_advantage: bool = True,
+        ppo_epochs: int = 2,
+        num_minibatches: int = 4,
+        episodes_per_trial: int = 1,
+        num_envs: int = 1,
+        parallel_envs: bool = False,
+    ):
+        self.clip_epsilon = float(_check(clip_epsilon, "clip_epsilon", "> 0", clip_epsilon > 0))
+        self.entropy_coef = float(_check(entropy_coef, "entropy_coef", ">= 0", entropy_coef >= 0))
+        self.critic_coef = float(_check(critic_coef, "critic_coef", ">= 0", critic_coef >= 0))
+        self.gae_lambda = float(_check(gae_lambda, "gae_lambda", "in [0, 1]", 0 <= gae_lambda <= 1))
+        self.normalize_advantage = bool(normalize_advantage)
+        self.ppo_epochs = _positive_int(ppo_epochs, "ppo_epochs")
+        self.num_minibatches = _positive_int(num_minibatches, "num_minibatches")
+        self.episodes_per_trial = _positive_int(episodes_per_trial, "episodes_per_trial")
+        self.num_envs = _positive_int(num_envs, "num_envs")
+        self.parallel_envs = bool(parallel_envs)
+
+    def make_actor_head(
+        self,
+        observation_size: int,
+        action_size: int,
+        context_size: int,
+        *,
+        action_spec: TensorSpec,
+        num_cells: Sequence[int] = (256, 256),
+        observation_key: NestedKey = keys.OBSERVATION,
+        context_key: NestedKey = ACTOR_CONTEXT,
+    ) -> ProbabilisticActor:
+        """MLP -> ``(loc, scale)`` -> ``TanhNormal`` over the box, writing ``action`` and its log-probability."""
+        net = MLPHead(observation_size + context_size, 2 * action_size, num_cells, NormalParamExtractor())
+        module = TensorDictModule(net, in_keys=[observation_key, context_key], out_keys=["loc", "scale"])
+        return ProbabilisticActor(
+            module,
+            in_keys=["loc", "scale"],
+            spec=action_spec,
+            distribution_class=TanhNormal,
+            distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+            return_log_prob=True,
+            log_prob_key=LOG_PROB_KEY,
+        )
+
+    def make_critic_head(
+        self,
+        observation_size: int,
+        action_size: int,
+        context_size: int,
+        *,
+        num_cells: Sequence[int] = (256, 256),
+        observation_key: NestedKey = keys.OBSERVATION,
+        context_key: NestedKey = CRITIC_CONTEXT,
+    ) -> ValueOperator:
+        """The value MLP on ``(observation, context)``, writing ``state_value``."""
+        net = MLP(
+            in_features=observation_size + context_size, out_features=1, num_cells=list(num_cells),
+            activation_class=nn.ReLU,
+        )  # fmt: skip
+        return ValueOperator(fp32_output(net), in_keys=[observation_key, context_key], out_keys=[STATE_VALUE])
+
+    def make_loss(
+        self,
+        actor_head: TensorDictModuleBase,
+        critic_head: TensorDictModuleBase,
+        actor_encoder: ContextEncoder,
+        critic_encoder: ContextEncoder | None,
+        *,
+        action_spec: TensorSpec,
+        **loss_options,
+    ) -> RL2Loss:
+        """:class:`RL2Loss` with this algorithm's PPO options (``target_encoders``, ``burn_in``: unused,
+        RL2 has no targets and trains on whole trials)."""
+        return RL2Loss(
+            actor_head, critic_head, actor_encoder, critic_encoder,
+            clip_epsilon=self.clip_epsilon, entropy_coef=self.entropy_coef,
+            critic_coef=self.critic_coef, normalize_advantage=self.normalize_advantage,
+            gamma=loss_options["gamma"], gae_lambda=self.gae_lambda,
+            kl_weight=loss_options.get("kl_weight", 0.0), kl_prior=loss_options.get("kl_prior", "previous"),
+            kl_reduction=loss_options.get("kl_reduction", "sum"),
+        )  # fmt: skip
+
+    def make_exploration_policy(
+        self,
+        encoders: list[ContextEncoder],
+        actor_head: TensorDictModuleBase,
+        policy: TensorDictModuleBase,
+        *,
+        action_spec: TensorSpec,
+        device="cpu",
+    ) -> TensorDictModuleBase:
+        """The full policy (encoder + actor head): it samples and writes :attr:`log_prob_key`."""
+        return policy
+
+    def parameter_groups(self, loss: RL2Loss, encoders) -> dict[str, list[nn.Parameter]]:
+        """``actor`` (policy head), ``critic`` (value head), ``encoders``."""
+        return {
+            "actor": list(loss.ppo.actor_network_params.values(True, True)),
+            "critic": list(loss.ppo.critic_network_params.values(True, True)),
+            "encoders": [p for enc in encoders for p in enc.parameters()],
+        }
+
+
+# ------------------------------------------------------------------ config schema
+# Imported here (not at the top): the schema imports this package's registry first.
+from torchrl_gruode.training.schema import AlgoConfig, register_algo_config  # noqa: E402
+
+
+def _option(name: str):
+    """A ``make_agent`` field of the schema whose default is ``RL2``'s (stated once, in ``__init__``)."""
+    default = inspect.signature(RL2.__init__).parameters[name].default
+    return field(default=default, metadata={"agent": True})
+
+
+@dataclass
+class RL2Config(AlgoConfig):
+    """RL2 (``algo=rl2``, ``conf/algo/rl2.yaml``): PPO and trial options, defaults ``RL2``'s.
+
+    ``frames.per_batch`` frames are collected per iteration (from ``num_envs`` envs,
+    reset at each iteration), then ``ppo_epochs x num_minibatches`` updates;
+    ``frames.init_random``, ``updates_per_frame`` and ``buffer.*`` are not used.
+    """
+
+    name: str = field(default="rl2", metadata={"agent": "algo"})
+    clip_epsilon: float = _option("clip_epsilon")
+    entropy_coef: float = _option("entropy_coef")
+    critic_coef: float = _option("critic_coef")
+    gae_lambda: float = _option("gae_lambda")
+    normalize_advantage: bool = _option("normalize_advantage")
+    ppo_epochs: int = _option("ppo_epochs")
+    num_minibatches: int = _option("num_minibatches")
+    episodes_per_trial: int = _option("episodes_per_trial")  # 1: one episode (a meta task's rollouts)
+    num_envs: int = _option("num_envs")  # > 1: a TorchRL SerialEnv (or ParallelEnv)
+    parallel_envs: bool = _option("parallel_envs")
+
+
+register_algo_config(RL2Config)
