@@ -164,7 +164,7 @@ class PEARLContextEncoder(TensorDictModuleBase):
         >>> step = TensorDict({"observation": torch.zeros(2), "prev_action": torch.zeros(1),
         ...                    "prev_reward": torch.zeros(1), "is_init": torch.ones(1, dtype=torch.bool)}, [])
         >>> for key, spec in enc.make_tensordict_primer().primers.items(True, True):
-        ...     step.set(key, spec.zero())
+        ...     _ = step.set(key, spec.zero())
         >>> out = enc(step)
         >>> out["actor_context"].shape, out["actor_context_scale"].tolist()  # the prior at is_init
         (torch.Size([3]), [1.0, 1.0, 1.0])
