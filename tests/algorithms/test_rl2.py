@@ -1,0 +1,261 @@
+"""RL2 (algo=rl2): the PPO loss against a hand computation, GAE, the trial's recurrent state,
+tiny runs through recipes/train.py, and bad config values."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+from torchrl.collectors import Collector
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import set_recurrent_mode
+
+from torchrl_gruode.agents import make_agent
+from torchrl_gruode.algorithms import RL2, get_algorithm
+from torchrl_gruode.algorithms.rl2 import LOG_PROB_KEY
+from torchrl_gruode.envs import make_env
+from torchrl_gruode.training.on_policy import TrialEnv, make_trial_env, split_trials
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _agent(**kw):
+    kw = {"encoder": "gru", "hidden_size": 6, "context_size": 2, "num_cells": (8,), **kw}
+    return make_agent(2, 2, algo="rl2", **kw)
+
+
+def _trials(n=3, t=5, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    is_init = torch.zeros(n, t, 1, dtype=torch.bool)
+    is_init[:, 0] = True
+    mask = torch.ones(n, t, dtype=torch.bool)
+    mask[n - 1, 3:] = False  # a shorter trial, padded
+    return TensorDict(
+        {
+            "observation": torch.randn(n, t, 2, generator=g),
+            "prev_action": torch.rand(n, t, 2, generator=g) * 2 - 1,
+            "prev_reward": torch.randn(n, t, 1, generator=g),
+            "is_init": is_init,
+            "action": (torch.rand(n, t, 2, generator=g) * 1.8 - 0.9),
+            LOG_PROB_KEY: torch.randn(n, t, generator=g) * 0.5 - 1.0,
+            "advantage": torch.randn(n, t, 1, generator=g),
+            "value_target": torch.randn(n, t, 1, generator=g),
+            "state_value": torch.randn(n, t, 1, generator=g),
+            ("collector", "mask"): mask,
+        },
+        [n, t],
+    )
+
+
+def _hand_terms(agent, batch, *, eps, critic_coef, normalize):
+    """The clipped PPO objective and the value loss, from the modules' raw pieces and torch.distributions."""
+    with set_recurrent_mode(True):
+        actor_td = agent.actor_encoder(batch.clone())
+        critic_td = agent.critic_encoder(batch.clone())
+    mask = batch["collector", "mask"]
+    obs = batch["observation"][mask]
+    actor_in = torch.cat([obs, actor_td["actor_context"][mask]], -1)
+    loc, scale = agent.actor_head.module[0].module(actor_in[:, :2], actor_in[:, 2:])
+    action = batch["action"][mask]
+    base = torch.distributions.Normal(loc, scale)
+    log_prob = (base.log_prob(torch.atanh(action)) - torch.log1p(-action.pow(2))).sum(-1)
+    ratio = torch.exp(log_prob - batch[LOG_PROB_KEY][mask])
+    adv = batch["advantage"][mask].squeeze(-1)
+    if normalize:
+        adv = (adv - adv.mean()) / adv.std()
+    objective = -torch.minimum(ratio * adv, ratio.clamp(1 - eps, 1 + eps) * adv).mean()
+    value_net = agent.critic_head.module
+    value = value_net(torch.cat([obs, critic_td["critic_context"][mask]], -1)).squeeze(-1)
+    critic = critic_coef * (value - batch["value_target"][mask].squeeze(-1)).pow(2).mean()
+    return objective, critic, ratio, log_prob
+
+
+@pytest.mark.parametrize("normalize", [False, True])
+def test_ppo_loss_equals_the_hand_computed_clipped_objective(normalize):
+    torch.manual_seed(0)
+    agent = _agent(clip_epsilon=0.1, critic_coef=0.7, entropy_coef=0.03, normalize_advantage=normalize,
+                   kl_weight=0.0)  # fmt: skip
+    batch = _trials()
+    *_, log_prob = _hand_terms(agent, batch, eps=0.1, critic_coef=0.7, normalize=normalize)
+    mask = batch["collector", "mask"]
+    behaviour = batch[LOG_PROB_KEY].clone()  # the collection policy's: near the current one
+    behaviour[mask] = log_prob.detach() + torch.linspace(-0.25, 0.25, int(mask.sum()))
+    batch[LOG_PROB_KEY] = behaviour
+    out = agent.loss.losses(batch)
+    objective, critic, ratio, _ = _hand_terms(agent, batch, eps=0.1, critic_coef=0.7, normalize=normalize)
+    clipped = ((ratio < 0.9) | (ratio > 1.1)).float().mean()
+    assert 0 < clipped < 1  # the clip is active on some steps, not all: both branches are checked
+    torch.testing.assert_close(out["loss_objective"], objective, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(out["loss_critic"], critic, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(out["clip_fraction"], clipped)
+    torch.testing.assert_close(out["loss_entropy"], -0.03 * out["entropy"])
+    assert "loss_kl_actor" not in out.keys()
+
+
+def test_kl_terms_and_gradients_reach_every_group():
+    agent = _agent(kl_weight=0.5)
+    out = agent.loss.losses(_trials())
+    assert {"loss_kl_actor", "loss_kl_critic"} <= set(out.keys())
+    sum(out[k] for k in out.keys() if k.startswith("loss_")).backward()
+    for name, params in agent.parameter_groups().items():
+        assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in params), name
+
+
+def test_gae_treats_the_trial_end_as_terminal_and_bootstraps_a_cut_trial():
+    torch.manual_seed(1)
+    agent = _agent(gae_lambda=0.8)
+    gamma, lam, t = agent.loss.gae.gamma.item(), 0.8, 6
+    row = _trials(n=1, t=t).exclude("advantage", "value_target", "state_value", LOG_PROB_KEY)
+    row["is_init"][0, 3] = True  # a second trial starts at step 3
+    done = torch.zeros(1, t, 1, dtype=torch.bool)
+    done[0, 2] = True  # the first trial ends at step 2; the second is cut by the batch end
+    row["next"] = TensorDict(
+        {"observation": torch.randn(1, t, 2), "prev_action": torch.zeros(1, t, 2),
+         "prev_reward": torch.randn(1, t, 1), "reward": torch.randn(1, t, 1), "done": done,
+         "terminated": torch.zeros_like(done)}, [1, t],
+    )  # fmt: skip
+    out = agent.loss.advantages(row.clone())
+    # reference: values of the steps and of the final next step, from one recurrent pass
+    seq = torch.cat([row.select("observation", "prev_action", "prev_reward", "is_init"),
+                     row["next"][:, -1:].select("observation", "prev_action", "prev_reward")
+                     .set("is_init", torch.zeros(1, 1, 1, dtype=torch.bool))], 1)  # fmt: skip
+    with set_recurrent_mode(True), torch.no_grad():
+        ctx = agent.critic_encoder(seq)["critic_context"]
+        v = agent.critic_head.module(torch.cat([seq["observation"], ctx], -1)).flatten()
+    r, d = row["next", "reward"].flatten(), done.flatten().float()
+    adv, running = torch.zeros(t), 0.0
+    for i in reversed(range(t)):
+        delta = r[i] + gamma * v[i + 1] * (1 - d[i]) - v[i]
+        running = delta + gamma * lam * (1 - d[i]) * running
+        adv[i] = running
+    torch.testing.assert_close(out["advantage"].flatten(), adv, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(out["value_target"].flatten(), adv + v[:t], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(out["advantage"][0, 2, 0], r[2] - v[2])  # no bootstrap at a trial end
+
+
+def test_state_is_carried_across_the_episodes_of_a_trial_and_reset_between_trials():
+    torch.manual_seed(0)
+    env = make_trial_env("SemiCircle", seed=3, episodes_per_trial=2, expose_state=True)
+    agent = _agent(action_embedding=0, reward_embedding=4)
+    for primer in agent.primers:
+        env.append_transform(primer.clone())
+    collector = Collector(env, agent.exploration_policy, frames_per_batch=480, total_frames=480,
+                          reset_at_each_iter=True)  # fmt: skip
+    data = next(iter(collector))
+    collector.shutdown()
+    steps = 120  # one SemiCircle episode: 2 rollouts of 60 steps of one goal
+    is_init = data["is_init"].flatten()
+    assert is_init.nonzero().flatten().tolist() == [0, 2 * steps]  # resets at trial starts only
+    goal = data["state"][:, 2:]
+    assert (goal[: 2 * steps] == goal[0]).all() and (goal[2 * steps :] == goal[2 * steps]).all()
+    assert not torch.equal(goal[0], goal[2 * steps])  # a new task for the new trial
+    state, next_state = data["actor_state"], data["next", "actor_state"]
+    for t in (60, steps, steps + 60):  # a new rollout, a new episode of the same trial
+        assert torch.equal(state[t], next_state[t - 1]) and next_state[t - 1].abs().sum() > 0
+    assert state[2 * steps].abs().sum() == 0 and next_state[2 * steps - 1].abs().sum() > 0
+    # the state at a trial start is the initial one: its step equals a fresh encoder's first step
+    first = data[2 * steps : 2 * steps + 1].select(*agent.actor_encoder.in_keys).clone()
+    with torch.no_grad():
+        ref = agent.actor_encoder(first.set("actor_state", torch.randn_like(first["actor_state"])))
+    torch.testing.assert_close(ref["next", "actor_state"], next_state[2 * steps : 2 * steps + 1])
+    # the update's pass over each trial (from zero, resets at is_init) gives the collection contexts
+    trials = split_trials(data.unsqueeze(0))
+    assert trials.shape == (2, 2 * steps)
+    with torch.no_grad():
+        features = agent.actor_encoder.encode(trials, valid=trials["collector", "mask"]).features
+    torch.testing.assert_close(features, trials["actor_context"], rtol=1e-5, atol=1e-5)
+    # the log-probability the policy wrote is the one the loss recomputes (ratio 1 before an update)
+    with set_exploration_type(ExplorationType.RANDOM):
+        dist = agent.actor_head.get_dist(trials[0].set("actor_context", features[0]))
+    torch.testing.assert_close(dist.log_prob(trials[0]["action"]), trials[0][LOG_PROB_KEY], rtol=1e-4, atol=1e-4)
+
+
+def test_trial_env_chains_the_episodes_of_a_task_free_env():
+    env = TrialEnv(make_env("Pendulum-V", seed=0), episodes_per_trial=2)
+    td = env.rollout(450, break_when_any_done=True)
+    assert td.shape[0] == 400 and td["next", "done"].sum() == 1  # two 200-step episodes, one trial
+
+
+def test_batched_trial_envs():
+    env = make_trial_env("Wind", seed=0, episodes_per_trial=2, num_envs=2)
+    td = env.rollout(150, break_when_any_done=False)
+    assert td.shape == (2, 150) and td["next", "done"][:, -1].all() and td["next", "done"].sum() == 2
+    assert not torch.equal(td["observation"][0], td["observation"][1])  # each env its own seed and wind
+
+
+def _train():
+    spec = importlib.util.spec_from_file_location("recipe_train_rl2", ROOT / "recipes" / "train.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.train
+
+
+TINY = ["algo=rl2", "env=SemiCircle", "frames.total=480", "frames.per_batch=240", "encoder.hidden_size=8",
+        "encoder.context_size=2", "optim.num_cells=[16]", "eval.episodes=1", "progress=false",
+        "log_every_updates=1", "eval.every_frames=240", "checkpoint.every_frames=480"]  # fmt: skip
+
+
+def _config(*overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose("train", overrides=[*TINY, *overrides])
+
+
+@pytest.mark.parametrize("encoder", ["gru", "gruode"])
+def test_rl2_trains_through_the_recipe(tmp_path, encoder):
+    summary = _train()(_config(f"encoder={encoder}"), tmp_path)
+    # 2 batches of 2 trials (120 steps), 2 epochs of min(4 minibatches, 2 trials) = 4 updates each
+    assert summary["frames"] == 480 and summary["updates"] == 8
+    losses = summary["history"]["losses"]
+    assert len(losses) == 8 and all(math.isfinite(v["loss_objective"] + v["loss_critic"]) for v in losses)
+    assert [e["frames"] for e in summary["history"]["eval"]] == [240, 480]
+    assert (tmp_path / "logs" / "scalars" / "train" / "episode_return.csv").read_text().strip()
+    assert (tmp_path / "checkpoints").is_dir()
+    info = json.loads((tmp_path / "run_info.json").read_text())
+    assert info["config"]["algo"]["name"] == "rl2" and info["config"]["encoder"]["core"] == encoder
+
+
+def test_rl2_trials_of_two_episodes_in_two_envs(tmp_path):
+    cfg = _config("encoder=gru", "algo.episodes_per_trial=2", "algo.num_envs=2", "frames.per_batch=480",
+                  "frames.total=480", "algo.ppo_epochs=1", "algo.num_minibatches=1")  # fmt: skip
+    summary = _train()(cfg, tmp_path)
+    assert summary["frames"] == 480 and summary["updates"] == 1  # 2 envs x one 240-step trial
+
+
+def test_the_policy_changes_after_an_update():
+    agent = _agent()
+    before = [p.detach().clone() for p in agent.policy.parameters()]
+    opt = torch.optim.Adam([p for g in agent.parameter_groups().values() for p in g], lr=1e-2)
+    loss = agent.loss.losses(_trials())
+    sum(loss[k] for k in loss.keys() if k.startswith("loss_")).backward()
+    opt.step()
+    assert any(not torch.equal(a, b) for a, b in zip(before, agent.policy.parameters()))
+
+
+@pytest.mark.parametrize(
+    "override,message",
+    [
+        ("algo.clip_epsilon=0", "clip_epsilon must be > 0, got clip_epsilon=0.0"),
+        ("algo.gae_lambda=-0.1", r"gae_lambda must be in \[0, 1\], got gae_lambda=-0.1"),
+        ("algo.ppo_epochs=0", "ppo_epochs must be an int >= 1, got ppo_epochs=0"),
+        ("algo.num_minibatches=0", "num_minibatches must be an int >= 1, got num_minibatches=0"),
+        ("algo.episodes_per_trial=0", "episodes_per_trial must be an int >= 1, got episodes_per_trial=0"),
+        ("algo.num_envs=0", "num_envs must be an int >= 1, got num_envs=0"),
+        ("algo.entropy_coef=-1", "entropy_coef must be >= 0, got entropy_coef=-1.0"),
+        ("algo.num_envs=7", "frames.per_batch=240 must be a multiple of algo.num_envs=7"),
+    ],
+)
+def test_bad_config_values_raise_clear_errors(tmp_path, override, message):
+    with pytest.raises(ValueError, match=message):
+        _train()(_config("encoder=gru", override), tmp_path)
+    assert not (tmp_path / "run_info.json").exists()  # before any env or agent is built
+
+
+def test_algorithm_declares_on_policy_training():
+    assert get_algorithm("rl2") is RL2 and RL2.training == "on_policy_rollouts"
+    assert RL2.log_prob_key == LOG_PROB_KEY and not RL2.has_targets
