@@ -220,17 +220,24 @@ class SLACModel(nn.Module):
         eps2 = torch.randn(b, t, self.z2_size, device=observation.device, dtype=observation.dtype)
         z2_prev = observation.new_zeros(b, self.z2_size)
         z1s, z2s, locs, scales = [], [], [], []
+        # which steps have a first step in some sequence / are first in all (one sync for all)
+        any_first, all_first = first.any(0).tolist(), first.all(0).tolist()
         for i in range(t):
             f = first[:, i].unsqueeze(-1)
             loc, scale = first_loc[:, i], first_scale[:, i]
-            if not bool(f.all()):
+            if not all_first[i]:
                 t_loc, t_scale = self.z1_posterior(observation[:, i], z2_prev, step_in[:, i])
-                loc, scale = torch.where(f, loc, t_loc), torch.where(f, scale, t_scale)
+                if any_first[i]:
+                    t_loc, t_scale = torch.where(f, loc, t_loc), torch.where(f, scale, t_scale)
+                loc, scale = t_loc, t_scale
             z1 = loc + scale * eps1[:, i]
-            z2_loc, z2_scale = self.z2_first(z1)
-            if not bool(f.all()):
-                t_loc, t_scale = self.z2_transition(z1, z2_prev, step_in[:, i])
-                z2_loc, z2_scale = torch.where(f, z2_loc, t_loc), torch.where(f, z2_scale, t_scale)
+            if all_first[i]:
+                z2_loc, z2_scale = self.z2_first(z1)
+            else:
+                z2_loc, z2_scale = self.z2_transition(z1, z2_prev, step_in[:, i])
+                if any_first[i]:
+                    f_loc, f_scale = self.z2_first(z1)
+                    z2_loc, z2_scale = torch.where(f, f_loc, z2_loc), torch.where(f, f_scale, z2_scale)
             z2 = z2_loc + z2_scale * eps2[:, i]
             z1s.append(z1), z2s.append(z2), locs.append(loc), scales.append(scale)
             z2_prev = z2
