@@ -259,3 +259,32 @@ def test_bad_config_values_raise_clear_errors(tmp_path, override, message):
 def test_algorithm_declares_on_policy_training():
     assert get_algorithm("rl2") is RL2 and RL2.training == "on_policy_rollouts"
     assert RL2.log_prob_key == LOG_PROB_KEY and not RL2.has_targets
+
+
+def _recipe(name: str):
+    spec = importlib.util.spec_from_file_location(f"recipe_{name}_rl2", ROOT / "recipes" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_evaluate_recipe_reads_an_rl2_checkpoint(tmp_path):
+    summary = _train()(_config("encoder=gru", "env=Wind", "frames.total=150", "frames.per_batch=150",
+                               "checkpoint.every_frames=150"), tmp_path)  # fmt: skip
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("evaluate", overrides=[f"ckpt_path={tmp_path}", "episodes=2", f"out={tmp_path / 'e.json'}"])
+    result = _recipe("evaluate").run(cfg)
+    assert result["episodes"] == 2 and result["env_id"] == "Wind" and summary["updates"] == 4
+
+
+def test_resumed_rl2_run_replays_the_uninterrupted_one(tmp_path, capsys):
+    full = _train()(_config("encoder=gru", "checkpoint.every_frames=240"), tmp_path / "full")
+    _train()(_config("encoder=gru", "frames.total=240"), tmp_path / "cut")
+    capsys.readouterr()
+    resumed = _train()(_config("encoder=gru", "checkpoint.every_frames=240", "resume=true"), tmp_path / "cut")
+    assert "resumed at 240 frames, 4 updates" in capsys.readouterr().out
+    assert resumed["updates"] == full["updates"] == 8
+    torch.testing.assert_close(
+        torch.tensor([v["loss_objective"] for v in resumed["history"]["losses"]]),
+        torch.tensor([v["loss_objective"] for v in full["history"]["losses"]]),
+    )
