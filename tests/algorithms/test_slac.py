@@ -170,7 +170,7 @@ def test_no_rl_gradient_reaches_the_model_and_no_elbo_gradient_the_agent():
     loss = tiny_agent(pretrain_updates=0).loss
     names = [n for n, _ in loss.named_parameters()]
     assert any(n.startswith("model.") for n in names)
-    rl = _grads(loss, window(), RL_TERMS)
+    rl = _grads(loss, window(), (*RL_TERMS, "loss_kl_actor"))  # the actor encoder's KL too
     assert _nonzero(rl, "model.") == []
     assert _nonzero(rl, "actor_network") and _nonzero(rl, "qvalue_network") and _nonzero(rl, "critic_encoder")
     elbo = _grads(loss, window(), MODEL_LOSSES)

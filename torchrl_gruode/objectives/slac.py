@@ -137,7 +137,7 @@ class SLACLoss(RecurrentSACLoss):
             ``target_encoders`` (the critic reads the model, which has no target copy).
 
     Output terms: SAC's (``loss_qvalue``, ``loss_actor``, ``loss_alpha``, ...), the actor
-    encoder's ``loss_kl_critic`` (the shared encoder's name), and the model's
+    encoder's context KL ``loss_kl_actor`` (``kl_actor`` unweighted), and the model's
     :data:`MODEL_TERMS`; ``model_updates`` counts the updates the model had so far.
 
     Examples:
@@ -194,7 +194,7 @@ class SLACLoss(RecurrentSACLoss):
         selected = self.__dict__.get("_out_keys")
         if selected is not None:
             return selected
-        return [*self._terms, "loss_kl_critic", "kl_critic", *MODEL_TERMS]
+        return [*self._terms, "loss_kl_actor", "kl_actor", *MODEL_TERMS]
 
     @out_keys.setter
     def out_keys(self, values) -> None:
@@ -249,7 +249,8 @@ class SLACLoss(RecurrentSACLoss):
         return td_value, td_actor, outputs
 
     def _kl_terms(self, outputs, *, actor: bool) -> dict[str, Tensor]:
-        return {**super()._kl_terms(outputs, actor=actor), **outputs["model"]}
+        kl = super()._kl_terms(outputs, actor=actor)  # the one (shared) encoder's: the actor's
+        return {"loss_kl_actor": kl["loss_kl_critic"], "kl_actor": kl["kl_critic"], **outputs["model"]}
 
     def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
         """All terms of one update; during pre-training the model's only."""
