@@ -15,6 +15,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 from torch.distributions import Normal, kl_divergence
+from torchrl.envs import ExplorationType, set_exploration_type
 
 from torchrl_gruode import keys
 from torchrl_gruode.agents import make_agent
@@ -183,7 +184,8 @@ def test_acting_draws_z_from_the_prior_then_from_the_posterior_of_the_episode_so
     n = 6
     obs, act, rew = torch.randn(n, OBS, generator=g), torch.randn(n, ACT, generator=g), torch.randn(n, 1, generator=g)
     init = [True, False, False, False, True, False]  # a new episode at step 4
-    outs = _acting_steps(enc, obs, act, rew, init)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):  # evaluation samples z too (PEARL)
+        outs = _acting_steps(enc, obs, act, rew, init)
     for t in (0, 4):  # episode starts: the prior
         assert torch.equal(outs[t]["actor_context_loc"], torch.zeros(LATENT))
         assert torch.equal(outs[t]["actor_context_scale"], torch.ones(LATENT))
@@ -196,11 +198,27 @@ def test_acting_draws_z_from_the_prior_then_from_the_posterior_of_the_episode_so
     # resample_every=2: drawn at 0 (prior), held at 1, drawn at 2, held at 3, drawn at 4 (prior)
     assert torch.equal(z[1], z[0]) and torch.equal(z[3], z[2])
     assert not torch.equal(z[2], z[1]) and not torch.equal(z[4], z[3])
+    assert not torch.equal(z[0], torch.zeros(LATENT))  # a draw from the prior, not its mean
+    # with no exploration type set (a collector probing the policy) z is the mean: no draw
+    rng = torch.get_rng_state()
+    probe = _acting_steps(enc, obs, act, rew, init)
+    assert torch.equal(torch.get_rng_state(), rng)
+    assert torch.equal(probe[0]["actor_context"], torch.zeros(LATENT))
+    torch.testing.assert_close(probe[2]["actor_context"], outs[2]["actor_context_loc"])  # drawn at 2
+
+
+def test_a_resumed_run_replays_the_uninterrupted_one(tmp_path):
+    train = _load("train").train
+    overrides = [*TINY, "eval.every_frames=240", "checkpoint.every_frames=240"]
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        whole = train(compose("train", overrides=overrides), tmp_path / "whole")
+        train(compose("train", overrides=[*overrides, "frames.total=240"]), tmp_path / "cut")
+        resumed = train(compose("train", overrides=[*overrides, "resume=true"]), tmp_path / "cut")
+    losses = [[row["loss_qvalue"] for row in run["history"]["losses"]] for run in (whole, resumed)]
+    assert len(losses[0]) == 9 and losses[0] == losses[1]
 
 
 def test_the_agent_acts_through_the_env_with_its_primers():
-    from torchrl.envs import ExplorationType, set_exploration_type
-
     from torchrl_gruode.training import make_task_env
 
     torch.manual_seed(0)

@@ -22,7 +22,11 @@ in PEARL's code the product has no prior factor (an empty context gives the prio
   episode's transitions so far are the encoder's state (with the previous observation,
   the current ``z`` and the steps since it was drawn); ``z`` is drawn from the prior
   at the episode start (``is_init``), then from the posterior every ``resample_every``
-  steps (posterior sampling).
+  steps (posterior sampling), under any exploration type (``RANDOM`` when collecting,
+  ``DETERMINISTIC`` when evaluating: PEARL samples ``z`` in both). With no exploration
+  type set (TorchRL's default interaction, e.g. a collector probing the policy's output)
+  ``z`` is the posterior's mean and no random number is drawn, so that such a call does
+  not move the random stream (a resumed run then replays the uninterrupted one).
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 from torchrl.data import Composite, Unbounded
+from torchrl.envs.utils import exploration_type
 from torchrl.modules import MLP
 
 from torchrl_gruode import keys
@@ -307,7 +312,10 @@ class PEARLContextEncoder(TensorDictModuleBase):
             steps = keep * (steps + 1)
             draw = fresh | (steps >= self.resample_every)
             scale = variance.sqrt()
-            sample = mean + scale * torch.randn(mean.shape, dtype=mean.dtype, device=mean.device)
+            if exploration_type() is None:  # no exploration type set (a collector's probe): no draw
+                sample = mean
+            else:
+                sample = mean + scale * torch.randn(mean.shape, dtype=mean.dtype, device=mean.device)
             z = torch.where(draw, sample, z)
             steps = torch.where(draw, torch.zeros_like(steps), steps)
         tensordict.set(self.loc_key, mean)
