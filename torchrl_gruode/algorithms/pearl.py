@@ -20,6 +20,9 @@ episode, every ``resample_every`` steps (posterior sampling; PEARL holds ``z`` f
 trajectory: ``resample_every`` = the rollout length, 60 on SemiCircle, does that). The
 evaluation policy draws ``z`` the same way and acts deterministically
 (``tanh(loc)``), as PEARL's evaluation samples ``z`` and takes the policy's mean.
+The library does not mark the rollouts of an episode, so the transition that ends a
+rollout has the next rollout's first observation as its ``o'`` (the robot's reset
+position), in training and acting alike.
 
 What the encoder options of the recipes (``encoder.*``: core, sizes, embeddings) and the
 context KL options (``loss.kl_weight``, ``kl_prior``, ``kl_reduction``,
