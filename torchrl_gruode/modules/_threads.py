@@ -7,16 +7,16 @@ per op with 2 threads). Switching the thread count costs well under a microsecon
 
 from __future__ import annotations
 
-import contextlib
-
 import torch
 
 __all__ = ["single_thread"]
 
 
-@contextlib.contextmanager
-def single_thread(enabled: bool = True):
+class single_thread:  # noqa: N801 (used as a function: ``with single_thread():``)
     """Use one intra-op thread inside the block (when ``enabled``), then restore the count.
+
+    A class rather than a ``contextlib`` generator: it is entered on every batch-1
+    step, and the generator's setup costs about a microsecond.
 
     Examples:
         >>> import torch
@@ -27,12 +27,19 @@ def single_thread(enabled: bool = True):
         >>> torch.get_num_threads() == before
         True
     """
-    threads = torch.get_num_threads()
-    if not enabled or threads == 1:
-        yield
-        return
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
+
+    __slots__ = ("_enabled", "_threads")
+
+    def __init__(self, enabled: bool = True) -> None:
+        self._enabled = enabled
+        self._threads = 1
+
+    def __enter__(self) -> None:
+        if self._enabled:
+            self._threads = torch.get_num_threads()
+            if self._threads != 1:
+                torch.set_num_threads(1)
+
+    def __exit__(self, *exc) -> None:
+        if self._threads != 1:
+            torch.set_num_threads(self._threads)

@@ -70,9 +70,10 @@ class ODEFunc(nn.Module):
         """:meth:`forward` as two direct products on 2-D arrays of ``xp``, with the
         weights given transposed: ``tanh(y W1^T + b1) W2^T + b2``.
 
-        ``xp`` is ``torch`` (the cell's fast path, :meth:`field`) or the acting path's
-        array ops (:mod:`torchrl_gruode.cores.fast`, NumPy on the CPU): the one fast
-        form of the default vector field, checked against :meth:`forward` in the tests.
+        ``xp`` is the acting path's array ops (:mod:`torchrl_gruode.cores.fast`, NumPy
+        on the CPU, with the weights transposed once when they change) or ``torch``;
+        checked against :meth:`forward` in the tests. The cell's own fast path is
+        :meth:`field` (``F.linear``, as the modules, with no transposes per call).
 
         Examples:
             >>> import torch
@@ -94,9 +95,12 @@ class ODEFunc(nn.Module):
             >>> torch.equal(f.field()(y), f(y))
             True
         """
-        l1, l2 = self.lin1, self.lin2
-        w1_t, b1, w2_t, b2 = l1.weight.t(), l1.bias, l2.weight.t(), l2.bias
-        return lambda y: ODEFunc.apply_transposed(torch, y, w1_t, b1, w2_t, b2)
+        # the parameter dicts directly (what functional_call and TensorDict.to_module
+        # swap): a module attribute lookup per weight costs more than the product
+        p1, p2 = self.lin1._parameters, self.lin2._parameters
+        w1, b1, w2, b2 = p1["weight"], p1["bias"], p2["weight"], p2["bias"]
+        linear = nn.functional.linear
+        return lambda y: linear(torch.tanh(linear(y, w1, b1)), w2, b2)
 
 
 def _broadcasts(shape: tuple[int, ...], to: tuple[int, ...]) -> bool:
@@ -253,8 +257,8 @@ class GRUODECell(nn.Module):
             True
         """
         if self._functional and h.dim() == 2:  # torch.gru_cell is what nn.GRUCell calls
-            c = self.gru_cell
-            return torch.gru_cell(x, h, c.weight_ih, c.weight_hh, c.bias_ih, c.bias_hh)
+            p = self.gru_cell._parameters  # see ODEFunc.field
+            return torch.gru_cell(x, h, p["weight_ih"], p["weight_hh"], p["bias_ih"], p["bias_hh"])
         return self.gru_cell(x, h)
 
     def flow(self, h: Tensor, dt: float | Tensor, *, field=None) -> Tensor:
@@ -287,6 +291,11 @@ class GRUODECell(nn.Module):
         _check_last_dim("h", h, self.hidden_size)
         if check:
             dt = self.check_interval(dt, h.shape[:-1])
+        return self._step(x, h, dt)
+
+    def _step(self, x: Tensor, h: Tensor, dt: float | Tensor) -> Tensor:
+        """:meth:`forward` without its checks and module-call overhead, for callers
+        that checked the inputs themselves (:class:`GRUODEModule`'s batch-1 steps)."""
         if x.dim() > 2 or h.dim() > 2:  # any leading dims: one flat batch
             batch = h.shape[:-1]
             x = x.expand(*batch, self.input_size).reshape(-1, self.input_size)
@@ -771,7 +780,7 @@ class GRUODEModule(TensorDictModuleBase):
         )
 
     def _check_state(self, h: Tensor, batch: torch.Size) -> None:
-        if tuple(h.shape) != (*batch, *self.state_shape):
+        if h.shape != (*batch, *self.state_shape):
             raise ValueError(
                 f"GRUODEModule expected the state {self.state_key!r} of shape "
                 f"{[*batch, *self.state_shape]} (batch shape plus {list(self.state_shape)}), "
@@ -797,6 +806,7 @@ class GRUODEModule(TensorDictModuleBase):
         is_init = self._get(
             tensordict, keys.IS_INIT, "Append torchrl.envs.InitTracker() to the env."
         ).bool()
+        _check_last_dim("x", x, self.cell.input_size)
         batch = x.shape[:-1]
         dt = self.interval(tensordict, batch)
         h = tensordict.get(self.state_key, None)
@@ -810,14 +820,14 @@ class GRUODEModule(TensorDictModuleBase):
         with threads:
             h_prev = h
             if self.num_layers == 1:  # the common case, without stacking
-                h0 = h if self.flat_state else h[..., 0, :]
-                y = self.cell(x, torch.where(is_init, 0.0, h0), dt, check=False)
+                h0 = h if self.flat_state else h.squeeze(-2)
+                y = self.cell._step(x, torch.where(is_init, 0.0, h0), dt)
                 h = y if self.flat_state else y.unsqueeze(-2)
             else:
                 layers = torch.where(is_init.unsqueeze(-1), 0.0, h)  # [..., 1, 1] on [..., L, H]
                 inp, new = x, []
                 for i, cell in enumerate(self.cells):
-                    y = cell(inp, layers[..., i, :], dt, check=False)
+                    y = cell._step(inp, layers[..., i, :], dt)
                     new.append(y)
                     last = i == self.num_layers - 1
                     inp = y if self.dropout is None or last else self.dropout(y)
