@@ -32,6 +32,7 @@ here (``algo.latent_size``, ``algo.encoder_layers``, ``algo.kl_lambda``, ...).
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import ClassVar, List, Optional  # noqa: UP035 (OmegaConf reads these at runtime)
@@ -168,12 +169,12 @@ class PEARL(SAC):
 
 
 def _default(option: str):
-    import inspect
-
+    """An option's default, where it is stated: ``PEARL.__init__``."""
     return inspect.signature(PEARL.__init__).parameters[option].default
 
 
 def _agent(default=None, *, factory=None):
+    """A config field that is also a ``make_agent`` argument."""
     if factory is not None:
         return field(default_factory=factory, metadata={"agent": True})
     return field(default=default, metadata={"agent": True})
