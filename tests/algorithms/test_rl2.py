@@ -164,16 +164,15 @@ def test_state_is_carried_across_the_episodes_of_a_trial_and_reset_between_trial
     with torch.no_grad():
         ref = agent.actor_encoder(first.set("actor_state", torch.randn_like(first["actor_state"])))
     torch.testing.assert_close(ref["next", "actor_state"], next_state[2 * steps : 2 * steps + 1])
-    # the update's pass over each trial (from zero, resets at is_init) gives the collection contexts
+    # the update's pass over each trial (from zero, resets at is_init) scores the collected actions
+    # as collection did: the contexts are the same, and PPO's ratio starts at 1
     trials = split_trials(data.unsqueeze(0))
     assert trials.shape == (2, 2 * steps)
     with torch.no_grad():
         features = agent.actor_encoder.encode(trials, valid=trials["collector", "mask"]).features
-    torch.testing.assert_close(features, trials["actor_context"], rtol=1e-5, atol=1e-5)
-    # the log-probability the policy wrote is the one the loss recomputes (ratio 1 before an update)
-    with set_exploration_type(ExplorationType.RANDOM):
-        dist = agent.actor_head.get_dist(trials[0].set("actor_context", features[0]))
-    torch.testing.assert_close(dist.log_prob(trials[0]["action"]), trials[0][LOG_PROB_KEY], rtol=1e-4, atol=1e-4)
+        dist = agent.actor_head.get_dist(trials.clone().set("actor_context", features))
+        log_prob = dist.log_prob(trials["action"])
+    torch.testing.assert_close(log_prob, trials[LOG_PROB_KEY], rtol=1e-4, atol=1e-4)
 
 
 def test_trial_env_chains_the_episodes_of_a_task_free_env():
@@ -288,3 +287,23 @@ def test_resumed_rl2_run_replays_the_uninterrupted_one(tmp_path, capsys):
         torch.tensor([v["loss_objective"] for v in resumed["history"]["losses"]]),
         torch.tensor([v["loss_objective"] for v in full["history"]["losses"]]),
     )
+
+
+@pytest.mark.parametrize("encoder", ["gru", "gruode"])
+def test_fast_acting_policy_samples_and_scores_as_the_full_policy(encoder):
+    agent = _agent(encoder=encoder)
+    env = make_trial_env("Wind", seed=0, agent=agent)
+    td = env.reset()
+    for _ in range(3):  # a few steps in, so the state is not zero
+        with set_exploration_type(ExplorationType.RANDOM):
+            td = env.step(agent.exploration_policy(td))
+        td = td["next"]
+    for mode in (ExplorationType.RANDOM, ExplorationType.DETERMINISTIC):
+        with set_exploration_type(mode), torch.no_grad():
+            torch.manual_seed(5)
+            fast = agent.exploration_policy(td.clone())
+            torch.manual_seed(5)
+            full = agent.policy(td.clone())
+        torch.testing.assert_close(fast["action"], full["action"], rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(fast[LOG_PROB_KEY], full[LOG_PROB_KEY], rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(fast["next", "actor_state"], full["next", "actor_state"])

@@ -35,6 +35,7 @@ critic encoders as in every algorithm here (``loss.kl_weight=0`` for Duan et al.
 from __future__ import annotations
 
 import inspect
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -44,6 +45,7 @@ from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModu
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 from torchrl.data import TensorSpec
+from torchrl.envs.utils import ExplorationType
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ClipPPOLoss, LossModule
 from torchrl.objectives.value import GAE
@@ -51,11 +53,12 @@ from torchrl.objectives.value import GAE
 from torchrl_gruode import keys
 from torchrl_gruode.algorithms.base import Algorithm, register_algorithm
 from torchrl_gruode.algorithms.heads import MLPHead, fp32_output
+from torchrl_gruode.modules.acting import ActingPolicy
 from torchrl_gruode.modules.encoders import ContextEncoder
 from torchrl_gruode.objectives.context_kl import ContextKLLoss
 from torchrl_gruode.objectives.recurrent import ACTOR_CONTEXT, CRITIC_CONTEXT, slice_mask
 
-__all__ = ["LOG_PROB_KEY", "RL2", "RL2Config", "RL2Loss"]
+__all__ = ["LOG_PROB_KEY", "RL2", "RL2ActingPolicy", "RL2Config", "RL2Loss"]
 
 #: Where the collection policy writes ``log pi(a | history)`` (TorchRL's default name).
 LOG_PROB_KEY = "action_log_prob"
@@ -232,6 +235,60 @@ class RL2Loss(LossModule):
         return TensorDict(terms, batch_size=[])
 
 
+class RL2ActingPolicy(ActingPolicy):
+    """The batch-1 collection path of :class:`~torchrl_gruode.modules.acting.ActingPolicy`, sampling
+    TorchRL's ``TanhNormal`` and writing its ``log_prob`` of the action at :data:`LOG_PROB_KEY`.
+
+    The encoder step and the head run on the acting policy's cached weights; the
+    distribution is the one the loss rebuilds from the same ``(loc, scale)`` (TorchRL's
+    ``TanhNormal`` over the action box), so the stored log-probability is the one PPO's
+    ratio starts from. About a quarter of the full TensorDict policy's time per step.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.envs.utils import ExplorationType, set_exploration_type
+        >>> from torchrl_gruode.agents import make_agent
+        >>> from torchrl_gruode.training import make_task_env
+        >>> agent = make_agent(2, 2, algo="rl2", encoder="gru", hidden_size=8)
+        >>> env = make_task_env("Wind", seed=0, agent=agent)
+        >>> with set_exploration_type(ExplorationType.RANDOM):
+        ...     td = agent.exploration_policy(env.reset())
+        >>> td["action"].shape, td["action_log_prob"].shape
+        (torch.Size([2]), torch.Size([]))
+    """
+
+    def __init__(self, encoders, net, full_policy, *, low: Tensor, high: Tensor):
+        super().__init__(encoders, net, full_policy, kind="tanh_normal")
+        self.low, self.high = low, high
+        self.unit_box = bool((low == -1).all() and (high == 1).all())
+        self.out_keys = [*self.out_keys, LOG_PROB_KEY]
+
+    def _act(self, xp, tensordict, obs, batch, n, mode):
+        features = None
+        for step in self._steps:
+            feats, states = step(xp, tensordict, n)
+            for key, value in zip(step.enc.state_keys, states):
+                tensordict.set(("next", key), value)
+            if features is None:
+                features = feats
+        loc, scale = self._head(xp, xp.array(obs.reshape(n, -1)), features)
+        loc, scale = xp.tensor(loc), xp.tensor(scale)
+        if self.unit_box:  # TanhNormal's sample and log_prob, written out (its set-up costs more)
+            pre = loc + torch.randn(loc.shape, dtype=loc.dtype) * scale if mode is ExplorationType.RANDOM else loc
+            lim = 1.0 - torch.finfo(loc.dtype).resolution  # TorchRL's safe tanh and atanh
+            action = pre.tanh().clamp(-lim, lim)
+            x = action.atanh()  # the pre-image TanhNormal.log_prob reconstructs from the action
+            normal = -((x - loc) / scale).pow(2) / 2 - scale.log() - math.log(math.sqrt(2 * math.pi))
+            log_prob = (normal - 2 * (math.log(2.0) - x - nn.functional.softplus(-2 * x))).sum(-1)
+        else:
+            dist = TanhNormal(loc, scale, low=self.low, high=self.high)
+            action = dist.rsample() if mode is ExplorationType.RANDOM else dist.deterministic_sample
+            log_prob = dist.log_prob(action)
+        tensordict.set(keys.ACTION, action.reshape(*batch, -1))
+        tensordict.set(LOG_PROB_KEY, log_prob.reshape(batch))
+        return tensordict
+
+
 @register_algorithm("rl2")
 class RL2(Algorithm):
     """RL2: PPO with a trial-level recurrent state (Duan et al. 2016), trained on fresh rollouts.
@@ -371,8 +428,10 @@ class RL2(Algorithm):
         action_spec: TensorSpec,
         device="cpu",
     ) -> TensorDictModuleBase:
-        """The full policy (encoder + actor head): it samples and writes :attr:`log_prob_key`."""
-        return policy
+        """:class:`RL2ActingPolicy`: samples and writes :attr:`log_prob_key` (the full policy's
+        distribution, on the batch-1 fast path)."""
+        net = actor_head.module[0].module
+        return RL2ActingPolicy(encoders, net, policy, low=action_spec.space.low, high=action_spec.space.high)
 
     def parameter_groups(self, loss: RL2Loss, encoders) -> dict[str, list[nn.Parameter]]:
         """``actor`` (policy head), ``critic`` (value head), ``encoders``."""
