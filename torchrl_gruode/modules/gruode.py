@@ -95,9 +95,10 @@ class ODEFunc(nn.Module):
             >>> torch.equal(f.field()(y), f(y))
             True
         """
-        # the parameter dicts directly (what functional_call and TensorDict.to_module
-        # swap): a module attribute lookup per weight costs more than the product
-        p1, p2 = self.lin1._parameters, self.lin2._parameters
+        # the module and parameter dicts directly (what functional_call and
+        # TensorDict.to_module swap): nn.Module.__getattr__ costs about 0.7 us a lookup,
+        # several per batch-1 step
+        p1, p2 = self._modules["lin1"]._parameters, self._modules["lin2"]._parameters
         w1, b1, w2, b2 = p1["weight"], p1["bias"], p2["weight"], p2["bias"]
         linear = nn.functional.linear
         return lambda y: linear(torch.tanh(linear(y, w1, b1)), w2, b2)
@@ -245,7 +246,7 @@ class GRUODECell(nn.Module):
     def _functional(self) -> bool:
         """Whether the default cell runs as direct functional calls (``fused=False``: the
         modules, the reference path)."""
-        return self.fused and type(self.ode_func) is ODEFunc
+        return self.fused and type(self._modules["ode_func"]) is ODEFunc  # see ODEFunc.field
 
     def jump(self, x: Tensor, h: Tensor) -> Tensor:
         """The GRU update at an observation, ``h~ = GRUCell(x, h)`` (``[N, *]`` or unbatched).
@@ -257,7 +258,7 @@ class GRUODECell(nn.Module):
             True
         """
         if self._functional and h.dim() == 2:  # torch.gru_cell is what nn.GRUCell calls
-            p = self.gru_cell._parameters  # see ODEFunc.field
+            p = self._modules["gru_cell"]._parameters  # see ODEFunc.field
             return torch.gru_cell(x, h, p["weight_ih"], p["weight_hh"], p["bias_ih"], p["bias_hh"])
         return self.gru_cell(x, h)
 
@@ -278,7 +279,8 @@ class GRUODECell(nn.Module):
             True
         """
         if field is None:
-            field = self.ode_func.field() if self._functional and h.dim() == 2 else self.ode_func
+            f = self._modules["ode_func"]  # see ODEFunc.field
+            field = f.field() if self._functional and h.dim() == 2 else f
         return self.solver.solve(field, h, dt, steps=self.steps)
 
     def forward(self, x: Tensor, h: Tensor, dt: float | Tensor, *, check: bool = True) -> Tensor:
@@ -806,7 +808,8 @@ class GRUODEModule(TensorDictModuleBase):
         is_init = self._get(
             tensordict, keys.IS_INIT, "Append torchrl.envs.InitTracker() to the env."
         ).bool()
-        _check_last_dim("x", x, self.cell.input_size)
+        cell = self._modules["cell"]  # see ODEFunc.field
+        _check_last_dim("x", x, cell.input_size)
         batch = x.shape[:-1]
         dt = self.interval(tensordict, batch)
         h = tensordict.get(self.state_key, None)
@@ -821,7 +824,7 @@ class GRUODEModule(TensorDictModuleBase):
             h_prev = h
             if self.num_layers == 1:  # the common case, without stacking
                 h0 = h if self.flat_state else h.squeeze(-2)
-                y = self.cell._step(x, torch.where(is_init, 0.0, h0), dt)
+                y = cell._step(x, torch.where(is_init, 0.0, h0), dt)
                 h = y if self.flat_state else y.unsqueeze(-2)
             else:
                 layers = torch.where(is_init.unsqueeze(-1), 0.0, h)  # [..., 1, 1] on [..., L, H]
