@@ -25,7 +25,14 @@ from torchrl.collectors import Collector
 from torchrl_gruode.agents import make_agent
 from torchrl_gruode.algorithms import get_algorithm
 from torchrl_gruode.envs import env_info
-from torchrl_gruode.training import Updater, loop, make_logger, make_optimizer, make_task_env, on_policy
+from torchrl_gruode.training import (
+    Updater,
+    loop,
+    make_logger,
+    make_optimizer,
+    make_task_env,
+    on_policy,
+)
 from torchrl_gruode.training.builders import make_replay_buffer, stored_keys
 from torchrl_gruode.training.config import agent_kwargs, env_spec, logger_kwargs
 from torchrl_gruode.training.guard import NonFiniteGuard
@@ -86,6 +93,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
     run.updater = Updater(
         agent, run.optimizer, tau=optim.tau, grad_clip=optim.grad_clip,
         policy_delay=cfg.algo.policy_delay, compile=cfg.compile, precision=cfg.precision,
+        sequential=optim.sequential,
     )  # fmt: skip
     loop.restore(run, state)
     evaluated = bool(run.history["eval"]) and run.last_eval == run.frames
@@ -108,7 +116,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
             for data in run.collector:
                 loop.collect(run, data)
                 if run.frames >= cfg.frames.init_random:
-                    loop.update(run, round(data.numel() * cfg.updates_per_frame), stop)
+                    loop.update(run, loop.updates_due(run, data.numel()), stop)
                 if stop.requested:  # SIGINT/SIGTERM: checkpoint what was done, then exit 130/143
                     path = loop.checkpoint(run)
                     print(f"stopped at {run.frames} frames, {run.updater.num_updates} updates: "

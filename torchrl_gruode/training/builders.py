@@ -362,13 +362,20 @@ class Updater:
             :class:`~torchrl_gruode.agents.OutputLinear`), targets and losses stay in
             fp32. Falls back to fp32 with a warning where the device has no bf16
             units (:func:`resolve_precision`).
+        sequential: pomdp-baselines' order (``policies/models/policy_rnn.py``): the
+            critic-side terms (value loss, critic KL) stepped first, then the actor-side
+            terms computed again on the updated critic and stepped (two forward passes
+            per update). ``False`` (default): all terms from one forward pass, one step.
+            The roles' gradients are disjoint (see :func:`make_optimizer`), so the only
+            difference is which critic the actor loss sees; a logged gradient norm is
+            that of both steps' gradients together (``grad_clip`` clips each step's).
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
         >>> agent = make_agent(3, 1, hidden_size=8)
         >>> updater = Updater(agent, make_optimizer(agent, lr=3e-4))
-        >>> updater.num_updates, updater.precision
-        (0, 'fp32')
+        >>> updater.num_updates, updater.precision, updater.sequential
+        (0, 'fp32', False)
     """
 
     def __init__(
@@ -381,6 +388,7 @@ class Updater:
         policy_delay: int = 1,
         compile: bool = False,
         precision: str = "fp32",
+        sequential: bool = False,
     ):
         if policy_delay < 1:
             raise ValueError(f"policy_delay must be >= 1, got policy_delay={policy_delay}")
@@ -393,6 +401,7 @@ class Updater:
         self.grad_clip = grad_clip
         self.policy_delay = policy_delay
         self.num_updates = 0
+        self.sequential = bool(sequential)
         self._losses = agent.loss.losses
         self.compiled = bool(compile)
         if compile:
@@ -402,20 +411,38 @@ class Updater:
     def step(self, batch: TensorDictBase) -> TensorDict:
         """One update on a ``[slices, time]`` batch; returns the logged metrics (detached)."""
         actor = self.num_updates % self.policy_delay == 0
+        if self.sequential and actor:
+            metrics, norms = self._descend(batch, actor=False)  # the critic's step first
+            second, more = self._descend(batch, actor=True, skip=tuple(metrics.keys()))
+            metrics.update(second)
+            for name, norm in more.items():
+                norms[name] = norms[name].square().add(norm.square()).sqrt()
+        else:
+            metrics, norms = self._descend(batch, actor=actor)
+        for name, norm in norms.items():
+            metrics[f"grad_norm_{name}"] = norm
+        if actor and self.target_updater is not None:  # with the (delayed) actor update
+            self.target_updater.step()
+        self.num_updates += 1
+        return metrics
+
+    def _descend(self, batch: TensorDictBase, *, actor: bool, skip: tuple = ()):
+        """Losses, backward of their ``loss_*`` terms (those not in ``skip``), clipping and
+        one optimiser step; returns the terms (detached) and each group's gradient norm."""
         if self.precision == "bf16":
             with torch.autocast(self.device.type, dtype=torch.bfloat16):
                 out = self._losses(batch, actor=actor)
             out = out.apply(_to_fp32)  # the losses and logged terms in fp32
         else:
             out = self._losses(batch, actor=actor)
+        if skip:
+            out = out.exclude(*skip)
         total = sum(out[k] for k in out.keys() if k.startswith("loss_"))
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
-        metrics = out.detach()
-        for group in self.optimizer.param_groups:
-            metrics[f"grad_norm_{group['name']}"] = _grad_norm(group["params"], self.grad_clip)
-        self.optimizer.step()
-        if actor and self.target_updater is not None:  # with the (delayed) actor update
-            self.target_updater.step()
-        self.num_updates += 1
-        return metrics
+        norms = {
+            group["name"]: _grad_norm(group["params"], self.grad_clip)
+            for group in self.optimizer.param_groups
+        }
+        self.optimizer.step()  # parameters without a gradient (None) are left as they are
+        return out.detach(), norms

@@ -33,6 +33,7 @@ __all__ = [
     "ProgressBar",
     "restore",
     "collect",
+    "updates_due",
     "update",
     "evaluate_now",
     "checkpoint",
@@ -141,6 +142,28 @@ def collect(run: TrainingRun, data: TensorDictBase) -> None:
         log_scalars(run.logger, {"train/episode_return": episode_returns.mean()}, run.frames)
     if run.guard is not None:
         run.guard.frames = run.frames  # a non-finite value is reported at this frame
+
+
+def updates_due(run: TrainingRun, new_frames: int) -> int:
+    """The updates owed for a batch of ``new_frames`` collected frames: ``updates_per_frame``
+    each; with ``frames.init_updates``, the first update phase also counts the frames
+    collected before it (pomdp-baselines' first iteration after its random pool).
+
+    Examples:
+        >>> from types import SimpleNamespace as NS
+        >>> cfg = NS(updates_per_frame=1.0, frames=NS(init_updates=True))
+        >>> run = TrainingRun(cfg=cfg, run_dir=Path("."))
+        >>> run.frames, run.updater = 1000, NS(num_updates=0)
+        >>> updates_due(run, 200)
+        1000
+        >>> run.updater.num_updates = 1000
+        >>> updates_due(run, 200)
+        200
+    """
+    cfg = run.cfg
+    if cfg.frames.init_updates and run.updater.num_updates == 0:
+        new_frames = run.frames
+    return round(new_frames * cfg.updates_per_frame)
 
 
 def update(run: TrainingRun, n_updates: int, stop=None) -> None:

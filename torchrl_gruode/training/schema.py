@@ -90,6 +90,9 @@ class FramesConfig:
     total: int = 50000
     init_random: int = 5000
     per_batch: int = 200  # frames collected between two update phases
+    # the first update phase also makes the random frames' updates (init_random x
+    # updates_per_frame at once, pomdp-baselines' first iteration); False: only its batch's
+    init_updates: bool = False
 
 
 @dataclass
@@ -112,6 +115,9 @@ class OptimConfig:
     tau: float = 0.005
     gamma: float = _agent(0.99)
     grad_clip: Optional[float] = None  # max gradient norm per parameter group  # noqa: UP045
+    # pomdp-baselines' order: step the critic, then the actor loss on the updated critic
+    # (two forward passes per update); False: one joint step (see training.Updater)
+    sequential: bool = False
     num_cells: List[int] = _agent(factory=lambda: [256, 256])  # noqa: UP006
 
 
