@@ -307,3 +307,9 @@ def test_fast_acting_policy_samples_and_scores_as_the_full_policy(encoder):
         torch.testing.assert_close(fast["action"], full["action"], rtol=1e-5, atol=1e-6)
         torch.testing.assert_close(fast[LOG_PROB_KEY], full[LOG_PROB_KEY], rtol=1e-5, atol=1e-5)
         torch.testing.assert_close(fast["next", "actor_state"], full["next", "actor_state"])
+
+
+def test_a_batch_that_cuts_trials_warns(tmp_path):
+    with pytest.warns(UserWarning, match="not a multiple of the trial length 120"):
+        summary = _train()(_config("encoder=gru", "frames.per_batch=180", "frames.total=180"), tmp_path)
+    assert summary["updates"] == 4  # 2 epochs x 2 trials: one whole, one cut at 60 steps

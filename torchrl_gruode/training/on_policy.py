@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import functools
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -309,6 +310,15 @@ def train(cfg, run_dir: str | Path) -> dict:
     if cfg.frames.per_batch % algo.num_envs:
         raise ValueError(
             f"frames.per_batch={cfg.frames.per_batch} must be a multiple of algo.num_envs={algo.num_envs}"
+        )
+    trial_steps = algo.episodes_per_trial * env_info(env_name)["max_steps"]
+    if (cfg.frames.per_batch // algo.num_envs) % trial_steps:
+        warnings.warn(
+            f"frames.per_batch={cfg.frames.per_batch} / algo.num_envs={algo.num_envs} frames per env is "
+            f"not a multiple of the trial length {trial_steps} (episodes_per_trial x episode length): "
+            "the last trial of every env is cut at the batch end (its advantages bootstrap from "
+            "the value there) and the next batch starts new trials",
+            stacklevel=2,
         )
     state = resume_checkpoint(cfg, run.ckpt_dir)  # None: a fresh start
     torch.manual_seed(cfg.seed)
