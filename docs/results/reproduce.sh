@@ -90,6 +90,10 @@ peer() {
   # shellcheck disable=SC2086
   run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode encoder.steps=3 algo=sac init=pomdp_baselines $PEER
 }
+peer_schedule() {  # diagnostic: pomdp-baselines' update schedule (sequential step, initial burst), 5k frames
+  local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
+  run peer/diagnostic Pendulum-V/lstm-td3-schedule-5k env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=pomdp_baselines $PEER frames.total=5000 optim.sequential=true frames.init_updates=true
+}
 peer_torch_init() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
@@ -105,6 +109,7 @@ case "${1:-all}" in
   ablation) ablation ;;
   peer) peer ;;
   peer_torch_init) peer_torch_init ;;
+  peer_schedule) peer_schedule ;;
   figures)
     rm -f docs/results/latent/probe.txt
     python recipes/plot.py runs=docs/results/classic/runs out_dir=docs/results/classic
@@ -121,5 +126,5 @@ case "${1:-all}" in
       done
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" | tee -a docs/results/latent/probe.txt
     done ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_torch_init|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_torch_init|peer_schedule|figures" >&2; exit 2 ;;
 esac
