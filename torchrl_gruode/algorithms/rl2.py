@@ -241,8 +241,10 @@ class RL2ActingPolicy(ActingPolicy):
 
     The encoder step and the head run on the acting policy's cached weights; the
     distribution is the one the loss rebuilds from the same ``(loc, scale)`` (TorchRL's
-    ``TanhNormal`` over the action box), so the stored log-probability is the one PPO's
-    ratio starts from. About a quarter of the full TensorDict policy's time per step.
+    ``TanhNormal`` over the action box; on the ``[-1, 1]`` box of every task its safe-tanh
+    sample and its ``log_prob`` of that action are written out, since building it costs
+    more than the step), so the stored log-probability is the one PPO's ratio starts from. Measured (GRU-ODE 128, MLP [128, 128], one thread, a shared machine):
+    615 us a step against 1201 us for the full TensorDict policy and 499 us for SAC's fast path.
 
     Examples:
         >>> import torch
