@@ -8,7 +8,9 @@ Reads top to bottom: config checks, buffer and resumed checkpoint, env, agent
 (encoders, heads, loss), optimiser and update step, collector, then the loop of
 named steps (torchrl_gruode/training/loop.py): collect, update, evaluate,
 checkpoint. Non-finite values stop the run (training/guard.py); SIGINT/SIGTERM
-stop it after the current update with a checkpoint (training/signals.py).
+stop it after the current update with a checkpoint (training/signals.py). An
+algorithm that trains on fresh rollouts (``training="on_policy_rollouts"``, e.g.
+``algo=rl2``) runs the on-policy loop of torchrl_gruode/training/on_policy.py instead.
 """
 
 from __future__ import annotations
