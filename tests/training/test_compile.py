@@ -30,3 +30,10 @@ def test_compiled_scans_match_the_eager_update(slice_batch, encoder):
         for key in ("loss_qvalue", "loss_actor", "loss_alpha"):
             torch.testing.assert_close(a[key], b[key], rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(p_eager, p_compiled, rtol=1e-5, atol=1e-6)
+
+
+def test_compile_warns_when_the_agent_has_no_scan_to_compile():
+    agent = make_agent(3, 1, algo="pearl", hidden_size=8, num_cells=[16, 16])
+    with pytest.warns(UserWarning, match=r"the 'pearl' agent's encoders have none, so nothing is compiled"):
+        updater = Updater(agent, make_optimizer(agent, lr=1e-3), compile=True)
+    assert not updater.compiled

@@ -403,10 +403,18 @@ class Updater:
         self.num_updates = 0
         self.sequential = bool(sequential)
         self._losses = agent.loss.losses
-        self.compiled = bool(compile)
+        self.compiled = False  # whether any scan was compiled
         if compile:
-            for encoder in agent.encoders:
-                encoder.core.scan = torch.compile(encoder.core.scan)
+            cores = [e.core for e in agent.encoders if hasattr(getattr(e, "core", None), "scan")]
+            if not cores:
+                warnings.warn(
+                    f"compile=True compiles the recurrent encoders' scans (core.scan); the "
+                    f"{agent.algorithm.name!r} agent's encoders have none, so nothing is compiled",
+                    stacklevel=2,
+                )
+            for core in cores:
+                core.scan = torch.compile(core.scan)
+            self.compiled = bool(cores)
 
     def step(self, batch: TensorDictBase) -> TensorDict:
         """One update on a ``[slices, time]`` batch; returns the logged metrics (detached)."""
