@@ -31,6 +31,7 @@ from torchrl_gruode.algorithms.varibad import VariBAD
 from torchrl_gruode.algorithms.pearl import PEARL
 from torchrl_gruode.algorithms.slac import SLAC
 from torchrl_gruode.algorithms.rl2 import RL2
+from torchrl_gruode.algorithms.vrm import VRM
 
 # isort: on
 
@@ -41,6 +42,7 @@ __all__ = [
     "SAC",
     "SLAC",
     "TD3",
+    "VRM",
     "VariBAD",
     "TRAINING_KINDS",
     "Algorithm",

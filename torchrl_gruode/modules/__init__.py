@@ -9,6 +9,7 @@ from torchrl_gruode.modules.context import (
 from torchrl_gruode.modules.gruode import GRUODECell, GRUODEModule, ODEFunc
 from torchrl_gruode.modules.pearl_context import PEARLContextEncoder
 from torchrl_gruode.modules.slac_model import SLACModel
+from torchrl_gruode.modules.vrm_model import VariationalRNN, VRMEncoder
 
 __all__ = [
     "CONTEXT_FEATURES",
@@ -19,5 +20,7 @@ __all__ = [
     "ODEFunc",
     "PEARLContextEncoder",
     "SLACModel",
+    "VRMEncoder",
+    "VariationalRNN",
     "context_features",
 ]

@@ -1,0 +1,9 @@
+# VRM (Han, Doya & Tani 2019): two variational recurrent models of (o, r, a) (LSTM 256, z 64,
+# layers [128], decoder [128, 128], learning rate 8e-4), each trained by its ELBO only: the
+# first-impression model for the first pretrain_updates (5000) updates, then frozen; the
+# keep-learning model from then on, with SAC on the observation and both models' detached
+# states. The models read dt when the encoder would (experiment=irregular).
+# The keys and defaults: VRMConfig in torchrl_gruode/algorithms/vrm.py.
+defaults:
+  - base_vrm
+  - _self_

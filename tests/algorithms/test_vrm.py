@@ -1,0 +1,324 @@
+"""VRM: the ELBO's terms against torch.distributions and closed forms, the model's filtering (resets,
+dt, acting = training pass), the ELBO learning a fixed batch, the first-impression model frozen after
+pre-training, where gradients go, bad options, and tiny runs through recipes/train.py."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+from torch.distributions import Normal, kl_divergence
+
+from torchrl_gruode.agents import make_agent
+from torchrl_gruode.algorithms import VRM
+from torchrl_gruode.algorithms.heads import bounded_spec
+from torchrl_gruode.modules.vrm_model import VariationalRNN, VRMEncoder
+from torchrl_gruode.objectives.vrm import MODEL_TERMS, VRMLoss, vrnn_elbo
+from torchrl_gruode.training.builders import Updater, make_optimizer
+from torchrl_gruode.training.config import agent_kwargs
+
+ROOT = Path(__file__).resolve().parents[2]
+OBS, ACT = 2, 1
+MODEL_LOSSES = tuple(k for k in MODEL_TERMS if k.startswith("loss_"))
+RL_LOSSES = ("loss_qvalue", "loss_actor", "loss_alpha")
+TINY = dict(latent_size=2, rnn_size=5, model_layers=(8,), decoder_layers=(8,), num_cells=(8,))
+
+
+def tiny_agent(**kwargs):
+    return make_agent(OBS, ACT, algo="vrm", **{**TINY, **kwargs})
+
+
+def window(b=2, t=6, *, seed=0, dt=False):
+    """A [b, t] batch: sequence 0 holds two episodes (a reset at step 3), sequence 1 ends in padding."""
+    g = torch.Generator().manual_seed(seed)
+    is_init = torch.zeros(b, t, 1, dtype=torch.bool)
+    is_init[:, 0] = True
+    is_init[0, 3] = True
+    mask = torch.ones(b, t, dtype=torch.bool)
+    mask[1, -2:] = False
+    td = TensorDict(
+        {
+            "observation": torch.randn(b, t, OBS, generator=g),
+            "prev_action": torch.rand(b, t, ACT, generator=g) * 2 - 1,
+            "prev_reward": torch.randn(b, t, 1, generator=g),
+            "is_init": is_init,
+            "action": torch.rand(b, t, ACT, generator=g) * 2 - 1,
+            ("next", "reward"): torch.randn(b, t, 1, generator=g),
+            ("next", "done"): torch.zeros(b, t, 1, dtype=torch.bool),
+            ("next", "terminated"): torch.zeros(b, t, 1, dtype=torch.bool),
+            ("collector", "mask"): mask,
+        },
+        [b, t],
+    )
+    if dt:
+        td["dt"] = torch.rand(b, t, 1, generator=g) * 0.1
+    return td
+
+
+def tiny_model(**kwargs):
+    return VariationalRNN(OBS + 1, ACT, latent_size=3, rnn_size=4, layers=(8,), decoder_layers=(8,), **kwargs)
+
+
+def model_batch(seed=0):
+    td = window(seed=seed)
+    x = torch.cat([td["observation"], td["prev_reward"]], -1)
+    return x, td["prev_action"], td["is_init"], td["collector", "mask"]
+
+
+# ------------------------------------------------------------------ the ELBO's terms
+def test_kl_term_matches_torch_distributions():
+    torch.manual_seed(0)
+    model = tiny_model()
+    x, a, is_init, mask = model_batch()
+    out = model.scan(x, a, is_init)
+    q = Normal(out.posterior_loc, out.posterior_scale)
+    p = Normal(out.prior_loc, out.prior_scale)
+    per_step = kl_divergence(q, p).sum(-1)  # [B, T]
+    expected = (per_step * mask).sum() / mask.shape[0]
+    terms = vrnn_elbo(out, x, mask, observation_size=OBS)
+    torch.testing.assert_close(terms["kl"], expected, rtol=1e-5, atol=1e-6)
+    assert terms["kl"] > 0  # learned prior and posterior differ at initialisation
+
+
+def test_reconstruction_log_likelihoods_match_the_closed_form():
+    torch.manual_seed(1)
+    model = tiny_model()
+    x, a, is_init, mask = model_batch(seed=1)
+    out = model.scan(x, a, is_init)
+    terms = vrnn_elbo(out, x, mask, observation_size=OBS)
+    # -log N(x; mu, s^2) = (x - mu)^2 / (2 s^2) + log s + log(2 pi) / 2, in float64 numpy
+    xs, mu, s = (v.detach().double().numpy() for v in (x, out.decoder_loc, out.decoder_scale))
+    nll = (xs - mu) ** 2 / (2 * s**2) + np.log(s) + 0.5 * math.log(2 * math.pi)
+    m = mask.numpy()[..., None]
+    obs = (nll[..., :OBS] * m).sum() / 2
+    rew = (nll[..., OBS:] * m).sum() / 2
+    assert terms["observation_nll"].item() == pytest.approx(obs, rel=1e-5)
+    assert terms["reward_nll"].item() == pytest.approx(rew, rel=1e-5)
+    # the padded steps do not count: changing them changes nothing
+    x2 = x.clone()
+    x2[1, -2:] = 100.0
+    out2 = model.scan(x2, a, is_init, sample=False)
+    out1 = model.scan(x, a, is_init, sample=False)
+    t1, t2 = (vrnn_elbo(o, v, mask, observation_size=OBS) for o, v in ((out1, x), (out2, x2)))
+    for key in t1:
+        torch.testing.assert_close(t1[key], t2[key])
+
+
+# ------------------------------------------------------------------ the model's filtering
+def test_resets_cut_the_history_and_dt_enters_the_recurrence():
+    torch.manual_seed(2)
+    model = tiny_model()
+    x, a, is_init, _ = model_batch(seed=2)
+    out = model.scan(x, a, is_init, sample=False)
+    assert out.prev_state[:, 0].abs().sum() == 0 and out.prev_state[0, 3].abs().sum() == 0  # resets
+    x2 = x.clone()
+    x2[0, :3] += 5.0  # the first episode of sequence 0 changes: its second one does not
+    out2 = model.scan(x2, a, is_init, sample=False)
+    torch.testing.assert_close(out.state[0, 3:], out2.state[0, 3:])
+    assert not torch.allclose(out.state[0, :3], out2.state[0, :3])
+    # dt: an input of the prior, the posterior and the cell when use_dt
+    torch.manual_seed(2)
+    timed = tiny_model(use_dt=True)
+    dt = torch.rand(*x.shape[:2], 1) * 0.1
+    o1 = timed.scan(x, a, is_init, dt, sample=False)
+    o2 = timed.scan(x, a, is_init, dt * 2, sample=False)
+    for field in ("state", "prior_loc", "posterior_loc"):
+        assert not torch.allclose(getattr(o1, field), getattr(o2, field)), field
+    with pytest.raises(ValueError, match="use_dt=True: pass the steps' dt"):
+        timed.scan(x, a, is_init)
+
+
+def test_acting_steps_reproduce_the_training_pass():
+    """The encoder's TensorDict step, carried through ("next", state), gives the states of the window
+    pass (with no exploration type set both feed the posterior's mean)."""
+    torch.manual_seed(3)
+    enc = VRMEncoder(OBS, ACT, latent_size=2, rnn_size=4, layers=(8,), decoder_layers=(8,), dt_key="dt")
+    batch = window(b=2, t=6, seed=3, dt=True)  # with a reset at step 3 of sequence 0
+    states = {k: torch.zeros(2, 4) for k in enc.state_keys}
+    contexts = []
+    for t in range(6):
+        td = batch[:, t].select("observation", "prev_action", "prev_reward", "is_init", "dt").clone()
+        td.update(states)
+        out = enc(td)
+        contexts.append(out["actor_context"])
+        states = {k: out["next", k] for k in enc.state_keys}
+    acting = torch.stack(contexts, 1)
+    passes = [enc.models[i].scan(*enc.model_inputs(batch), sample=False).state for i in range(2)]
+    torch.testing.assert_close(acting, torch.cat(passes, -1), rtol=1e-5, atol=1e-6)
+
+
+# ------------------------------------------------------------------ learning and freezing
+def test_the_elbo_decreases_on_a_fixed_batch():
+    torch.manual_seed(4)
+    model = tiny_model()
+    x, a, is_init, mask = model_batch(seed=4)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
+    values = []
+    for _ in range(40):
+        terms = vrnn_elbo(model.scan(x, a, is_init), x, mask, observation_size=OBS)
+        loss = terms["observation_nll"] + terms["reward_nll"] + terms["kl"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        values.append(loss.item())
+    first, last = np.mean(values[:5]), np.mean(values[-5:])
+    assert last < first - 0.25 * abs(first), (first, last)
+
+
+def _snapshot(params):
+    return [p.detach().clone() for p in params]
+
+
+def _changed(before, params):
+    return not all(torch.equal(b, p) for b, p in zip(before, params))
+
+
+def test_the_first_impression_model_is_frozen_after_pretraining():
+    torch.manual_seed(5)
+    agent = tiny_agent(pretrain_updates=2, model_lr=1e-2)
+    enc, groups = agent.actor_encoder, agent.parameter_groups()
+    ids = [id(p) for params in groups.values() for p in params]
+    assert len(ids) == len(set(ids)) and {id(p) for p in agent.loss.parameters()} <= set(ids)
+    opt = make_optimizer(agent, lr=3e-4)
+    assert {g["name"]: g["lr"] for g in opt.param_groups}["model"] == 1e-2
+    updater = Updater(agent, opt)
+    fim, klm = (list(m.parameters()) for m in enc.models)
+    fim0, klm0, actor0 = _snapshot(fim), _snapshot(klm), _snapshot(groups["actor"])
+    for step in range(2):  # pre-training: the first-impression model only
+        metrics = updater.step(window(seed=step))
+        assert "loss_qvalue" not in metrics.keys() and set(MODEL_LOSSES) <= set(metrics.keys())
+    assert _changed(fim0, fim) and not _changed(klm0, klm) and not _changed(actor0, groups["actor"])
+    fim1, klm1 = _snapshot(fim), _snapshot(klm)
+    for step in range(2, 4):  # then the keep-learning model and SAC; the first one stays
+        metrics = updater.step(window(seed=step))
+        assert {*RL_LOSSES, *MODEL_LOSSES} <= set(metrics.keys())
+    assert not _changed(fim1, fim)
+    assert _changed(klm1, klm) and _changed(actor0, groups["actor"])
+    assert metrics["model_updates"].item() == 4
+    assert agent.loss.state_dict()["model_updates"].item() == 4  # the count travels with checkpoints
+
+
+def _grads(loss, batch, terms):
+    out = loss.losses(batch)
+    total = sum(out[k] for k in terms)
+    params = list(loss.parameters())
+    grads = torch.autograd.grad(total, params, allow_unused=True)
+    return {id(p): g for p, g in zip(params, grads)}
+
+
+def _some(grads, params):
+    return any(grads.get(id(p)) is not None and grads[id(p)].abs().sum() > 0 for p in params)
+
+
+def test_no_rl_gradient_reaches_the_models_and_no_elbo_gradient_the_heads():
+    torch.manual_seed(6)
+    agent = tiny_agent(pretrain_updates=0)
+    loss, groups, enc = agent.loss, agent.parameter_groups(), agent.actor_encoder
+    fim, klm = (list(m.parameters()) for m in enc.models)
+    heads = groups["actor"] + groups["critic"] + groups["alpha"]
+    rl = _grads(loss, window(seed=6), RL_LOSSES)
+    assert not _some(rl, fim + klm) and _some(rl, groups["actor"]) and _some(rl, groups["critic"])
+    elbo = _grads(loss, window(seed=6), MODEL_LOSSES)
+    assert not _some(elbo, heads) and not _some(elbo, fim) and _some(elbo, klm)
+    # during pre-training the ELBO is the first-impression model's
+    pre = tiny_agent(pretrain_updates=5)
+    fim_p, klm_p = (list(m.parameters()) for m in pre.actor_encoder.models)
+    grads = _grads(pre.loss, window(seed=6), MODEL_LOSSES)
+    assert _some(grads, fim_p) and not _some(grads, klm_p)
+
+
+def test_burn_in_warms_the_models_without_gradient():
+    torch.manual_seed(7)
+    agent = tiny_agent(pretrain_updates=0, burn_in=2)
+    out = agent.loss.losses(window(b=2, t=8, seed=7))
+    assert {*RL_LOSSES, *MODEL_LOSSES} <= set(out.keys())
+    enc = agent.actor_encoder
+    warm = enc.encode_model("keep_learning", window(b=2, t=8, seed=7), burn_in=2)
+    assert warm.state.shape[1] == 6 and warm.prev_state[:, 0].abs().sum() > 0  # carried over
+
+
+def test_options_are_checked():
+    for kwargs, message in (
+        ({"latent_size": 0}, "latent_size must be an int >= 1, got latent_size=0"),
+        ({"rnn_size": 2.5}, "rnn_size must be an int >= 1, got rnn_size=2.5"),
+        ({"cell": "rnn"}, r"cell='rnn' is not a recurrent cell of VRM's model; choose one of \('lstm', 'gru'\)"),
+        ({"model_layers": ()}, r"model_layers must be a non-empty sequence of layer sizes >= 1, got model_layers=\[\]"),
+        ({"decoder_layers": (8, 0)}, r"decoder_layers must be a sequence of layer sizes >= 1, got decoder_layers=\[8, 0\]"),
+        ({"model_lr": 0.0}, "model_lr must be a finite number > 0, got model_lr=0.0"),
+        ({"model_kl_weight": float("nan")}, "model_kl_weight must be a finite number >= 0, got model_kl_weight=nan"),
+        ({"pretrain_updates": -1}, "pretrain_updates must be an int >= 0, got pretrain_updates=-1"),
+    ):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            VRM(**kwargs)
+    agent = tiny_agent(cell="gru")
+    assert isinstance(agent.loss, VRMLoss) and len(agent.encoders) == 1
+    assert agent.actor_encoder.state_keys == ["actor_vrm_first_impression_d", "actor_vrm_keep_learning_d"]
+    with pytest.raises(ValueError, match="algo='vrm' keeps one pair of models"):
+        VRM().make_loss(agent.actor_head, agent.critic_head, agent.actor_encoder,
+                        make_agent(OBS, ACT, encoder="gru", hidden_size=6).critic_encoder,
+                        action_spec=bounded_spec(None, ACT))  # fmt: skip
+    with pytest.raises(TypeError, match="VRMLoss needs a VRMEncoder, got ContextEncoder"):
+        VRMLoss(agent.actor_head, agent.critic_head, make_agent(OBS, ACT, hidden_size=6).actor_encoder,
+                action_spec=bounded_spec(None, ACT))  # fmt: skip
+    with pytest.raises(ValueError, match="model='world' is not one of VRM's models"):
+        agent.actor_encoder.encode_model("world", window())
+
+
+# ------------------------------------------------------------------ the recipe
+def _load_train():
+    spec = importlib.util.spec_from_file_location("recipe_train_vrm", ROOT / "recipes" / "train.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.train
+
+
+TINY_RUN = [
+    "algo=vrm", "frames.total=400", "frames.init_random=200", "frames.per_batch=200",
+    "updates_per_frame=0.02", "buffer.num_slices=3", "buffer.slice_len=8", "buffer.size=10000",
+    "eval.every_frames=400", "eval.episodes=1", "checkpoint.every_frames=400", "progress=false",
+    "log_every_updates=1", "optim.num_cells=[16,16]", "algo.latent_size=3", "algo.rnn_size=8",
+    "algo.model_layers=[16]", "algo.decoder_layers=[16]", "algo.pretrain_updates=2",
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("env", ["Pendulum-V", "Pendulum-V-irregular"])
+def test_a_tiny_run_through_the_recipe(tmp_path, env):
+    irregular = "irregular" in env
+    overrides = [*TINY_RUN, f"env={env}"] + (["experiment=irregular"] if irregular else [])
+    train = _load_train()
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=overrides)
+    assert cfg.algo.name == "vrm" and cfg.algo.model_lr == 8e-4 and cfg.algo.cell == "lstm"
+    kwargs = agent_kwargs(cfg)  # the models read dt exactly on the irregular task
+    assert kwargs["dt_key"] == ("dt" if irregular else None)
+    enc = make_agent(1, 1, **kwargs).actor_encoder
+    assert all(m.use_dt is irregular for m in enc.models) and ("dt" in enc.in_keys) is irregular
+    summary = train(cfg, tmp_path)
+    losses = summary["history"]["losses"]  # one row per update (log_every_updates=1)
+    assert summary["frames"] == 400 and summary["updates"] == len(losses) == 8  # 2 phases of 4
+    assert ["loss_qvalue" in row for row in losses] == [False] * 2 + [True] * 6  # 2 pre-training
+    for row in losses:
+        for key in MODEL_LOSSES:
+            assert math.isfinite(row[key]), (key, row)
+    assert [row["model_updates"] for row in losses] == list(range(1, 9))
+    assert json.loads((tmp_path / "summary.json").read_text())["final_eval"]["frames"] == 400
+    ckpt = sorted((tmp_path / "checkpoints").glob("step_*"))
+    assert ckpt, "a checkpoint was written"
+
+
+def test_bad_config_values_fail_clearly(tmp_path):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        with pytest.raises(Exception, match="rnn_size"):
+            compose("train", overrides=["algo=vrm", "algo.rnn_size=abc"])
+        with pytest.raises(Exception, match="model_lrr"):
+            compose("train", overrides=["algo=vrm", "algo.model_lrr=1"])
+        cfg = compose("train", overrides=[*TINY_RUN, "env=Pendulum-V", "algo.model_lr=-1"])
+    with pytest.raises(ValueError, match="model_lr must be a finite number > 0, got model_lr=-1.0"):
+        _load_train()(cfg, tmp_path)
