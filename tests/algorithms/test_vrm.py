@@ -135,6 +135,29 @@ def test_resets_cut_the_history_and_dt_enters_the_recurrence():
         timed.scan(x, a, is_init)
 
 
+@pytest.mark.parametrize("cell", ["lstm", "gru"])
+def test_the_scan_matches_pytorch_cells_and_the_posterior_module(cell):
+    """The scan's step (precomputed input projections, written-out cell equations) against the
+    modules called plainly: posterior(d, a, dt, phi), then nn.LSTMCell / nn.GRUCell."""
+    torch.manual_seed(8)
+    model = tiny_model(cell=cell, use_dt=True)
+    x, a, is_init, _ = model_batch(seed=8)
+    dt = torch.rand(*x.shape[:2], 1) * 0.1
+    out = model.scan(x, a, is_init, dt, sample=False)
+    trans, phi = torch.cat([a, dt], -1), model.features(x)
+    state = (torch.zeros(2, 4), torch.zeros(2, 4))
+    states, q_locs = [], []
+    for t in range(x.shape[1]):
+        keep = (~is_init[:, t]).float()
+        state = (state[0] * keep, state[1] * keep)
+        q_loc, _ = model.posterior(state[0], trans[:, t], phi[:, t])
+        inp = torch.cat([phi[:, t], q_loc, trans[:, t]], -1)
+        state = model.cell(inp, state) if cell == "lstm" else (model.cell(inp, state[0]), state[1])
+        states.append(state[0]), q_locs.append(q_loc)
+    torch.testing.assert_close(out.state, torch.stack(states, 1), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(out.posterior_loc, torch.stack(q_locs, 1), rtol=1e-5, atol=1e-6)
+
+
 def test_acting_steps_reproduce_the_training_pass():
     """The encoder's TensorDict step, carried through ("next", state), gives the states of the window
     pass (with no exploration type set both feed the posterior's mean)."""

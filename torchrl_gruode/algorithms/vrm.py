@@ -213,7 +213,7 @@ def _option(name: str, *, algo: bool = False) -> Any:
         return field(default="vrm", metadata={"agent": "algo"})
     default = inspect.signature(VRM.__init__).parameters[name].default
     if isinstance(default, tuple):
-        return field(default_factory=lambda: list(default), metadata={"agent": True})
+        return field(default_factory=lambda: default, metadata={"agent": True})
     return field(default=default, metadata={"agent": True})
 
 

@@ -207,16 +207,55 @@ class VariationalRNN(nn.Module):
             raise ValueError("this VariationalRNN was built with use_dt=True: pass the steps' dt")
         return torch.cat([prev_action, dt.reshape(*prev_action.shape[:-1], 1).to(prev_action.dtype)], -1)
 
-    def _step(self, phi: Tensor, trans: Tensor, state: tuple[Tensor, ...], eps: Tensor | None):
-        """One step from features and transition inputs: ``(q_loc, q_scale, z, next state)``."""
-        q_loc, q_scale = self.posterior(state[0], trans, phi)
-        z = q_loc if eps is None else q_loc + q_scale * eps
-        inp = torch.cat([phi, z, trans], -1)
+    def _precompute(self, phi: Tensor, trans: Tensor) -> tuple[Tensor, Tensor]:
+        """What does not depend on the recurrence, for all steps at once: the ``(a, [dt], phi)``
+        part of the posterior's first layer and the ``(phi, a, [dt])`` part of the cell's input
+        projection (with its input bias)."""
+        r, f, z = self.rnn_size, phi.shape[-1], self.latent_size
+        first = self.posterior.mlp[0]
+        post = nn.functional.linear(torch.cat([trans, phi], -1), first.weight[:, r:], first.bias)
+        w = self.cell.weight_ih  # columns: phi, z, trans (the order of the cell's input)
+        w_in = torch.cat([w[:, :f], w[:, f + z :]], 1)
+        return post, nn.functional.linear(torch.cat([phi, trans], -1), w_in, self.cell.bias_ih)
+
+    def _step_weights(self) -> tuple:
+        """The recurrence's own weights: the ``d`` columns of the posterior's first layer, the
+        ``z`` columns of the cell's input projection (contiguous, once per pass) and the
+        posterior's later layers."""
+        f = self.cell.input_size - self.latent_size - (self.action_size + int(self.use_dt))
+        w_d = self.posterior.mlp[0].weight[:, : self.rnn_size].contiguous()
+        w_z = self.cell.weight_ih[:, f : f + self.latent_size].contiguous()
+        return w_d, w_z, tuple(self.posterior.mlp)[1:]
+
+    def _step(self, post_x, cell_x, state, eps, weights):
+        """One step from the precomputed inputs: ``(q_loc, q_scale, z, next state)``.
+
+        The same math as ``posterior(d, a, [dt], phi)`` followed by ``cell([phi, z, a, [dt]], state)``
+        (PyTorch's ``LSTMCell`` / ``GRUCell`` equations), with the parts that do not depend on the
+        recurrence computed once per window.
+        """
+        w_d, w_z, rest = weights
+        h = state[0]
+        linear = nn.functional.linear
+        out = post_x + linear(h, w_d)
+        for layer in rest:
+            out = layer(out)
+        loc, raw = out.chunk(2, -1)
+        q_scale = nn.functional.softplus(raw) + self.posterior.min_scale
+        z = loc if eps is None else loc + q_scale * eps
+        gx = cell_x + linear(z, w_z)
+        gh = linear(h, self.cell.weight_hh, self.cell.bias_hh)
         if self.cell_type == "lstm":
-            new = self.cell(inp, (state[0], state[1]))
+            i, f, g, o = (gx + gh).chunk(4, -1)
+            c = torch.sigmoid(f) * state[1] + torch.sigmoid(i) * torch.tanh(g)
+            new = (torch.sigmoid(o) * torch.tanh(c), c)
         else:
-            new = (self.cell(inp, state[0]),)
-        return q_loc, q_scale, z, tuple(new)
+            xr, xu, xn = gx.chunk(3, -1)
+            hr, hu, hn = gh.chunk(3, -1)
+            r, u = torch.sigmoid(xr + hr), torch.sigmoid(xu + hu)
+            n = torch.tanh(xn + r * hn)
+            new = ((1 - u) * n + u * h,)
+        return loc, q_scale, z, new
 
     def scan(
         self,
@@ -245,15 +284,20 @@ class VariationalRNN(nn.Module):
         reset = is_init.reshape(b, t, 1).to(x.dtype)
         trans = self.transition_inputs(prev_action, dt)
         phi = self.features(x)  # no recurrence: all steps at once
+        post_x, cell_x = self._precompute(phi, trans)
+        weights = self._step_weights()
         eps = torch.randn(b, t, self.latent_size, dtype=x.dtype, device=x.device) if sample else None
         state = self.zero_state(b, like=x) if state is None else tuple(state)
         prev, new_states, zs, q_locs, q_scales = [], [], [], [], []
+        # unbind: one backward op for all steps (indexing each step would add a full-size zero
+        # gradient per step)
+        keeps = (1.0 - reset).unbind(1)
+        posts, cells = post_x.unbind(1), cell_x.unbind(1)
+        noises = eps.unbind(1) if eps is not None else (None,) * t
         for i in range(t):
-            keep = 1.0 - reset[:, i]
-            state = tuple(s * keep for s in state)
+            state = tuple(s * keeps[i] for s in state)
             prev.append(state[0])  # d_{t-1} as this step sees it
-            e = None if eps is None else eps[:, i]
-            q_loc, q_scale, z, state = self._step(phi[:, i], trans[:, i], state, e)
+            q_loc, q_scale, z, state = self._step(posts[i], cells[i], state, noises[i], weights)
             new_states.append(state[0])
             zs.append(z), q_locs.append(q_loc), q_scales.append(q_scale)
         prev_state = torch.stack(prev, 1)
@@ -285,7 +329,8 @@ class VariationalRNN(nn.Module):
             keep = 1.0 - is_init.reshape(x.shape[0], 1).to(x.dtype)
             state = tuple(s * keep for s in state)
         eps = torch.randn(x.shape[0], self.latent_size, dtype=x.dtype, device=x.device) if sample else None
-        return self._step(self.features(x), self.transition_inputs(prev_action, dt), tuple(state), eps)[-1]
+        post_x, cell_x = self._precompute(self.features(x), self.transition_inputs(prev_action, dt))
+        return self._step(post_x, cell_x, tuple(state), eps, self._step_weights())[-1]
 
 
 class VRMEncoder(TensorDictModuleBase):
