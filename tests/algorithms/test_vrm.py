@@ -295,11 +295,11 @@ def test_options_are_checked():
 
 
 # ------------------------------------------------------------------ the recipe
-def _load_train():
-    spec = importlib.util.spec_from_file_location("recipe_train_vrm", ROOT / "recipes" / "train.py")
+def _load(recipe: str):
+    spec = importlib.util.spec_from_file_location(f"recipe_{recipe}_vrm", ROOT / "recipes" / f"{recipe}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module.train
+    return module.train if recipe == "train" else module
 
 
 TINY_RUN = [
@@ -315,7 +315,7 @@ TINY_RUN = [
 def test_a_tiny_run_through_the_recipe(tmp_path, env):
     irregular = "irregular" in env
     overrides = [*TINY_RUN, f"env={env}"] + (["experiment=irregular"] if irregular else [])
-    train = _load_train()
+    train = _load("train")
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("train", overrides=overrides)
     assert cfg.algo.name == "vrm" and cfg.algo.model_lr == 8e-4 and cfg.algo.cell == "lstm"
@@ -332,8 +332,26 @@ def test_a_tiny_run_through_the_recipe(tmp_path, env):
             assert math.isfinite(row[key]), (key, row)
     assert [row["model_updates"] for row in losses] == list(range(1, 9))
     assert json.loads((tmp_path / "summary.json").read_text())["final_eval"]["frames"] == 400
-    ckpt = sorted((tmp_path / "checkpoints").glob("step_*"))
-    assert ckpt, "a checkpoint was written"
+    if not irregular:  # recipes/evaluate.py reads the checkpoint (the models' states as primers)
+        evaluate = _load("evaluate")
+        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+            eval_cfg = compose("evaluate", overrides=[f"ckpt_path={tmp_path}", "episodes=1"])
+        result = evaluate.run(eval_cfg)
+        assert math.isfinite(result["mean"]) and (tmp_path / "evaluation.json").exists()
+
+
+def test_a_resumed_run_replays_the_uninterrupted_one(tmp_path):
+    """Cut after the first update phase (2 pre-training updates, 2 of SAC): the resumed run's
+    losses are the uninterrupted run's (the pre-training count travels with the checkpoint)."""
+    train = _load("train")
+    overrides = [*TINY_RUN, "env=Pendulum-V", "eval.every_frames=200", "checkpoint.every_frames=200"]
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        whole = train(compose("train", overrides=overrides), tmp_path / "whole")
+        train(compose("train", overrides=[*overrides, "frames.total=200"]), tmp_path / "cut")
+        resumed = train(compose("train", overrides=[*overrides, "resume=true"]), tmp_path / "cut")
+    keys = ("observation_nll", "reward_nll", "kl_latent", "loss_qvalue")
+    rows = [[tuple(row.get(k) for k in keys) for row in run["history"]["losses"]] for run in (whole, resumed)]
+    assert len(rows[0]) == 8 and rows[0] == rows[1]
 
 
 def test_bad_config_values_fail_clearly(tmp_path):
@@ -344,4 +362,4 @@ def test_bad_config_values_fail_clearly(tmp_path):
             compose("train", overrides=["algo=vrm", "algo.model_lrr=1"])
         cfg = compose("train", overrides=[*TINY_RUN, "env=Pendulum-V", "algo.model_lr=-1"])
     with pytest.raises(ValueError, match="model_lr must be a finite number > 0, got model_lr=-1.0"):
-        _load_train()(cfg, tmp_path)
+        _load("train")(cfg, tmp_path)
