@@ -5,7 +5,9 @@ Two variational RNNs of the observation-reward-action sequence
 priors and posteriors, an LSTM state ``d_t``, a Gaussian decoder of ``(o_t, r_t)``), each
 trained by its ELBO only; SAC's actor and critic read the observation and the two
 models' states ``concat(d^fim_t, d^klm_t)``, detached
-(:class:`~torchrl_gruode.objectives.vrm.VRMLoss`).
+(:class:`~torchrl_gruode.objectives.vrm.VRMLoss`). VRM's controller reads ``x_t = (o_t, r_t)``
+next to the states; the heads here read ``o_t``, as every head of the library (``r_t`` is in
+both states).
 
 **The pre-training phase in this library's loop.** VRM collects random-action steps,
 trains the *first-impression* model on them (5000 updates at once) and then freezes it,
