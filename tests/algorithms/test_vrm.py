@@ -257,6 +257,26 @@ def test_no_rl_gradient_reaches_the_models_and_no_elbo_gradient_the_heads():
     assert _some(grads, fim_p) and not _some(grads, klm_p)
 
 
+def test_the_heads_read_both_models_states_at_t_and_the_targets_at_t_plus_1():
+    torch.manual_seed(9)
+    agent = tiny_agent(pretrain_updates=0)
+    loss, enc = agent.loss, agent.actor_encoder
+    batch = window(seed=9)
+    torch.manual_seed(10)
+    td_value, td_actor, _ = loss.prepare(batch)
+    torch.manual_seed(10)  # the same posterior draws: first-impression pass, then keep-learning
+    states = torch.cat([enc.encode_model(m, batch).state for m in ("first_impression", "keep_learning")], -1)
+    for td in (td_value, td_actor):
+        torch.testing.assert_close(td["critic_context"], states)
+        torch.testing.assert_close(td["next", "critic_context"][:, :-1], states[:, 1:])
+        torch.testing.assert_close(td["next", "observation"][:, :-1], batch["observation"][:, 1:])
+        assert not td["critic_context"].requires_grad
+    torch.testing.assert_close(td_actor["actor_context"], states)
+    # the value loss leaves out the steps whose next step is another episode's or padding
+    assert td_value["collector", "mask"][0].tolist() == [True, True, False, True, True, False]
+    assert td_value["collector", "mask"][1].tolist() == [True, True, True, False, False, False]
+
+
 def test_burn_in_warms_the_models_without_gradient():
     torch.manual_seed(7)
     agent = tiny_agent(pretrain_updates=0, burn_in=2)
