@@ -147,9 +147,24 @@ class VariBAD(SAC):
                 "agent with shared_encoder=True (make_agent does so for it), not a separate critic encoder"
             )
         loss_options.pop("target_encoders", None)
-        observation_size = actor_encoder.embed.observation[0].in_features
-        action_size = action_spec.shape[-1]
-        latent_size = actor_encoder.context.head.context_size
+        reward_decoder, state_decoder = self.make_decoders(actor_encoder, action_spec.shape[-1])
+        return VariBADLoss(
+            actor_head, critic_head, actor_encoder,
+            reward_decoder=reward_decoder, state_decoder=state_decoder,
+            rew_loss_coeff=self.rew_loss_coeff, state_loss_coeff=self.state_loss_coeff,
+            input_prev_state=self.input_prev_state, input_action=self.input_action,
+            decode_only_past=self.decode_only_past, sample_latent=self.sample_latent,
+            subsample_elbos=self.subsample_elbos, subsample_decodes=self.subsample_decodes,
+            action_spec=action_spec, alpha_init=self.alpha_init, **loss_options,
+        )  # fmt: skip
+
+    def make_decoders(
+        self, belief_encoder: ContextEncoder, action_size: int
+    ) -> tuple[TransitionDecoder, TransitionDecoder | None]:
+        """The reward decoder and the state decoder (None without ``decode_state``) of the
+        belief of ``belief_encoder``, as this instance's options say."""
+        observation_size = belief_encoder.embed.observation[0].in_features
+        latent_size = belief_encoder.context.head.context_size
         reward_inputs = observation_size * (1 + self.input_prev_state) + action_size * self.input_action
         reward_decoder = TransitionDecoder(
             latent_size, reward_inputs, 1, layers=self.reward_decoder_layers, pred_type=self.rew_pred_type
@@ -160,15 +175,7 @@ class VariBAD(SAC):
                 latent_size, observation_size + action_size, observation_size,
                 layers=self.state_decoder_layers, pred_type=self.state_pred_type,
             )  # fmt: skip
-        return VariBADLoss(
-            actor_head, critic_head, actor_encoder,
-            reward_decoder=reward_decoder, state_decoder=state_decoder,
-            rew_loss_coeff=self.rew_loss_coeff, state_loss_coeff=self.state_loss_coeff,
-            input_prev_state=self.input_prev_state, input_action=self.input_action,
-            decode_only_past=self.decode_only_past, sample_latent=self.sample_latent,
-            subsample_elbos=self.subsample_elbos, subsample_decodes=self.subsample_decodes,
-            action_spec=action_spec, alpha_init=self.alpha_init, **loss_options,
-        )  # fmt: skip
+        return reward_decoder, state_decoder
 
     def parameter_groups(self, loss, encoders) -> dict[str, list[nn.Parameter]]:
         """SAC's groups and ``decoder``: the reward (and state) decoders."""

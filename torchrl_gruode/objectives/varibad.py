@@ -51,6 +51,7 @@ from torchrl_gruode.objectives.sac import RecurrentSACLoss
 
 __all__ = [
     "PRED_TYPES",
+    "BeliefDecoding",
     "TransitionDecoder",
     "check_pred_type",
     "check_subsample",
@@ -168,14 +169,15 @@ def prediction_nll(mean: Tensor, log_var: Tensor | None, target: Tensor) -> Tens
 
 
 def reconstruction_pairs(
-    mask: Tensor, is_init: Tensor, *, decode_only_past: bool = False
+    mask: Tensor, is_init: Tensor, *, decode_only_past: bool = False, transitions: Tensor | None = None
 ) -> tuple[Tensor, Tensor]:
     """Which ``(belief t, transition j)`` pairs of a ``[B, T]`` window the ELBO decodes.
 
     Transition ``j`` is ``(s_j, a_j, r_{j+1}, s_{j+1})``: it is decoded when step
-    ``j`` and its next step are real steps of the same episode. Belief ``t``
-    decodes the transitions of its own episode (``decode_only_past``: only those
-    it has seen, ``j < t``).
+    ``j`` and its next step are real steps of the same episode (``transitions``: the
+    ``[B, T]`` steps whose transition is decoded instead, for a batch that carries
+    ``("next", ...)`` of every step). Belief ``t`` decodes the transitions of its own
+    episode (``decode_only_past``: only those it has seen, ``j < t``).
 
     Returns:
         ``(pairs, beliefs)``: ``[B, T, T]`` and ``[B, T]`` bool masks (the real beliefs).
@@ -189,9 +191,13 @@ def reconstruction_pairs(
         [[1, 1, 0], [1, 1, 0], [1, 1, 0]]
         >>> reconstruction_pairs(mask, is_init, decode_only_past=True)[0][0].int().tolist()
         [[0, 0, 0], [1, 0, 0], [1, 1, 0]]
+        >>> reconstruction_pairs(mask, is_init, transitions=mask)[0][0, 0].int().tolist()
+        [1, 1, 1]
     """
     is_init = is_init.reshape(mask.shape)
-    transitions = next_step_mask(mask, is_init, torch.zeros_like(mask))
+    if transitions is None:
+        transitions = next_step_mask(mask, is_init, torch.zeros_like(mask))
+    transitions = transitions.reshape(mask.shape) & mask
     episode = is_init.long().cumsum(-1)
     pairs = mask.unsqueeze(-1) & transitions.unsqueeze(-2)
     pairs = pairs & (episode.unsqueeze(-1) == episode.unsqueeze(-2))
@@ -274,7 +280,111 @@ def _draw(valid: Tensor, n: int) -> tuple[Tensor, Tensor]:
     return torch.multinomial(weights, n, replacement=True), count.float() / n
 
 
-class VariBADLoss(RecurrentSACLoss):
+class BeliefDecoding:
+    """The reconstruction half of VariBAD's ELBO, mixed into a loss (an ``nn.Module``).
+
+    It holds the decoders (``reward_decoder``, ``state_decoder``) and the reconstruction
+    options as attributes, and :meth:`decode_beliefs` scores a ``[B, T]`` window's
+    beliefs; :class:`VariBADLoss` (SAC) and the on-policy PPO variant
+    (:class:`~torchrl_gruode.algorithms.varibad_ppo.VariBADPPOLoss`) both use it, each
+    adding the KL term of its belief pass.
+
+    Examples:
+        >>> import torch
+        >>> from torch import nn
+        >>> class Rec(BeliefDecoding, nn.Module):
+        ...     def __init__(self):
+        ...         super().__init__()
+        ...         self._init_decoding(reward_decoder=TransitionDecoder(2, 3, 1, layers=(4,)))
+        >>> rec, mask = Rec(), torch.ones(2, 4, dtype=torch.bool)
+        >>> is_init = torch.zeros(2, 4, dtype=torch.bool)
+        >>> out = rec.decode_beliefs(torch.zeros(2, 4, 2), torch.ones(2, 4, 2), observation=torch.zeros(2, 4, 3),
+        ...                          action=torch.zeros(2, 4, 1), next_observation=torch.zeros(2, 4, 3),
+        ...                          next_reward=torch.zeros(2, 4, 1), mask=mask, is_init=is_init)
+        >>> sorted(out), len(rec.decoder_parameters())
+        (['loss_reward_reconstruction', 'reward_nll'], 4)
+    """
+
+    def _init_decoding(
+        self,
+        *,
+        reward_decoder: TransitionDecoder,
+        state_decoder: TransitionDecoder | None = None,
+        rew_loss_coeff: float = 1.0,
+        state_loss_coeff: float = 1.0,
+        input_prev_state: bool = False,
+        input_action: bool = False,
+        decode_only_past: bool = False,
+        sample_latent: bool = True,
+        subsample_elbos: int | None = None,
+        subsample_decodes: int | None = None,
+    ) -> None:
+        """Set the decoders and the options (see :class:`VariBADLoss`); call after ``nn.Module.__init__``."""
+        self.reward_decoder = reward_decoder
+        self.state_decoder = state_decoder
+        self.rew_loss_coeff = float(rew_loss_coeff)
+        self.state_loss_coeff = float(state_loss_coeff)
+        self.input_prev_state = bool(input_prev_state)
+        self.input_action = bool(input_action)
+        self.decode_only_past = bool(decode_only_past)
+        self.sample_latent = bool(sample_latent)
+        self.subsample_elbos = check_subsample(subsample_elbos, "subsample_elbos")
+        self.subsample_decodes = check_subsample(subsample_decodes, "subsample_decodes")
+
+    def decoder_parameters(self) -> list[nn.Parameter]:
+        """The decoders' parameters (the optimiser's ``decoder`` group)."""
+        decoders = [self.reward_decoder] + ([self.state_decoder] if self.state_decoder else [])
+        return [p for dec in decoders for p in dec.parameters()]
+
+    def decode_beliefs(
+        self,
+        loc: Tensor,
+        scale: Tensor,
+        *,
+        observation: Tensor,
+        action: Tensor,
+        next_observation: Tensor,
+        next_reward: Tensor,
+        mask: Tensor,
+        is_init: Tensor,
+        reduction: Literal["sum", "mean"] = "sum",
+        transitions: Tensor | None = None,
+    ) -> dict[str, Tensor]:
+        """``loss_reward_reconstruction`` and ``reward_nll`` (and the state's) of a ``[B, T]`` window.
+
+        ``loc``, ``scale``: the beliefs ``q(m | tau_:t)`` (with gradients: the ELBO trains
+        the encoder); the step tensors are ``s_t``, ``a_t``, ``s_{t+1}``, ``r_{t+1}``;
+        ``mask``, ``is_init``, ``transitions``: as :func:`reconstruction_pairs`;
+        ``reduction``: as :func:`window_reconstruction`.
+        """
+        latent = loc
+        if self.sample_latent:
+            latent = latent + scale * torch.randn_like(scale)
+        pairs, beliefs = reconstruction_pairs(
+            mask, is_init, decode_only_past=self.decode_only_past, transitions=transitions
+        )
+        subsample = dict(subsample_elbos=self.subsample_elbos, subsample_decodes=self.subsample_decodes)
+        inputs = [next_observation] + ([observation] if self.input_prev_state else [])
+        inputs += [action] if self.input_action else []
+        reward_nll = window_reconstruction(
+            self.reward_decoder, latent, torch.cat(inputs, -1), next_reward,
+            pairs, beliefs, reduction=reduction, **subsample,
+        )  # fmt: skip
+        out = {
+            "loss_reward_reconstruction": self.rew_loss_coeff * reward_nll,
+            "reward_nll": reward_nll.detach(),
+        }
+        if self.state_decoder is not None:
+            state_nll = window_reconstruction(
+                self.state_decoder, latent, torch.cat([observation, action], -1), next_observation,
+                pairs, beliefs, reduction=reduction, **subsample,
+            )  # fmt: skip
+            out["loss_state_reconstruction"] = self.state_loss_coeff * state_nll
+            out["state_nll"] = state_nll.detach()
+        return out
+
+
+class VariBADLoss(BeliefDecoding, RecurrentSACLoss):
     """SAC on ``(observation, detached belief)`` plus VariBAD's ELBO on the belief encoder.
 
     The belief encoder is the loss's one (shared) encoder: its context
@@ -340,16 +450,12 @@ class VariBADLoss(RecurrentSACLoss):
         super().__init__(
             actor_network, qvalue_network, belief_encoder, None, target_encoders=False, **sac_options
         )
-        self.reward_decoder = reward_decoder
-        self.state_decoder = state_decoder
-        self.rew_loss_coeff = float(rew_loss_coeff)
-        self.state_loss_coeff = float(state_loss_coeff)
-        self.input_prev_state = bool(input_prev_state)
-        self.input_action = bool(input_action)
-        self.decode_only_past = bool(decode_only_past)
-        self.sample_latent = bool(sample_latent)
-        self.subsample_elbos = check_subsample(subsample_elbos, "subsample_elbos")
-        self.subsample_decodes = check_subsample(subsample_decodes, "subsample_decodes")
+        self._init_decoding(
+            reward_decoder=reward_decoder, state_decoder=state_decoder, rew_loss_coeff=rew_loss_coeff,
+            state_loss_coeff=state_loss_coeff, input_prev_state=input_prev_state,
+            input_action=input_action, decode_only_past=decode_only_past, sample_latent=sample_latent,
+            subsample_elbos=subsample_elbos, subsample_decodes=subsample_decodes,
+        )  # fmt: skip
 
     @property
     def out_keys(self) -> list[str]:
@@ -365,11 +471,6 @@ class VariBADLoss(RecurrentSACLoss):
     @out_keys.setter
     def out_keys(self, values) -> None:
         self._out_keys = values
-
-    def decoder_parameters(self) -> list[nn.Parameter]:
-        """The decoders' parameters (the optimiser's ``decoder`` group)."""
-        decoders = [self.reward_decoder] + ([self.state_decoder] if self.state_decoder else [])
-        return [p for dec in decoders for p in dec.parameters()]
 
     # ------------------------------------------------------------ the passes
     def _encode(self, encoder, batch, valid, params=None) -> EncoderOutput:
@@ -392,33 +493,11 @@ class VariBADLoss(RecurrentSACLoss):
         """
         k = self.tensor_keys
         belief = outputs["critic"]
-        latent = belief.loc
-        if self.sample_latent:
-            latent = latent + belief.scale * torch.randn_like(belief.scale)
-        obs, next_obs = td.get(self.observation_key), td.get(("next", self.observation_key))
-        action = td.get(k.action)
-        pairs, beliefs = reconstruction_pairs(
-            outputs["mask"], outputs["is_init"], decode_only_past=self.decode_only_past
-        )
-        reduction = self.kl_critic.reduction
-        subsample = dict(subsample_elbos=self.subsample_elbos, subsample_decodes=self.subsample_decodes)
-        inputs = [next_obs] + ([obs] if self.input_prev_state else []) + ([action] if self.input_action else [])
-        reward_nll = window_reconstruction(
-            self.reward_decoder, latent, torch.cat(inputs, -1), td.get(("next", k.reward)),
-            pairs, beliefs, reduction=reduction, **subsample,
+        return self.decode_beliefs(
+            belief.loc, belief.scale, observation=td.get(self.observation_key), action=td.get(k.action),
+            next_observation=td.get(("next", self.observation_key)), next_reward=td.get(("next", k.reward)),
+            mask=outputs["mask"], is_init=outputs["is_init"], reduction=self.kl_critic.reduction,
         )  # fmt: skip
-        out = {
-            "loss_reward_reconstruction": self.rew_loss_coeff * reward_nll,
-            "reward_nll": reward_nll.detach(),
-        }
-        if self.state_decoder is not None:
-            state_nll = window_reconstruction(
-                self.state_decoder, latent, torch.cat([obs, action], -1), next_obs,
-                pairs, beliefs, reduction=reduction, **subsample,
-            )  # fmt: skip
-            out["loss_state_reconstruction"] = self.state_loss_coeff * state_nll
-            out["state_nll"] = state_nll.detach()
-        return out
 
     def _kl_terms(self, outputs, *, actor: bool) -> dict[str, Tensor]:
         kl = super()._kl_terms(outputs, actor=actor)  # the shared encoder's: the belief's KL
