@@ -54,7 +54,7 @@ from torchrl_gruode import keys
 from torchrl_gruode.algorithms.base import Algorithm, register_algorithm
 from torchrl_gruode.algorithms.heads import MLPHead, fp32_output
 from torchrl_gruode.modules.acting import ActingPolicy
-from torchrl_gruode.modules.encoders import ContextEncoder
+from torchrl_gruode.modules.encoders import ContextEncoder, EncoderOutput
 from torchrl_gruode.objectives.context_kl import ContextKLLoss
 from torchrl_gruode.objectives.recurrent import ACTOR_CONTEXT, CRITIC_CONTEXT, slice_mask
 
@@ -104,6 +104,10 @@ class RL2Loss(LossModule):
         >>> type(loss.ppo).__name__, type(loss.gae).__name__, loss.shared_encoder
         ('ClipPPOLoss', 'GAE', False)
     """
+
+    #: Keys of each step that :meth:`losses` reads besides the encoders' inputs and PPO's
+    #: (the on-policy loop keeps them when it cuts a batch into trials).
+    trial_keys: tuple[NestedKey, ...] = ()
 
     def __init__(
         self,
@@ -203,6 +207,14 @@ class RL2Loss(LossModule):
         mask = slice_mask(batch)
         actor_out = self.actor_encoder.encode(batch, valid=mask)
         critic_out = actor_out if self.shared_encoder else self.critic_encoder.encode(batch, valid=mask)
+        return TensorDict(self.trial_terms(batch, mask, actor_out, critic_out), batch_size=[])
+
+    def trial_terms(
+        self, batch: TensorDictBase, mask: Tensor, actor_out: EncoderOutput, critic_out: EncoderOutput
+    ) -> dict[str, Tensor]:
+        """The terms of :meth:`losses` from the encoder passes over ``batch`` (``features`` feed the
+        heads, ``loc``/``scale`` the KL terms), as a dict; a subclass that changes the passes
+        (VariBAD's detached belief) calls it."""
         td = TensorDict(
             {
                 keys.OBSERVATION: batch.get(keys.OBSERVATION),
@@ -232,7 +244,7 @@ class RL2Loss(LossModule):
                 kl = self.kl(kl_td)
                 terms[f"loss_kl_{name}"] = kl["loss_kl_context"]
                 terms[f"kl_{name}"] = kl["kl_context"]
-        return TensorDict(terms, batch_size=[])
+        return terms
 
 
 class RL2ActingPolicy(ActingPolicy):
@@ -413,7 +425,13 @@ class RL2(Algorithm):
         """:class:`RL2Loss` with this algorithm's PPO options (``target_encoders``, ``burn_in``: unused,
         RL2 has no targets and trains on whole trials)."""
         return RL2Loss(
-            actor_head, critic_head, actor_encoder, critic_encoder,
+            actor_head, critic_head, actor_encoder, critic_encoder, **self.ppo_loss_options(loss_options)
+        )
+
+    def ppo_loss_options(self, loss_options: dict) -> dict:
+        """The keyword arguments of :class:`RL2Loss` from this algorithm's options and
+        ``make_agent``'s ``loss_options`` (``gamma``, the context KL's)."""
+        return dict(
             clip_epsilon=self.clip_epsilon, entropy_coef=self.entropy_coef,
             critic_coef=self.critic_coef, normalize_advantage=self.normalize_advantage,
             gamma=loss_options["gamma"], gae_lambda=self.gae_lambda,

@@ -238,10 +238,11 @@ def split_trials(rows: TensorDictBase, keep: list | None = None) -> TensorDictBa
 
 def _trial_keys(agent: Agent) -> list:
     """What the PPO update reads of each step: the encoders' inputs, the action, its
-    log-probability, the values and advantages."""
+    log-probability, the values and advantages, and the loss's own ``trial_keys``."""
     inputs = [k for enc in agent.encoders for k in enc.in_keys]
     extra = [keys.OBSERVATION, keys.IS_INIT, keys.ACTION, agent.algorithm.log_prob_key,
-             "advantage", "value_target", "state_value"]  # fmt: skip
+             "advantage", "value_target", "state_value",
+             *getattr(agent.loss, "trial_keys", ())]  # fmt: skip
     return list(dict.fromkeys([*inputs, *extra]))
 
 
@@ -338,7 +339,8 @@ def train(cfg, run_dir: str | Path) -> dict:
     run.guard = NonFiniteGuard(skip=cfg.guard.skip_nonfinite)
     run.guard.watch(agent.loss)
     optim = cfg.optim
-    run.optimizer = make_optimizer(agent, lr=optim.lr, encoder_lr=optim.encoder_lr)
+    run.optimizer = make_optimizer(agent, lr=optim.lr, encoder_lr=optim.encoder_lr,
+                                   decoder_lr=optim.decoder_lr)  # fmt: skip
     run.guard.watch_optimizer(run.optimizer)
     run.updater = Updater(agent, run.optimizer, grad_clip=optim.grad_clip, compile=cfg.compile,
                           precision=cfg.precision)  # fmt: skip
