@@ -32,6 +32,7 @@ from torchrl_gruode.algorithms.pearl import PEARL
 from torchrl_gruode.algorithms.slac import SLAC
 from torchrl_gruode.algorithms.rl2 import RL2
 from torchrl_gruode.algorithms.vrm import VRM
+from torchrl_gruode.algorithms.varibad_ppo import VariBADPPO
 
 # isort: on
 
@@ -44,6 +45,7 @@ __all__ = [
     "TD3",
     "VRM",
     "VariBAD",
+    "VariBADPPO",
     "TRAINING_KINDS",
     "Algorithm",
     "get_algorithm",

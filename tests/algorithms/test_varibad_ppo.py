@@ -1,0 +1,266 @@
+"""On-policy VariBAD (algo=varibad_ppo): the ELBO on whole trials against a hand computation, where
+gradients go, the belief across a trial, the ELBO learning a fixed task, tiny runs through
+recipes/train.py and recipes/evaluate.py, and bad config values."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+from torchrl.collectors import Collector
+
+from torchrl_gruode.agents import make_agent
+from torchrl_gruode.algorithms import RL2, VariBAD, VariBADPPO, get_algorithm
+from torchrl_gruode.algorithms.heads import bounded_spec
+from torchrl_gruode.algorithms.rl2 import LOG_PROB_KEY, RL2Loss
+from torchrl_gruode.algorithms.varibad_ppo import ELBO_OPTIONS, VariBADPPOLoss
+from torchrl_gruode.training.checkpoint import load_checkpoint
+from torchrl_gruode.training.on_policy import _trial_keys, make_trial_env, split_trials
+
+ROOT = Path(__file__).resolve().parents[2]
+OBS, ACT = 2, 2
+RL_TERMS = ("loss_objective", "loss_critic", "loss_entropy")
+ELBO_TERMS = ("loss_reward_reconstruction", "loss_kl_belief")
+
+
+def tiny_agent(**kwargs):
+    options = dict(encoder="gru", hidden_size=6, context_size=2, num_cells=(8,), reward_decoder_layers=(5,),
+                   observation_embedding=4, action_embedding=3, reward_embedding=3)  # fmt: skip
+    options.update(kwargs)
+    return make_agent(OBS, ACT, algo="varibad_ppo", **options)
+
+
+def trials(n=3, t=5, *, seed=0):
+    """A [n, t] minibatch of whole trials as the on-policy loop cuts it: trial n-1 is padded."""
+    g = torch.Generator().manual_seed(seed)
+    is_init = torch.zeros(n, t, 1, dtype=torch.bool)
+    is_init[:, 0] = True
+    mask = torch.ones(n, t, dtype=torch.bool)
+    mask[n - 1, 3:] = False
+    return TensorDict(
+        {
+            "observation": torch.randn(n, t, OBS, generator=g),
+            "prev_action": torch.rand(n, t, ACT, generator=g) * 2 - 1,
+            "prev_reward": torch.randn(n, t, 1, generator=g),
+            "is_init": is_init,
+            "action": torch.rand(n, t, ACT, generator=g) * 1.8 - 0.9,
+            LOG_PROB_KEY: torch.randn(n, t, generator=g) * 0.5 - 1.0,
+            "advantage": torch.randn(n, t, 1, generator=g),
+            "value_target": torch.randn(n, t, 1, generator=g),
+            "state_value": torch.randn(n, t, 1, generator=g),
+            ("next", "observation"): torch.randn(n, t, OBS, generator=g),
+            ("next", "reward"): torch.randn(n, t, 1, generator=g),
+            ("collector", "mask"): mask,
+        },
+        [n, t],
+    )
+
+
+def hand_elbo(decoder, loc, scale, td, *, decode_only_past):
+    """Per trial: sum over beliefs t and real steps j of (r_{j+1} - D(loc_t, s_{j+1}))^2, and
+    sum_t KL(q_t || q_{t-1}) with N(0, 1) at the trial start, by loops."""
+    mask, next_obs, reward = td["collector", "mask"], td["next", "observation"], td["next", "reward"]
+    rec, kl = [], []
+    for b in range(mask.shape[0]):
+        real = [t for t in range(mask.shape[1]) if mask[b, t]]
+        rec.append(sum(
+            (float(decoder.mlp(torch.cat([loc[b, t], next_obs[b, j]]))[0]) - float(reward[b, j, 0])) ** 2
+            for t in real for j in real if not decode_only_past or j < t
+        ))  # fmt: skip
+        total = 0.0
+        for t in real:
+            for c in range(loc.shape[-1]):
+                mq, sq = float(loc[b, t, c]), float(scale[b, t, c])
+                mp, sp = (0.0, 1.0) if t == 0 else (float(loc[b, t - 1, c]), float(scale[b, t - 1, c]))
+                total += math.log(sp / sq) + (sq**2 + (mq - mp) ** 2) / (2 * sp**2) - 0.5
+        kl.append(total)
+    return sum(rec) / len(rec), sum(kl) / len(kl)  # summed over a trial, averaged over trials
+
+
+@pytest.mark.parametrize("decode_only_past", [False, True])
+def test_elbo_on_whole_trials_matches_a_hand_computation(decode_only_past):
+    torch.manual_seed(0)
+    agent = tiny_agent(sample_latent=False, rew_loss_coeff=1.3, kl_weight=0.7, decode_only_past=decode_only_past)
+    td = trials()
+    out = agent.loss.losses(td.clone())
+    with torch.no_grad():
+        enc = agent.actor_encoder.encode(td, valid=td["collector", "mask"])
+        rec, kl = hand_elbo(agent.loss.reward_decoder, enc.loc, enc.scale, td, decode_only_past=decode_only_past)
+    assert out["reward_nll"].item() == pytest.approx(rec, rel=1e-5)
+    assert out["loss_reward_reconstruction"].item() == pytest.approx(1.3 * rec, rel=1e-5)
+    assert out["kl_belief"].item() == pytest.approx(kl, rel=1e-5)
+    assert out["loss_kl_belief"].item() == pytest.approx(0.7 * kl, rel=1e-5)
+    assert "loss_kl_critic" not in out.keys()
+
+
+def test_ppo_terms_are_rl2s_on_the_belief():
+    """The PPO terms are those of RL2's loss on the same heads and (shared) encoder."""
+    agent = tiny_agent(clip_epsilon=0.1, entropy_coef=0.03)
+    rl2 = RL2Loss(agent.actor_head, agent.critic_head, agent.actor_encoder, None,
+                  **agent.algorithm.ppo_loss_options({"gamma": 0.9, "kl_weight": 0.5}))  # fmt: skip
+    torch.manual_seed(3)
+    out = agent.loss.losses(trials())
+    torch.manual_seed(3)
+    ref = rl2.losses(trials())
+    for key in (*RL_TERMS, "entropy", "clip_fraction"):
+        torch.testing.assert_close(out[key], ref[key])
+    torch.testing.assert_close(out["kl_belief"], ref["kl_critic"])
+
+
+def _grads(loss, params):
+    grads = torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True)
+    return [g for g in grads if g is not None and g.abs().sum() > 0]
+
+
+@pytest.mark.parametrize("encoder", ["gru", "gruode"])
+def test_no_rl_gradient_reaches_encoder_or_decoders_the_elbos_reaches_both(encoder):
+    torch.manual_seed(0)
+    agent = tiny_agent(encoder=encoder, decode_state=True, state_decoder_layers=(4,))
+    out = agent.loss.losses(trials())
+    groups = agent.parameter_groups()
+    assert len(agent.encoders) == 1 and agent.actor_encoder is agent.critic_encoder
+    encoder_params, decoder = groups["encoders"], groups["decoder"]
+    rl = sum(out[k] for k in RL_TERMS)
+    elbo = sum(out[k] for k in (*ELBO_TERMS, "loss_state_reconstruction"))
+    assert _grads(rl, encoder_params) == [] and _grads(rl, decoder) == []
+    assert len(_grads(rl, groups["actor"])) > 0 and len(_grads(rl, groups["critic"])) > 0
+    assert len(_grads(elbo, encoder_params)) > 0 and len(_grads(elbo, decoder)) == len(decoder)
+    assert _grads(elbo, groups["actor"] + groups["critic"]) == []
+
+
+def test_belief_is_carried_across_the_episodes_of_a_trial_and_reset_between_trials():
+    torch.manual_seed(0)
+    env = make_trial_env("SemiCircle", seed=3, episodes_per_trial=2, expose_state=True)
+    agent = tiny_agent(action_embedding=0)
+    for primer in agent.primers:
+        env.append_transform(primer.clone())
+    collector = Collector(env, agent.exploration_policy, frames_per_batch=480, total_frames=480,
+                          reset_at_each_iter=True)  # fmt: skip
+    data = next(iter(collector))
+    collector.shutdown()
+    steps = 120  # one SemiCircle episode: 2 rollouts of 60 steps of one goal; a trial is 2 episodes
+    assert data["is_init"].flatten().nonzero().flatten().tolist() == [0, 2 * steps]
+    goal = data["state"][:, 2:]
+    assert (goal[: 2 * steps] == goal[0]).all() and not torch.equal(goal[0], goal[2 * steps])
+    state, next_state = data["actor_state"], data["next", "actor_state"]
+    for t in (60, steps, steps + 60):  # a new rollout, a new episode of the same trial
+        assert torch.equal(state[t], next_state[t - 1]) and next_state[t - 1].abs().sum() > 0
+    assert state[2 * steps].abs().sum() == 0 and next_state[2 * steps - 1].abs().sum() > 0
+    # the loop's trials keep what the ELBO decodes; the update's belief pass from a zero state
+    # scores the collected actions as collection did
+    batch = split_trials(data.unsqueeze(0), keep=_trial_keys(agent))
+    assert batch.shape == (2, 2 * steps) and ("next", "reward") in batch.keys(True)
+    torch.testing.assert_close(batch["next", "reward"].flatten(), data["next", "reward"].flatten())
+    with torch.no_grad():
+        belief = agent.actor_encoder.encode(batch, valid=batch["collector", "mask"])
+        dist = agent.actor_head.get_dist(batch.clone().set("actor_context", belief.features))
+        log_prob = dist.log_prob(batch["action"])
+    torch.testing.assert_close(log_prob, batch[LOG_PROB_KEY], rtol=1e-4, atol=1e-4)
+    # the belief of the second trial's first step is that of a fresh encoder's first step
+    first = data[2 * steps : 2 * steps + 1].select(*agent.actor_encoder.in_keys).clone()
+    with torch.no_grad():
+        ref = agent.actor_encoder(first.set("actor_state", torch.randn_like(first["actor_state"])))
+    torch.testing.assert_close(ref["next", "actor_state"], next_state[2 * steps : 2 * steps + 1])
+
+
+def test_the_elbo_decreases_on_a_fixed_batch_of_trials():
+    """The reward is c * x_{t+1} with a hidden sign c per trial, seen through the previous rewards."""
+    torch.manual_seed(0)
+    n, t = 16, 10
+    td = trials(n, t, seed=3)
+    td["collector", "mask"][:] = True
+    c = torch.where(torch.arange(n) % 2 == 0, 1.0, -1.0).view(n, 1)
+    reward = (c * td["next", "observation"][..., 0]).unsqueeze(-1)
+    td["next", "reward"] = reward
+    td["prev_reward"] = torch.cat([torch.zeros(n, 1, 1), reward[:, :-1]], 1)
+    agent = tiny_agent(hidden_size=16, reward_decoder_layers=(32, 32), kl_weight=0.1)
+    groups = agent.parameter_groups()
+    opt = torch.optim.Adam(groups["encoders"] + groups["decoder"], lr=1e-2)
+    values = []
+    for _ in range(60):
+        out = agent.loss.losses(td.clone())
+        elbo = sum(out[k] for k in ELBO_TERMS)
+        opt.zero_grad()
+        elbo.backward()
+        opt.step()
+        values.append(elbo.item())
+    first, last = sum(values[:5]) / 5, sum(values[-5:]) / 5
+    assert last < 0.5 * first, (first, last)
+
+
+def test_options_are_varibads_and_rl2s():
+    assert get_algorithm("varibad_ppo") is VariBADPPO and VariBADPPO.training == "on_policy_rollouts"
+    assert VariBADPPO.single_encoder and issubclass(VariBADPPO, RL2)
+    names = VariBADPPO.option_names()
+    assert set(names) == set(RL2.option_names()) | set(ELBO_OPTIONS)
+    default = VariBADPPO()
+    assert all(getattr(default, k) == v for k, v in VariBAD().options().items() if k in ELBO_OPTIONS)
+    assert all(getattr(default, k) == v for k, v in RL2().options().items())
+    agent = tiny_agent()
+    assert isinstance(agent.loss, VariBADPPOLoss)
+    with pytest.raises(ValueError, match="keeps one belief encoder"):
+        VariBADPPO().make_loss(agent.actor_head, agent.critic_head, agent.actor_encoder,
+                               make_agent(OBS, ACT, encoder="gru", hidden_size=6).critic_encoder,
+                               action_spec=bounded_spec(None, ACT), gamma=0.9)  # fmt: skip
+
+
+def _recipe(name: str):
+    spec = importlib.util.spec_from_file_location(f"recipe_{name}_varibad_ppo", ROOT / "recipes" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+TINY = ["algo=varibad_ppo", "env=SemiCircle", "frames.total=480", "frames.per_batch=240",
+        "encoder.hidden_size=8", "encoder.context_size=2", "optim.num_cells=[16]",
+        "algo.reward_decoder_layers=[8]", "eval.episodes=1", "progress=false", "log_every_updates=1",
+        "eval.every_frames=240", "checkpoint.every_frames=480"]  # fmt: skip
+
+
+def _config(*overrides, name="train"):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(name, overrides=[*TINY, *overrides] if name == "train" else list(overrides))
+
+
+@pytest.mark.parametrize("encoder", ["gru", "gruode"])
+def test_varibad_ppo_trains_through_the_recipe_and_evaluates(tmp_path, encoder):
+    summary = _recipe("train").train(_config(f"encoder={encoder}", "optim.decoder_lr=0.002"), tmp_path)
+    # 2 batches of 2 trials (120 steps), 2 epochs of min(4 minibatches, 2 trials) = 4 updates each
+    assert summary["frames"] == 480 and summary["updates"] == 8
+    losses = summary["history"]["losses"]
+    assert len(losses) == 8
+    assert all(math.isfinite(v["loss_objective"] + v["loss_reward_reconstruction"] + v["loss_kl_belief"])
+               for v in losses)  # fmt: skip
+    assert [e["frames"] for e in summary["history"]["eval"]] == [240, 480]
+    info = json.loads((tmp_path / "run_info.json").read_text())
+    assert info["config"]["algo"]["name"] == "varibad_ppo" and info["config"]["encoder"]["core"] == encoder
+    state, _ = load_checkpoint(tmp_path / "checkpoints")
+    rates = {g["name"]: g["lr"] for g in state["optimizer"]["param_groups"]}
+    assert rates == {"actor": 3e-4, "critic": 3e-4, "encoders": 3e-4, "decoder": 0.002}
+    cfg = _config(f"ckpt_path={tmp_path}", "episodes=1", f"out={tmp_path / 'e.json'}", name="evaluate")
+    result = _recipe("evaluate").run(cfg)
+    assert result["episodes"] == 1 and result["env_id"] == "SemiCircle"
+    assert math.isfinite(result["mean"])
+
+
+@pytest.mark.parametrize(
+    "override,message",
+    [
+        ("algo.rew_pred_type=categorical", "rew_pred_type='categorical' is not a prediction type"),
+        ("algo.reward_decoder_layers=[8,0]", r"reward_decoder_layers must be .*got reward_decoder_layers=\[8, 0\]"),
+        ("algo.rew_loss_coeff=-1", "rew_loss_coeff must be >= 0"),
+        ("algo.subsample_elbos=0", "subsample_elbos must be None .*got subsample_elbos=0"),
+        ("algo.ppo_epochs=0", "ppo_epochs must be an int >= 1, got ppo_epochs=0"),
+        ("algo.num_envs=7", "frames.per_batch=240 must be a multiple of algo.num_envs=7"),
+    ],
+)
+def test_bad_config_values_raise_clear_errors(tmp_path, override, message):
+    with pytest.raises(ValueError, match=message):
+        _recipe("train").train(_config("encoder=gru", override), tmp_path)
+    assert not (tmp_path / "run_info.json").exists()  # before any env or agent is built

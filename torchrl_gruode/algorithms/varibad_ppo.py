@@ -1,0 +1,295 @@
+"""On-policy VariBAD (Zintgraf et al. 2020): PPO on the observation and a belief trained by the ELBO only.
+
+VariBAD's own setting (its off-policy variant, BOReL, is ``algo=varibad``): one
+recurrent encoder of the trajectory (any registered core; ``gru`` in VariBAD) gives
+the belief ``q(m | tau_:t)`` as its Gaussian context; PPO's actor and value heads read
+``(observation, belief mean, belief log-variance)`` (the encoder's ``features="params"``),
+**detached**, so the RL loss does not train the encoder (VariBAD's default,
+``rlloss_through_encoder=False``); the ELBO of
+:class:`~torchrl_gruode.objectives.varibad.BeliefDecoding` (reward decoder, optionally a
+state decoder) and the KL of each belief to the previous one (``N(0, I)`` at a trial
+start; ``loss.kl_weight``, ``loss.kl_prior``) train the encoder and the decoders.
+
+It is RL2's machinery with that belief (:class:`~torchrl_gruode.algorithms.rl2.RL2`:
+the trial, ``TrialEnv``, the acting policy writing ``log pi``, TorchRL's ``ClipPPOLoss``
+and ``GAE``, the on-policy loop of :mod:`torchrl_gruode.training.on_policy`), so the
+belief is carried across the episodes of a trial and reset between trials (``is_init``).
+
+What differs from VariBAD's own code, and why:
+
+* the ELBO is computed at every PPO update, on the update's minibatch of whole fresh
+  trials (one backward with the PPO terms; the roles' gradients are disjoint, so this is
+  the same as separate optimisers). VariBAD's code draws its ELBO batches from a buffer
+  of recent rollouts; here only the current batch is used, which keeps the loop on-policy;
+* every collected step carries its next observation and reward, so every transition of
+  a trial is decoded, its last one too (the off-policy windows store each observation
+  once and drop the last transition). Where a trial chains episodes (the meta tasks'
+  rollouts, ``episodes_per_trial > 1``), the next observation of an episode's last step
+  is the next episode's first one, as the encoder sees it;
+* the first belief has seen the first observation (the encoder reads
+  ``(o_t, a_{t-1}, r_t)``), as in ``algo=varibad``.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import ClassVar, List, Optional  # noqa: UP035 (OmegaConf reads typing's)
+
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+from torchrl.data import TensorSpec
+
+from torchrl_gruode import keys
+from torchrl_gruode.algorithms.base import register_algorithm
+from torchrl_gruode.algorithms.rl2 import RL2, RL2Config, RL2Loss
+from torchrl_gruode.algorithms.varibad import VariBAD
+from torchrl_gruode.modules.encoders import ContextEncoder
+from torchrl_gruode.objectives.recurrent import slice_mask
+from torchrl_gruode.objectives.varibad import BeliefDecoding, TransitionDecoder
+
+__all__ = ["ELBO_OPTIONS", "VariBADPPO", "VariBADPPOConfig", "VariBADPPOLoss"]
+
+#: VariBAD's ELBO options (those of ``algo=varibad`` but SAC's ``alpha_init``), same names and defaults.
+ELBO_OPTIONS = tuple(name for name in VariBAD.option_names() if name != "alpha_init")
+
+_RL2 = inspect.signature(RL2.__init__).parameters
+_VARIBAD = inspect.signature(VariBAD.__init__).parameters
+
+
+class VariBADPPOLoss(BeliefDecoding, RL2Loss):
+    """PPO on ``(observation, detached belief)`` plus VariBAD's ELBO on the belief encoder.
+
+    One pass of the belief encoder over a minibatch of whole trials ``[trials, time]``
+    (padded where ``("collector", "mask")`` is False): its features, detached, feed
+    :class:`~torchrl_gruode.algorithms.rl2.RL2Loss`'s PPO terms (``loss_objective``,
+    ``loss_critic``, ``loss_entropy``); its ``loc``/``scale`` feed the ELBO:
+    ``loss_kl_belief`` (``kl_weight`` times ``kl_belief``, present when ``kl_weight > 0``)
+    and :meth:`~torchrl_gruode.objectives.varibad.BeliefDecoding.decode_beliefs`'s
+    ``loss_reward_reconstruction`` (and ``loss_state_reconstruction``), every real step's
+    transition ``(s_t, a_t, r_{t+1}, s_{t+1})`` decoded by every belief of its trial
+    (``decode_only_past``: by the later ones). :meth:`advantages` is RL2's (the value
+    head on the belief).
+
+    Args:
+        actor_head, value_head: RL2's heads (on the observation and the belief).
+        belief_encoder: the :class:`~torchrl_gruode.modules.ContextEncoder` of the belief.
+
+    Keyword Args:
+        reward_decoder, state_decoder, rew_loss_coeff, state_loss_coeff, input_prev_state,
+            input_action, decode_only_past, sample_latent, subsample_elbos, subsample_decodes:
+            the reconstruction terms, as :class:`~torchrl_gruode.objectives.VariBADLoss`.
+        ppo_options: :class:`~torchrl_gruode.algorithms.rl2.RL2Loss`'s (``clip_epsilon``,
+            ``gamma``, ``kl_weight``, ...).
+
+    Examples:
+        >>> from torchrl_gruode.agents import make_agent
+        >>> loss = make_agent(2, 2, algo="varibad_ppo", encoder="gru", hidden_size=8, context_size=3).loss
+        >>> type(loss.ppo).__name__, loss.shared_encoder, loss.trial_keys
+        ('ClipPPOLoss', True, (('next', 'observation'), ('next', 'reward')))
+    """
+
+    #: The ELBO decodes each step's ``(s_{t+1}, r_{t+1})``: the on-policy loop keeps them.
+    trial_keys = (("next", keys.OBSERVATION), ("next", keys.REWARD))
+
+    def __init__(
+        self,
+        actor_head: TensorDictModuleBase,
+        value_head: TensorDictModuleBase,
+        belief_encoder: ContextEncoder,
+        *,
+        reward_decoder: TransitionDecoder,
+        state_decoder: TransitionDecoder | None = None,
+        rew_loss_coeff: float = 1.0,
+        state_loss_coeff: float = 1.0,
+        input_prev_state: bool = False,
+        input_action: bool = False,
+        decode_only_past: bool = False,
+        sample_latent: bool = True,
+        subsample_elbos: int | None = None,
+        subsample_decodes: int | None = None,
+        **ppo_options,
+    ):
+        super().__init__(actor_head, value_head, belief_encoder, None, **ppo_options)
+        self._init_decoding(
+            reward_decoder=reward_decoder, state_decoder=state_decoder, rew_loss_coeff=rew_loss_coeff,
+            state_loss_coeff=state_loss_coeff, input_prev_state=input_prev_state,
+            input_action=input_action, decode_only_past=decode_only_past, sample_latent=sample_latent,
+            subsample_elbos=subsample_elbos, subsample_decodes=subsample_decodes,
+        )  # fmt: skip
+
+    @property
+    def belief_encoder(self) -> ContextEncoder:
+        """The one encoder: the belief (actor and critic read it)."""
+        return self.actor_encoder
+
+    def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDictBase:
+        """The PPO terms on the detached belief and the ELBO terms of a minibatch of trials.
+
+        ``batch`` is RL2's (see :meth:`~torchrl_gruode.algorithms.rl2.RL2Loss.losses`) with
+        each step's ``("next", "observation")`` and ``("next", "reward")``.
+        """
+        mask = slice_mask(batch)
+        belief = self.belief_encoder.encode(batch, valid=mask)
+        detached = replace(belief, features=belief.features.detach())  # no RL gradient to the encoder
+        terms = self.trial_terms(batch, mask, detached, detached)  # its KL is on loc/scale: the ELBO's
+        if "loss_kl_critic" in terms:
+            terms["loss_kl_belief"] = terms.pop("loss_kl_critic")
+            terms["kl_belief"] = terms.pop("kl_critic")
+        terms.update(
+            self.decode_beliefs(
+                belief.loc, belief.scale, observation=batch.get(keys.OBSERVATION),
+                action=batch.get(keys.ACTION), next_observation=batch.get(("next", keys.OBSERVATION)),
+                next_reward=batch.get(("next", keys.REWARD)), mask=mask, is_init=batch.get(keys.IS_INIT),
+                reduction=self.kl.reduction, transitions=mask,
+            )  # fmt: skip
+        )
+        return TensorDict(terms, batch_size=[])
+
+
+@register_algorithm("varibad_ppo")
+class VariBADPPO(RL2):
+    """On-policy VariBAD: RL2's PPO and trials on ``(observation, detached belief)``, the belief
+    and decoders trained by the ELBO (:class:`VariBADPPOLoss`).
+
+    The agent has one encoder (the belief; :attr:`single_encoder`). Options: RL2's
+    (:class:`~torchrl_gruode.algorithms.rl2.RL2`, the PPO, trial and env options, its
+    defaults) and VariBAD's ELBO options (:data:`ELBO_OPTIONS`, as
+    :class:`~torchrl_gruode.algorithms.varibad.VariBAD`, its defaults and checks). Parameter
+    groups: ``actor``, ``critic`` (the value head), ``encoders``, ``decoder`` (at
+    ``optim.decoder_lr``).
+
+    Examples:
+        >>> from torchrl_gruode.agents import make_agent
+        >>> agent = make_agent(2, 2, algo="varibad_ppo", encoder="gruode", hidden_size=8,
+        ...                    reward_decoder_layers=(16,), decode_state=True)
+        >>> len(agent.encoders), agent.training, sorted(agent.parameter_groups())
+        (1, 'on_policy_rollouts', ['actor', 'critic', 'decoder', 'encoders'])
+        >>> VariBADPPO(rew_pred_type="categorical")
+        Traceback (most recent call last):
+        ...
+        ValueError: rew_pred_type='categorical' is not a prediction type; choose one of ('deterministic', 'gaussian')
+        >>> VariBADPPO(ppo_epochs=0)
+        Traceback (most recent call last):
+        ...
+        ValueError: ppo_epochs must be an int >= 1, got ppo_epochs=0
+    """
+
+    #: One encoder for actor and critic: the belief (``make_agent`` then shares it).
+    single_encoder: ClassVar[bool] = True
+
+    def __init__(
+        self,
+        *,
+        clip_epsilon: float = _RL2["clip_epsilon"].default,
+        entropy_coef: float = _RL2["entropy_coef"].default,
+        critic_coef: float = _RL2["critic_coef"].default,
+        gae_lambda: float = _RL2["gae_lambda"].default,
+        normalize_advantage: bool = _RL2["normalize_advantage"].default,
+        ppo_epochs: int = _RL2["ppo_epochs"].default,
+        num_minibatches: int = _RL2["num_minibatches"].default,
+        episodes_per_trial: int = _RL2["episodes_per_trial"].default,
+        num_envs: int = _RL2["num_envs"].default,
+        parallel_envs: bool = _RL2["parallel_envs"].default,
+        reward_decoder_layers: Sequence[int] = _VARIBAD["reward_decoder_layers"].default,
+        rew_pred_type: str = _VARIBAD["rew_pred_type"].default,
+        rew_loss_coeff: float = _VARIBAD["rew_loss_coeff"].default,
+        input_prev_state: bool = _VARIBAD["input_prev_state"].default,
+        input_action: bool = _VARIBAD["input_action"].default,
+        decode_state: bool = _VARIBAD["decode_state"].default,
+        state_decoder_layers: Sequence[int] = _VARIBAD["state_decoder_layers"].default,
+        state_pred_type: str = _VARIBAD["state_pred_type"].default,
+        state_loss_coeff: float = _VARIBAD["state_loss_coeff"].default,
+        decode_only_past: bool = _VARIBAD["decode_only_past"].default,
+        sample_latent: bool = _VARIBAD["sample_latent"].default,
+        subsample_elbos: int | None = _VARIBAD["subsample_elbos"].default,
+        subsample_decodes: int | None = _VARIBAD["subsample_decodes"].default,
+    ):
+        super().__init__(
+            clip_epsilon=clip_epsilon, entropy_coef=entropy_coef, critic_coef=critic_coef,
+            gae_lambda=gae_lambda, normalize_advantage=normalize_advantage, ppo_epochs=ppo_epochs,
+            num_minibatches=num_minibatches, episodes_per_trial=episodes_per_trial, num_envs=num_envs,
+            parallel_envs=parallel_envs,
+        )  # fmt: skip
+        arguments = locals()
+        elbo = {name: arguments[name] for name in ELBO_OPTIONS}
+        # VariBAD's checks and normalisation of its ELBO options; its decoders are built from them
+        self._elbo = VariBAD(**elbo)
+        for name in ELBO_OPTIONS:
+            setattr(self, name, getattr(self._elbo, name))
+
+    def make_loss(
+        self,
+        actor_head: TensorDictModuleBase,
+        critic_head: TensorDictModuleBase,
+        actor_encoder: ContextEncoder,
+        critic_encoder: ContextEncoder | None,
+        *,
+        action_spec: TensorSpec,
+        **loss_options,
+    ) -> VariBADPPOLoss:
+        """:class:`VariBADPPOLoss` on the belief encoder ``actor_encoder``, with VariBAD's decoders.
+
+        Raises:
+            ValueError: a separate ``critic_encoder`` (VariBAD has one belief).
+        """
+        if critic_encoder is not None and critic_encoder is not actor_encoder:
+            raise ValueError(
+                "algo='varibad_ppo' keeps one belief encoder that actor and critic read: build the "
+                "agent with shared_encoder=True (make_agent does so for it), not a separate critic encoder"
+            )
+        reward_decoder, state_decoder = self._elbo.make_decoders(actor_encoder, action_spec.shape[-1])
+        reconstruction = {name: getattr(self, name) for name in ELBO_OPTIONS if name in _LOSS_OPTIONS}
+        return VariBADPPOLoss(
+            actor_head, critic_head, actor_encoder, reward_decoder=reward_decoder,
+            state_decoder=state_decoder, **reconstruction, **self.ppo_loss_options(loss_options),
+        )  # fmt: skip
+
+    def parameter_groups(self, loss: VariBADPPOLoss, encoders) -> dict[str, list[nn.Parameter]]:
+        """RL2's groups (``actor``, ``critic``, ``encoders``) and ``decoder``."""
+        groups = super().parameter_groups(loss, encoders)
+        groups["decoder"] = loss.decoder_parameters()
+        return groups
+
+
+#: The ELBO options the loss takes (the others shape the decoders).
+_LOSS_OPTIONS = tuple(inspect.signature(VariBADPPOLoss.__init__).parameters)
+
+
+# ------------------------------------------------------------------ config schema
+def _option(name: str, *, factory: bool = False):
+    """A ``make_agent`` field of the schema whose default is ``VariBADPPO``'s (stated in ``__init__``)."""
+    default = inspect.signature(VariBADPPO.__init__).parameters[name].default
+    if factory:
+        return field(default_factory=lambda: default, metadata={"agent": True})
+    return field(default=default, metadata={"agent": True})
+
+
+@dataclass
+class VariBADPPOConfig(RL2Config):
+    """On-policy VariBAD (``algo=varibad_ppo``, ``conf/algo/varibad_ppo.yaml``): RL2's PPO and trial
+    options and VariBAD's ELBO options, defaults ``VariBADPPO``'s (its KL weight is
+    ``loss.kl_weight``, VariBAD's own 1.0; the decoders' rate ``optim.decoder_lr``)."""
+
+    name: str = field(default="varibad_ppo", metadata={"agent": "algo"})
+    reward_decoder_layers: List[int] = _option("reward_decoder_layers", factory=True)  # noqa: UP006
+    rew_pred_type: str = _option("rew_pred_type")  # deterministic | gaussian
+    rew_loss_coeff: float = _option("rew_loss_coeff")
+    input_prev_state: bool = _option("input_prev_state")  # the reward decoder reads s_t
+    input_action: bool = _option("input_action")  # and a_t
+    decode_state: bool = _option("decode_state")  # p(s_{t+1} | s_t, a_t, m)
+    state_decoder_layers: List[int] = _option("state_decoder_layers", factory=True)  # noqa: UP006
+    state_pred_type: str = _option("state_pred_type")
+    state_loss_coeff: float = _option("state_loss_coeff")
+    decode_only_past: bool = _option("decode_only_past")
+    sample_latent: bool = _option("sample_latent")  # False: decode the belief's mean
+    subsample_elbos: Optional[int] = _option("subsample_elbos")  # noqa: UP045
+    subsample_decodes: Optional[int] = _option("subsample_decodes")  # noqa: UP045
+
+
+# Imported here as in rl2.py: the schema imports this package's registry first.
+from torchrl_gruode.training.schema import register_algo_config  # noqa: E402
+
+register_algo_config(VariBADPPOConfig)
