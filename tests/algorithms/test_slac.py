@@ -227,6 +227,23 @@ def test_pretraining_then_sac_through_the_updater():
     assert agent.loss.state_dict()["model_updates"].item() == 3
 
 
+def test_sequential_updates_step_the_model_once_and_reuse_its_latents():
+    """Updater(sequential=True): the critic-side terms (and the model's) stepped first, then the
+    actor pass on the same batch, which neither recomputes nor re-counts the model."""
+    torch.manual_seed(0)
+    agent = tiny_agent(pretrain_updates=2)
+    updater = Updater(agent, make_optimizer(agent, lr=1e-3), sequential=True)
+    calls = []
+    infer = agent.loss.infer
+    agent.loss.infer = lambda batch: calls.append(1) or infer(batch)
+    for step in range(4):
+        metrics = updater.step(window(seed=step))
+        assert metrics["model_updates"].item() == step + 1  # one model update per update
+        assert ("loss_actor" in metrics.keys()) == (step >= 2) and "loss_kl_latent" in metrics.keys()
+        assert all(torch.isfinite(v).all() for v in metrics.values())
+    assert len(calls) == 4  # the model ran once per update (2 pre-training, 2 sequential)
+
+
 def test_options_are_checked():
     for kwargs, message in (
         ({"z1_size": 0}, "z1_size must be an int >= 1, got z1_size=0"),

@@ -178,6 +178,8 @@ class SLACLoss(RecurrentSACLoss):
         self.model_kl_weight = float(model_kl_weight)
         self.pretrain_updates = int(pretrain_updates)
         self.register_buffer("model_updates", torch.zeros((), dtype=torch.long))
+        self._first_pass = None  # (batch, detached latents or None in pre-training) of an actor=False call
+        self._repeat_latent = None  # those latents, while the actor pass reuses them
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -238,14 +240,19 @@ class SLACLoss(RecurrentSACLoss):
         """As :meth:`RecurrentSACLoss.prepare`, with the critic's contexts replaced by the model's
         detached latents ``z_t`` (and ``z_{t+1}`` for the targets); the model's terms in ``outputs``."""
         td_value, td_actor, outputs = super().prepare(batch, actor=actor)
-        seq = self.infer(batch)
-        latent = seq.latent.detach()
+        if self._repeat_latent is not None:  # the actor pass of a sequential update
+            latent, outputs["model"] = self._repeat_latent, {}
+        else:
+            seq = self.infer(batch)
+            latent = seq.latent.detach()
+            outputs["model"] = self.model_terms(batch, seq)
+            if not actor:
+                self._first_pass = (batch, latent)
         key = self.critic_context_key
         for td in (td_value, td_actor):
             if td is not None:
                 td.set(key, latent)
                 td.set(("next", key), shift_left(latent))
-        outputs["model"] = self.model_terms(batch, seq)
         return td_value, td_actor, outputs
 
     def _kl_terms(self, outputs, *, actor: bool) -> dict[str, Tensor]:
@@ -253,13 +260,30 @@ class SLACLoss(RecurrentSACLoss):
         return {"loss_kl_actor": kl["loss_kl_critic"], "kl_actor": kl["kl_critic"], **outputs["model"]}
 
     def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
-        """All terms of one update; during pre-training the model's only."""
-        pretraining = int(self.model_updates) < self.pretrain_updates
+        """All terms of one update; during pre-training the model's only.
+
+        An ``actor=True`` call on the very batch of the previous ``actor=False`` call is the
+        actor pass of a sequential update (``Updater(sequential=True)``: the critic-side
+        terms stepped first): it reuses that pass's latents, returns no model terms (they
+        were stepped with the critic's) and does not count as a model update; during
+        pre-training it returns no terms at all.
+        """
+        first, self._first_pass = self._first_pass, None
+        repeat = actor and first is not None and first[0] is batch
+        # the actor pass of an update belongs to the phase of its critic pass
+        pretraining = first[1] is None if repeat else int(self.model_updates) < self.pretrain_updates
         if pretraining:
-            out = TensorDict(self.model_terms(batch), batch_size=[])
+            out = TensorDict({} if repeat else self.model_terms(batch), batch_size=[])
+            if not actor:
+                self._first_pass = (batch, None)
         else:
-            out = super().losses(batch, actor=actor)
-        with torch.no_grad():
-            self.model_updates += 1
+            self._repeat_latent = first[1] if repeat else None
+            try:
+                out = super().losses(batch, actor=actor)
+            finally:
+                self._repeat_latent = None
+        if not repeat:
+            with torch.no_grad():
+                self.model_updates += 1
         out.set("model_updates", self.model_updates.detach().clone().float())
         return out

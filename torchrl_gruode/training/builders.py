@@ -445,7 +445,10 @@ class Updater:
             out = self._losses(batch, actor=actor)
         if skip:
             out = out.exclude(*skip)
-        total = sum(out[k] for k in out.keys() if k.startswith("loss_"))
+        terms = [out[k] for k in out.keys() if k.startswith("loss_")]
+        if not terms:  # nothing left to step (a loss that trains one part only for a while)
+            return out.detach(), {}
+        total = sum(terms)
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         norms = {
