@@ -74,9 +74,11 @@ class SLAC(SAC):
         model_lr: the model's learning rate (the optimiser's ``model`` group).
         model_kl_weight: the weight of the ELBO's KL term (1: the ELBO).
         observation_std: the observation decoder's fixed scale.
-        pretrain_updates: the first updates train the model only. The recipe
-            interleaves collection and updates, so these are the first update phases
-            (collected with the untrained actor), not one block before collection resumes.
+        pretrain_updates: the first updates train the model only. With
+            ``frames.init_updates=true`` (the first update phase also makes the random
+            frames' updates: 1000 on Pendulum) they run in one block after the random
+            phase, as SLAC's; otherwise over the first update phases, collection going on
+            with the untrained actor.
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
