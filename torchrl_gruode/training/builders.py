@@ -423,8 +423,8 @@ class Updater:
             metrics, norms = self._descend(batch, actor=False)  # the critic's step first
             second, more = self._descend(batch, actor=True, skip=tuple(metrics.keys()))
             metrics.update(second)
-            for name, norm in more.items():
-                norms[name] = norms[name].square().add(norm.square()).sqrt()
+            for name, norm in more.items():  # a pass with no terms gave no norms
+                norms[name] = norm if name not in norms else norms[name].square().add(norm.square()).sqrt()
         else:
             metrics, norms = self._descend(batch, actor=actor)
         for name, norm in norms.items():
