@@ -264,3 +264,19 @@ def test_bad_config_values_raise_clear_errors(tmp_path, override, message):
     with pytest.raises(ValueError, match=message):
         _recipe("train").train(_config("encoder=gru", override), tmp_path)
     assert not (tmp_path / "run_info.json").exists()  # before any env or agent is built
+
+
+def test_resumed_run_replays_the_uninterrupted_one(tmp_path, capsys):
+    """The ELBO draws the decoded latents: a resumed run still replays the same losses."""
+    train = _recipe("train").train
+    full = train(_config("encoder=gru", "checkpoint.every_frames=240"), tmp_path / "full")
+    train(_config("encoder=gru", "frames.total=240"), tmp_path / "cut")
+    capsys.readouterr()
+    resumed = train(_config("encoder=gru", "checkpoint.every_frames=240", "resume=true"), tmp_path / "cut")
+    assert "resumed at 240 frames, 4 updates" in capsys.readouterr().out
+    assert resumed["updates"] == full["updates"] == 8
+    for key in ("loss_objective", "loss_reward_reconstruction", "loss_kl_belief"):
+        torch.testing.assert_close(
+            torch.tensor([v[key] for v in resumed["history"]["losses"]]),
+            torch.tensor([v[key] for v in full["history"]["losses"]]),
+        )

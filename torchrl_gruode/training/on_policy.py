@@ -349,7 +349,6 @@ def train(cfg, run_dir: str | Path) -> dict:
     final_eval_again = run.frames >= cfg.frames.total and not evaluated
     truncate_logs(run.run_dir / "logs", run.frames, redo=("scalars/eval/",) if final_eval_again else ())
     run.logger = make_logger(cfg.logger.backend, run.run_dir, "logs", **logger_kwargs(cfg))
-    env.set_seed(cfg.seed + run.frames)
 
     if run.frames < cfg.frames.total:
         run.collector = Collector(
@@ -358,6 +357,9 @@ def train(cfg, run_dir: str | Path) -> dict:
         )  # fmt: skip
         if state is not None:
             run.collector.load_state_dict(state["collector"])
+        # seeded after the collector's own reset at its construction (it draws a task): the
+        # batch's reset is then the first draw of this seed, as after a checkpoint below
+        env.set_seed(cfg.seed + run.frames)
         bar = loop.ProgressBar(run, total=cfg.frames.total, enabled=cfg.progress)
         with StopOnSignal() as stop:
             for data in run.collector:
