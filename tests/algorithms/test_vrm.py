@@ -228,6 +228,29 @@ def test_the_first_impression_model_is_frozen_after_pretraining():
     assert agent.loss.state_dict()["model_updates"].item() == 4  # the count travels with checkpoints
 
 
+def test_a_sequential_update_counts_once_and_keeps_the_phases():
+    """Updater(sequential=True): the critic-side pass then the actor pass on the same batch; the
+    actor pass reuses the states, adds no model terms and is not a model update."""
+    torch.manual_seed(11)
+    agent = tiny_agent(pretrain_updates=2, model_lr=1e-2)
+    updater = Updater(agent, make_optimizer(agent, lr=3e-4), sequential=True)
+    groups, (fim, klm) = agent.parameter_groups(), (list(m.parameters()) for m in agent.actor_encoder.models)
+    actor0, klm0 = _snapshot(groups["actor"]), _snapshot(klm)
+    for step in range(2):
+        metrics = updater.step(window(seed=step))
+        assert "loss_qvalue" not in metrics.keys() and "loss_actor" not in metrics.keys()
+        assert metrics["model_updates"].item() == step + 1
+    assert not _changed(actor0, groups["actor"]) and not _changed(klm0, klm)
+    fim1 = _snapshot(fim)
+    calls = []
+    encode = agent.actor_encoder.encode_model
+    agent.actor_encoder.encode_model = lambda *a, **k: calls.append(a[0]) or encode(*a, **k)
+    metrics = updater.step(window(seed=2))
+    assert calls == ["first_impression", "keep_learning"]  # one pass of each: the actor pass reuses them
+    assert {*RL_LOSSES, *MODEL_LOSSES} <= set(metrics.keys()) and metrics["model_updates"].item() == 3
+    assert not _changed(fim1, fim) and _changed(klm0, klm) and _changed(actor0, groups["actor"])
+
+
 def _grads(loss, batch, terms):
     out = loss.losses(batch)
     total = sum(out[k] for k in terms)

@@ -151,6 +151,8 @@ class VRMLoss(RecurrentSACLoss):
         self.model_kl_weight = float(model_kl_weight)
         self.pretrain_updates = int(pretrain_updates)
         self.register_buffer("model_updates", torch.zeros((), dtype=torch.long))
+        self._first_pass = None  # (batch, detached states or None while pre-training) of an actor=False call
+        self._repeat_states = None  # those states, while the actor pass of a sequential update reuses them
 
     @property
     def encoder(self) -> VRMEncoder:
@@ -207,10 +209,16 @@ class VRMLoss(RecurrentSACLoss):
         missing = [key for key in self.in_keys if key != k.mask and batch.get(key, None) is None]
         if missing:
             raise KeyError(f"VRMLoss reads {missing}, which the batch lacks (all it reads: loss.in_keys)")
-        with torch.no_grad():  # frozen after pre-training
-            first = self.encoder.encode_model("first_impression", batch, burn_in=self.burn_in)
-        keep = self.encoder.encode_model("keep_learning", batch, burn_in=self.burn_in)
-        states = torch.cat([first.state, keep.state], -1).detach()  # no RL gradient reaches a model
+        if self._repeat_states is not None:  # the actor pass of a sequential update
+            states, model = self._repeat_states, {}
+        else:
+            with torch.no_grad():  # frozen after pre-training
+                first = self.encoder.encode_model("first_impression", batch, burn_in=self.burn_in)
+            keep = self.encoder.encode_model("keep_learning", batch, burn_in=self.burn_in)
+            states = torch.cat([first.state, keep.state], -1).detach()  # no RL gradient reaches a model
+            model = self.model_terms(batch, "keep_learning", keep)
+            if not actor:
+                self._first_pass = (batch, states)
         batch_t = batch[:, self.burn_in :]
         mask = mask[:, self.burn_in :]
         encoded = EncoderOutput(states, torch.ones_like(states), states, ())
@@ -223,7 +231,7 @@ class VRMLoss(RecurrentSACLoss):
             td_actor.set(self.actor_context_key, states)
             td_actor.set(self.critic_context_key, states)
             td_actor.set(keys.MASK, mask)
-        outputs = {"mask": mask, "is_init": is_init, "model": self.model_terms(batch, "keep_learning", keep)}
+        outputs = {"mask": mask, "is_init": is_init, "model": model}
         return td_value, td_actor, outputs
 
     def _kl_terms(self, outputs, *, actor: bool) -> dict[str, Tensor]:
@@ -231,13 +239,30 @@ class VRMLoss(RecurrentSACLoss):
 
     def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
         """All terms of one update: the first-impression model's ELBO while pre-training, then
-        the keep-learning model's ELBO and SAC's terms."""
-        if self.pretraining:
-            out = TensorDict(self.model_terms(batch, "first_impression"), batch_size=[])
+        the keep-learning model's ELBO and SAC's terms.
+
+        An ``actor=True`` call on the very batch of the previous ``actor=False`` call is the
+        actor pass of a sequential update (``Updater(sequential=True)``: the critic-side terms
+        stepped first): it belongs to that pass's phase, reuses its states, returns no model
+        terms (they were stepped with the critic's) and does not count as a model update;
+        during pre-training it returns no terms.
+        """
+        first, self._first_pass = self._first_pass, None
+        repeat = actor and first is not None and first[0] is batch
+        pretraining = first[1] is None if repeat else self.pretraining
+        if pretraining:
+            out = TensorDict({} if repeat else self.model_terms(batch, "first_impression"), batch_size=[])
+            if not actor:
+                self._first_pass = (batch, None)
         else:
-            out = super().losses(batch, actor=actor)
-        with torch.no_grad():
-            self.model_updates += 1
+            self._repeat_states = first[1] if repeat else None
+            try:
+                out = super().losses(batch, actor=actor)
+            finally:
+                self._repeat_states = None
+        if not repeat:
+            with torch.no_grad():
+                self.model_updates += 1
         out.set("model_updates", self.model_updates.detach().clone().float())
         return out
 
