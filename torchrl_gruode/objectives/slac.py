@@ -36,13 +36,14 @@ import math
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
 from torchrl_gruode import keys
 from torchrl_gruode.modules.slac_model import LatentSequence, SLACModel, shift_right
 from torchrl_gruode.objectives.context_kl import gaussian_kl
+from torchrl_gruode.objectives.model_phases import ModelPhases
 from torchrl_gruode.objectives.recurrent import shift_left, slice_mask
 from torchrl_gruode.objectives.sac import RecurrentSACLoss
 
@@ -117,7 +118,7 @@ def latent_elbo(
     }
 
 
-class SLACLoss(RecurrentSACLoss):
+class SLACLoss(ModelPhases, RecurrentSACLoss):
     """SAC on SLAC's latents, plus the model's ELBO (see the module's docstring).
 
     Args:
@@ -176,10 +177,7 @@ class SLACLoss(RecurrentSACLoss):
                          **sac_options)  # fmt: skip
         self.model = model
         self.model_kl_weight = float(model_kl_weight)
-        self.pretrain_updates = int(pretrain_updates)
-        self.register_buffer("model_updates", torch.zeros((), dtype=torch.long))
-        self._first_pass = None  # (batch, detached latents or None in pre-training) of an actor=False call
-        self._repeat_latent = None  # those latents, while the actor pass reuses them
+        self.init_model_phases(pretrain_updates)
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -240,14 +238,14 @@ class SLACLoss(RecurrentSACLoss):
         """As :meth:`RecurrentSACLoss.prepare`, with the critic's contexts replaced by the model's
         detached latents ``z_t`` (and ``z_{t+1}`` for the targets); the model's terms in ``outputs``."""
         td_value, td_actor, outputs = super().prepare(batch, actor=actor)
-        if self._repeat_latent is not None:  # the actor pass of a sequential update
-            latent, outputs["model"] = self._repeat_latent, {}
+        latent = self.reused_states()
+        if latent is not None:  # the actor pass of a sequential update
+            outputs["model"] = {}
         else:
             seq = self.infer(batch)
             latent = seq.latent.detach()
             outputs["model"] = self.model_terms(batch, seq)
-            if not actor:
-                self._first_pass = (batch, latent)
+            self.remember_states(batch, latent, actor=actor)
         key = self.critic_context_key
         for td in (td_value, td_actor):
             if td is not None:
@@ -259,31 +257,7 @@ class SLACLoss(RecurrentSACLoss):
         kl = super()._kl_terms(outputs, actor=actor)  # the one (shared) encoder's: the actor's
         return {"loss_kl_actor": kl["loss_kl_critic"], "kl_actor": kl["kl_critic"], **outputs["model"]}
 
-    def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
-        """All terms of one update; during pre-training the model's only.
-
-        An ``actor=True`` call on the very batch of the previous ``actor=False`` call is the
-        actor pass of a sequential update (``Updater(sequential=True)``: the critic-side
-        terms stepped first): it reuses that pass's latents, returns no model terms (they
-        were stepped with the critic's) and does not count as a model update; during
-        pre-training it returns no terms at all.
-        """
-        first, self._first_pass = self._first_pass, None
-        repeat = actor and first is not None and first[0] is batch
-        # the actor pass of an update belongs to the phase of its critic pass
-        pretraining = first[1] is None if repeat else int(self.model_updates) < self.pretrain_updates
-        if pretraining:
-            out = TensorDict({} if repeat else self.model_terms(batch), batch_size=[])
-            if not actor:
-                self._first_pass = (batch, None)
-        else:
-            self._repeat_latent = first[1] if repeat else None
-            try:
-                out = super().losses(batch, actor=actor)
-            finally:
-                self._repeat_latent = None
-        if not repeat:
-            with torch.no_grad():
-                self.model_updates += 1
-        out.set("model_updates", self.model_updates.detach().clone().float())
-        return out
+    def pretrain_terms(self, batch: TensorDictBase) -> dict:
+        """The model's terms (:meth:`model_terms`): a pre-training update's only ones
+        (:class:`~torchrl_gruode.objectives.model_phases.ModelPhases`)."""
+        return self.model_terms(batch)

@@ -32,7 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torch import Tensor, nn
 
@@ -40,6 +40,7 @@ from torchrl_gruode import keys
 from torchrl_gruode.modules.encoders import EncoderOutput
 from torchrl_gruode.modules.vrm_model import VRMEncoder, VRNNOutput
 from torchrl_gruode.objectives.context_kl import gaussian_kl
+from torchrl_gruode.objectives.model_phases import ModelPhases
 from torchrl_gruode.objectives.recurrent import next_step_mask, shift_left, slice_mask
 from torchrl_gruode.objectives.sac import RecurrentSACLoss
 from torchrl_gruode.objectives.slac import gaussian_log_likelihood
@@ -93,7 +94,7 @@ def vrnn_elbo(out: VRNNOutput, x: Tensor, mask: Tensor, *, observation_size: int
     }
 
 
-class VRMLoss(RecurrentSACLoss):
+class VRMLoss(ModelPhases, RecurrentSACLoss):
     """SAC on VRM's two models' states, plus the trained model's ELBO (see the module's docstring).
 
     Args:
@@ -149,20 +150,12 @@ class VRMLoss(RecurrentSACLoss):
         super().__init__(actor_network, qvalue_network, encoder, None, target_encoders=False,
                          **sac_options)  # fmt: skip
         self.model_kl_weight = float(model_kl_weight)
-        self.pretrain_updates = int(pretrain_updates)
-        self.register_buffer("model_updates", torch.zeros((), dtype=torch.long))
-        self._first_pass = None  # (batch, detached states or None while pre-training) of an actor=False call
-        self._repeat_states = None  # those states, while the actor pass of a sequential update reuses them
+        self.init_model_phases(pretrain_updates)
 
     @property
     def encoder(self) -> VRMEncoder:
         """The models' encoder."""
         return self.actor_encoder
-
-    @property
-    def pretraining(self) -> bool:
-        """Whether the next update is a pre-training one (the first-impression model's)."""
-        return int(self.model_updates) < self.pretrain_updates
 
     @property
     def out_keys(self) -> list[str]:
@@ -209,16 +202,14 @@ class VRMLoss(RecurrentSACLoss):
         missing = [key for key in self.in_keys if key != k.mask and batch.get(key, None) is None]
         if missing:
             raise KeyError(f"VRMLoss reads {missing}, which the batch lacks (all it reads: loss.in_keys)")
-        if self._repeat_states is not None:  # the actor pass of a sequential update
-            states, model = self._repeat_states, {}
-        else:
+        states, model = self.reused_states(), {}
+        if states is None:  # else the actor pass of a sequential update reuses them
             with torch.no_grad():  # frozen after pre-training
                 first = self.encoder.encode_model("first_impression", batch, burn_in=self.burn_in)
             keep = self.encoder.encode_model("keep_learning", batch, burn_in=self.burn_in)
             states = torch.cat([first.state, keep.state], -1).detach()  # no RL gradient reaches a model
             model = self.model_terms(batch, "keep_learning", keep)
-            if not actor:
-                self._first_pass = (batch, states)
+            self.remember_states(batch, states, actor=actor)
         batch_t = batch[:, self.burn_in :]
         mask = mask[:, self.burn_in :]
         encoded = EncoderOutput(states, torch.ones_like(states), states, ())
@@ -237,34 +228,10 @@ class VRMLoss(RecurrentSACLoss):
     def _kl_terms(self, outputs, *, actor: bool) -> dict[str, Tensor]:
         return outputs["model"]  # the models' KL is the ELBO's (no context KL)
 
-    def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
-        """All terms of one update: the first-impression model's ELBO while pre-training, then
-        the keep-learning model's ELBO and SAC's terms.
-
-        An ``actor=True`` call on the very batch of the previous ``actor=False`` call is the
-        actor pass of a sequential update (``Updater(sequential=True)``: the critic-side terms
-        stepped first): it belongs to that pass's phase, reuses its states, returns no model
-        terms (they were stepped with the critic's) and does not count as a model update;
-        during pre-training it returns no terms.
-        """
-        first, self._first_pass = self._first_pass, None
-        repeat = actor and first is not None and first[0] is batch
-        pretraining = first[1] is None if repeat else self.pretraining
-        if pretraining:
-            out = TensorDict({} if repeat else self.model_terms(batch, "first_impression"), batch_size=[])
-            if not actor:
-                self._first_pass = (batch, None)
-        else:
-            self._repeat_states = first[1] if repeat else None
-            try:
-                out = super().losses(batch, actor=actor)
-            finally:
-                self._repeat_states = None
-        if not repeat:
-            with torch.no_grad():
-                self.model_updates += 1
-        out.set("model_updates", self.model_updates.detach().clone().float())
-        return out
+    def pretrain_terms(self, batch: TensorDictBase) -> dict:
+        """The first-impression model's ELBO terms: a pre-training update's only ones
+        (:class:`~torchrl_gruode.objectives.model_phases.ModelPhases`)."""
+        return self.model_terms(batch, "first_impression")
 
     @property
     def in_keys(self) -> list[NestedKey]:
