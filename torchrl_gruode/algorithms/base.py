@@ -193,6 +193,23 @@ class Algorithm:
         raise NotImplementedError(f"{type(self).__name__} must implement make_exploration_policy")
 
     # ------------------------------------------------------------- training
+    def check_one_encoder(self, actor_encoder, critic_encoder, what: str) -> None:
+        """For a :attr:`single_encoder` algorithm's ``make_loss``: the critic encoder is
+        the actor's (or None); ``what`` says what the one encoder is, for the error.
+
+        Examples:
+            >>> from torchrl_gruode.algorithms import get_algorithm
+            >>> get_algorithm("varibad")().check_one_encoder(1, 2, "keeps one belief encoder")
+            Traceback (most recent call last):
+            ...
+            ValueError: algo='varibad' keeps one belief encoder: build the agent with shared_encoder=True (make_agent does so for it), not a separate critic encoder
+        """
+        if critic_encoder is not None and critic_encoder is not actor_encoder:
+            raise ValueError(
+                f"algo={self.name!r} {what}: build the agent with shared_encoder=True "
+                "(make_agent does so for it), not a separate critic encoder"
+            )
+
     def parameter_groups(
         self, loss: LossModule, encoders: list[ContextEncoder]
     ) -> dict[str, list[nn.Parameter]]:

@@ -141,11 +141,7 @@ class PEARL(SAC):
         Raises:
             ValueError: a separate ``critic_encoder`` (PEARL has one context encoder).
         """
-        if critic_encoder is not None and critic_encoder is not actor_encoder:
-            raise ValueError(
-                "algo='pearl' keeps one context encoder that actor and critic read: build the "
-                "agent with shared_encoder=True (make_agent does so for it), not a separate critic encoder"
-            )
+        self.check_one_encoder(actor_encoder, critic_encoder, "keeps one context encoder that actor and critic read")
         for key in ("kl_weight", "kl_prior", "kl_reduction", "target_encoders"):
             loss_options.pop(key, None)
         return PEARLLoss(

@@ -157,11 +157,7 @@ class SLAC(SAC):
         Raises:
             ValueError: a separate ``critic_encoder`` (the critic reads the model).
         """
-        if critic_encoder is not None and critic_encoder is not actor_encoder:
-            raise ValueError(
-                "algo='slac' has one encoder, the actor's (the critic reads the latent model): build "
-                "the agent with shared_encoder=True (make_agent does so for it), not a separate critic encoder"
-            )
+        self.check_one_encoder(actor_encoder, critic_encoder, "has one encoder, the actor's (the critic reads the latent model)")
         model = SLACModel(
             actor_encoder.embed.observation[0].in_features, action_spec.shape[-1],
             z1_size=self.z1_size, z2_size=self.z2_size, layers=self.model_layers,

@@ -141,11 +141,7 @@ class VariBAD(SAC):
         Raises:
             ValueError: a separate ``critic_encoder`` (VariBAD has one belief).
         """
-        if critic_encoder is not None and critic_encoder is not actor_encoder:
-            raise ValueError(
-                "algo='varibad' keeps one belief encoder that actor and critic read: build the "
-                "agent with shared_encoder=True (make_agent does so for it), not a separate critic encoder"
-            )
+        self.check_one_encoder(actor_encoder, critic_encoder, "keeps one belief encoder that actor and critic read")
         loss_options.pop("target_encoders", None)
         reward_decoder, state_decoder = self.make_decoders(actor_encoder, action_spec.shape[-1])
         return VariBADLoss(

@@ -235,11 +235,7 @@ class VariBADPPO(RL2):
         Raises:
             ValueError: a separate ``critic_encoder`` (VariBAD has one belief).
         """
-        if critic_encoder is not None and critic_encoder is not actor_encoder:
-            raise ValueError(
-                "algo='varibad_ppo' keeps one belief encoder that actor and critic read: build the "
-                "agent with shared_encoder=True (make_agent does so for it), not a separate critic encoder"
-            )
+        self.check_one_encoder(actor_encoder, critic_encoder, "keeps one belief encoder that actor and critic read")
         reward_decoder, state_decoder = self._elbo.make_decoders(actor_encoder, action_spec.shape[-1])
         reconstruction = {name: getattr(self, name) for name in ELBO_OPTIONS if name in _LOSS_OPTIONS}
         return VariBADPPOLoss(
