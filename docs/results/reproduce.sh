@@ -7,6 +7,8 @@
 #   bash docs/results/reproduce.sh ablation    # Pendulum-V gruode with loss.target_encoders=false
 #   bash docs/results/reproduce.sh peer        # pomdp-baselines' recurrent-TD3 protocol on Pendulum-V, 5 seeds
 #   bash docs/results/reproduce.sh peer_torch_init  # the same LSTM-TD3 with PyTorch's default initialisation
+#   bash docs/results/reproduce.sh peer_schedule  # LSTM-TD3 peer protocol with the authors' update schedule, 5k frames
+#   bash docs/results/reproduce.sh precision   # Pendulum-V, CartPole-V gruode: bf16 vs fp32 updates, 5 seeds
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
 #
 # Two instances may run side by side (one per core): each run takes a lock folder
@@ -63,6 +65,15 @@ irregular() {  # $1: task
   run irregular "$1-irregular/gru" env="$1-irregular" encoder=gru
 }
 
+precision() {  # the bf16 issue's learning check: bf16 against fp32 updates, at the cpu preset
+  local SEEDS=${SEEDS_PRECISION:-"0 1 2 3 4"}
+  for task in Pendulum-V CartPole-V; do
+    for prec in fp32 bf16; do
+      run precision "$task/gruode-$prec" env="$task" encoder=gruode precision="$prec"
+    done
+  done
+}
+
 ablation() {  # the cheaper option of the update-speed issue: targets read the online encoders
   run ablation "Pendulum-V/gruode-online-targets" env=Pendulum-V encoder=gruode loss.target_encoders=false
 }
@@ -107,6 +118,7 @@ case "${1:-all}" in
     classic Pendulum-V; classic Pendulum-P; irregular Pendulum-V
     classic CartPole-V; classic CartPole-P; irregular CartPole-V; ablation ;;
   ablation) ablation ;;
+  precision) precision ;;
   peer) peer ;;
   peer_torch_init) peer_torch_init ;;
   peer_schedule) peer_schedule ;;
@@ -126,5 +138,5 @@ case "${1:-all}" in
       done
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" | tee -a docs/results/latent/probe.txt
     done ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_torch_init|peer_schedule|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_torch_init|peer_schedule|precision|figures" >&2; exit 2 ;;
 esac
