@@ -66,10 +66,12 @@ irregular() {  # $1: task
 }
 
 precision() {  # the bf16 issue's learning check: bf16 against fp32 updates, at the cpu preset
-  local SEEDS=${SEEDS_PRECISION:-"0 1 2 3 4"}
+  local seed
   for task in Pendulum-V CartPole-V; do
-    for prec in fp32 bf16; do
-      run precision "$task/gruode-$prec" env="$task" encoder=gruode precision="$prec"
+    for seed in ${SEEDS_PRECISION:-0 1 2 3 4}; do  # pairs first, so a partial set is balanced
+      for prec in fp32 bf16; do
+        SEEDS=$seed run precision "$task/gruode-$prec" env="$task" encoder=gruode precision="$prec"
+      done
     done
   done
 }
