@@ -26,7 +26,13 @@ from torchrl_gruode.envs import env_info
 from torchrl_gruode.envs.meta import half_cheetah_dir_task_set, semicircle_task_set, wind_task_set
 from torchrl_gruode.training import evaluate
 from torchrl_gruode.training.config import env_spec
-from torchrl_gruode.training.restore import find_checkpoint, load_agent, read_state
+from torchrl_gruode.training.on_policy import TrialEnv
+from torchrl_gruode.training.restore import (
+    episodes_per_trial,
+    find_checkpoint,
+    load_agent,
+    read_state,
+)
 from torchrl_gruode.training.run_info import package_versions
 from torchrl_gruode.training.validate import EVALUATE_RULES, validate_config
 
@@ -58,7 +64,8 @@ def run(cfg: DictConfig) -> dict:
     ckpt = find_checkpoint(cfg.ckpt_path)
     state_cfg = OmegaConf.create(read_state(ckpt)["config"])
     name, options = env_spec(state_cfg, evaluation=True)
-    meta, max_steps = env_info(name)["meta"], env_info(name)["max_steps"]
+    meta = env_info(name)["meta"]
+    max_steps = env_info(name)["max_steps"] * episodes_per_trial(state_cfg)  # a trial: k episodes
     overrides = {"task_set": cfg.task_set} if meta else {}
     options.update(overrides)
     if meta and cfg.all_tasks:
@@ -122,13 +129,15 @@ def save_video(ckpt: Path, path: Path, *, seed: int, **env_options) -> Path:
     from torchrl.envs import ExplorationType, set_exploration_type
 
     agent, env, cfg, _ = load_agent(ckpt, seed=seed, render_mode="rgb_array", **env_options)
-    gym_env = env.base_env.gym_env
+    base = env.base_env
+    gym_env = (base.env.base_env if isinstance(base, TrialEnv) else base).gym_env
     frames = []
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         start = env.reset()
         frames.append(gym_env.render())
         env.rollout(
-            env_info(env_spec(cfg, evaluation=True)[0])["max_steps"], agent.policy,
+            env_info(env_spec(cfg, evaluation=True)[0])["max_steps"] * episodes_per_trial(cfg),
+            agent.policy,
             auto_reset=False, tensordict=start, break_when_any_done=True,
             callback=lambda *_: frames.append(gym_env.render()),
         )  # fmt: skip

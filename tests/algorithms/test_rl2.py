@@ -21,6 +21,7 @@ from torchrl_gruode.algorithms import RL2, get_algorithm
 from torchrl_gruode.algorithms.rl2 import LOG_PROB_KEY
 from torchrl_gruode.envs import make_env
 from torchrl_gruode.training.on_policy import TrialEnv, make_trial_env, split_trials
+from torchrl_gruode.training.restore import find_checkpoint, load_agent
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -313,3 +314,21 @@ def test_a_batch_that_cuts_trials_warns(tmp_path):
     with pytest.warns(UserWarning, match="not a multiple of the trial length 120"):
         summary = _train()(_config("encoder=gru", "frames.per_batch=180", "frames.total=180"), tmp_path)
     assert summary["updates"] == 4  # 2 epochs x 2 trials: one whole, one cut at 60 steps
+
+
+def test_evaluate_recipe_plays_whole_trials_of_a_multi_episode_rl2_run(tmp_path):
+    _train()(_config("encoder=gru", "env=Pendulum-V", "algo.episodes_per_trial=2", "frames.total=400",
+                     "frames.per_batch=400", "checkpoint.every_frames=400"), tmp_path)  # fmt: skip
+    ckpt = find_checkpoint(tmp_path)
+    agent, env, _, _ = load_agent(ckpt, seed=0)
+    with torch.no_grad():
+        trial = env.rollout(1000, agent.policy)
+    assert trial.shape[-1] == 2 * 200  # two Pendulum episodes of 200 steps: one evaluation episode
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("evaluate", overrides=[f"ckpt_path={tmp_path}", "episodes=2", "video=true",
+                                             f"out={tmp_path / 'e.json'}"])  # fmt: skip
+    result = _recipe("evaluate").run(cfg)
+    assert result["episodes"] == 2
+    from PIL import Image
+
+    assert Image.open(result["video"]).n_frames > 200 + 1  # the whole trial, not its first episode

@@ -17,8 +17,9 @@ from torchrl_gruode.training.checkpoint import (
     safe_load,
 )
 from torchrl_gruode.training.config import agent_kwargs, env_spec
+from torchrl_gruode.training.on_policy import make_trial_env
 
-__all__ = ["find_checkpoint", "read_state", "load_agent"]
+__all__ = ["find_checkpoint", "read_state", "load_agent", "episodes_per_trial"]
 
 
 def find_checkpoint(path: str | Path) -> Path:
@@ -83,7 +84,10 @@ def load_agent(
 
     The env is the run's evaluation env (held-out tasks on meta-RL) unless
     ``evaluation=False``; ``env_options`` go to ``make_env`` on top of the run's
-    (e.g. ``expose_state=True``, ``task_index=3``).
+    (e.g. ``expose_state=True``, ``task_index=3``). A run whose episodes were trials of
+    several env episodes (RL2's ``algo.episodes_per_trial > 1``) gets the same trial env
+    (:func:`~torchrl_gruode.training.on_policy.make_trial_env`), so an evaluation episode
+    is a whole trial, as in the run's own evaluations.
 
     Examples:
         >>> import tempfile, torch
@@ -106,7 +110,11 @@ def load_agent(
     cfg.device = "cpu"
     name, options = env_spec(cfg, evaluation=evaluation)
     options.update(env_options)
-    env = make_task_env(name, seed=seed, **options)
+    trial = episodes_per_trial(cfg)
+    if trial > 1:
+        env = make_trial_env(name, seed=seed, episodes_per_trial=trial, **options)
+    else:
+        env = make_task_env(name, seed=seed, **options)
     agent = make_agent(
         env.observation_spec["observation"].shape[-1],
         env.action_spec.shape[-1],
@@ -118,3 +126,16 @@ def load_agent(
     for primer in agent.primers:
         env.append_transform(primer.clone())
     return agent, env, cfg, state
+
+
+def episodes_per_trial(cfg) -> int:
+    """Env episodes per episode of the run: ``algo.episodes_per_trial`` (RL2's trials), else 1.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> episodes_per_trial(OmegaConf.create({"algo": {"name": "rl2", "episodes_per_trial": 3}}))
+        3
+        >>> episodes_per_trial(OmegaConf.create({"algo": {"name": "sac"}}))
+        1
+    """
+    return int(OmegaConf.select(cfg, "algo.episodes_per_trial", default=1) or 1)
