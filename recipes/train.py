@@ -70,6 +70,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
     run.buffer = make_replay_buffer(
         size=cfg.buffer.size, num_slices=cfg.buffer.num_slices, slice_len=cfg.buffer.slice_len,
         burn_in=cfg.encoder.burn_in, max_episode_steps=env_info(env_name)["max_steps"],
+        inside_episodes=cfg.buffer.inside_episodes, zero_first_inputs=cfg.buffer.zero_first_inputs,
     )  # fmt: skip
     # --- resume: the checkpoint is read and its config compared before any env is built
     state = resume_checkpoint(cfg, run.ckpt_dir, run.buffer)  # None: a fresh start

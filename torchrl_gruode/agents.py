@@ -12,6 +12,8 @@ the exploration policy, the parameter groups and the target updater
 
 from __future__ import annotations
 
+import inspect
+
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -196,6 +198,7 @@ def make_agent(
     action_embedding: int = 16,
     reward_embedding: int = 16,
     num_cells: tuple[int, ...] = (256, 256),
+    head_shortcut: bool = False,
     gamma: float = 0.99,
     kl_weight: float = 0.5,
     kl_prior: str = "previous",
@@ -232,6 +235,10 @@ def make_agent(
         observation_embedding, action_embedding, reward_embedding: embedding sizes;
             0 for the action or the reward drops that input (see :func:`fed_inputs`).
         num_cells: hidden layers of actor and critic MLPs.
+        head_shortcut: the heads read their current inputs through a ReLU embedding,
+            as pomdp-baselines' recurrent actor (``ReLU(W o_t)``, ``observation_embedding``
+            features) and critic (``ReLU(W [o_t, a_t])``, as wide as the encoder's input
+            embedding) do; False (default): the raw ``o_t`` (and ``a_t``).
         gamma, kl_weight, kl_prior, kl_reduction, target_encoders: loss options.
         alpha_init, exploration_noise, policy_noise, noise_clip: algorithm options
             (SAC's initial entropy coefficient; TD3's noises): each goes to the
@@ -297,13 +304,23 @@ def make_agent(
         if shared_encoder
         else make_encoder(observation_size, action_size, name="critic", **enc_kwargs)
     )
+    actor_shortcut, critic_shortcut = {}, {}
+    if head_shortcut:
+        for method in (algorithm.make_actor_head, algorithm.make_critic_head):
+            if "shortcut" not in inspect.signature(method).parameters:
+                raise ValueError(
+                    f"head_shortcut=True: {type(algorithm).__name__}.{method.__name__} takes no "
+                    "shortcut; use head_shortcut=False with this algorithm"
+                )
+        actor_shortcut = {"shortcut": int(observation_embedding)}
+        critic_shortcut = {"shortcut": int(getattr(critic_encoder.embed, "out_features", observation_embedding))}
     actor_head = algorithm.make_actor_head(
         observation_size, action_size, actor_encoder.out_features,
-        action_spec=spec, num_cells=num_cells, context_key=actor_encoder.context_key,
+        action_spec=spec, num_cells=num_cells, context_key=actor_encoder.context_key, **actor_shortcut,
     )  # fmt: skip
     critic_head = algorithm.make_critic_head(
         observation_size, action_size, critic_encoder.out_features,
-        num_cells=num_cells, context_key=CRITIC_CONTEXT,
+        num_cells=num_cells, context_key=CRITIC_CONTEXT, **critic_shortcut,
     )  # fmt: skip
     if check_init(init) == "pomdp_baselines":  # before the loss copies targets and critics
         init_mlp_(actor_head, last_bound=ACTOR_LAST_BOUND)

@@ -22,6 +22,8 @@ import math
 import torch
 from torch import nn
 
+from torchrl_gruode.algorithms.heads import ShortcutEmbedding
+
 __all__ = ["INITS", "init_mlp_", "init_recurrent_", "check_init"]
 
 INITS = ("torch", "pomdp_baselines")
@@ -56,7 +58,10 @@ def init_mlp_(module: nn.Module, *, last_bound: float, hidden_bias: float = 0.1)
         >>> bool((mlp[0].bias == 0.1).all()), bool(mlp[2].weight.abs().max() <= 1e-3)
         (True, True)
     """
-    layers = [m for m in module.modules() if isinstance(m, nn.Linear)]
+    # a head's shortcut embedding keeps PyTorch's initialisation (pomdp-baselines'
+    # FeatureExtractor is a plain nn.Linear); see algorithms.heads.ShortcutEmbedding
+    skip = {id(m.linear) for m in module.modules() if isinstance(m, ShortcutEmbedding)}
+    layers = [m for m in module.modules() if isinstance(m, nn.Linear) and id(m) not in skip]
     if not layers:
         raise ValueError(f"init_mlp_: {type(module).__name__} holds no nn.Linear layer")
     for layer in layers[:-1]:

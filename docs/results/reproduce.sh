@@ -5,8 +5,9 @@
 #   bash docs/results/reproduce.sh classic     # Pendulum-V/P, CartPole-V/P: gruode vs gru vs mlp, 3 seeds
 #   bash docs/results/reproduce.sh irregular   # irregular Pendulum-V, CartPole-V: gruode+dt vs gru+dt vs gru
 #   bash docs/results/reproduce.sh ablation    # Pendulum-V gruode with loss.target_encoders=false
-#   bash docs/results/reproduce.sh peer        # pomdp-baselines' recurrent-TD3 protocol on Pendulum-V, 5 seeds
-#   bash docs/results/reproduce.sh peer_torch_init  # the same LSTM-TD3 with PyTorch's default initialisation
+#   bash docs/results/reproduce.sh peer        # pomdp-baselines' recurrent-TD3 protocol and update on Pendulum-V, 5 seeds
+#   bash docs/results/reproduce.sh peer_init_only   # diagnostic: LSTM-TD3, our update with pomdp-baselines' init only
+#   bash docs/results/reproduce.sh peer_torch_init  # diagnostic: the same with PyTorch's default initialisation
 #   bash docs/results/reproduce.sh peer_schedule  # LSTM-TD3 peer protocol with the authors' update schedule, 5k frames
 #   bash docs/results/reproduce.sh precision   # Pendulum-V, CartPole-V gruode: bf16 vs fp32 updates, 5 seeds
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
@@ -92,25 +93,40 @@ PEER="frames.total=15000 frames.init_random=1000 frames.per_batch=200 updates_pe
   encoder.hidden_size=128 encoder.observation_embedding=32 encoder.action_embedding=8
   encoder.reward_embedding=8 eval.every_frames=1000 eval.episodes=10 checkpoint.every_frames=5000
   log_every_updates=200 progress=false"
+# pomdp-baselines' update itself (docs/results/peer/README.md, items 1-6): its initialisation,
+# its schedule (1000 updates in one block after the random frames; critic step, then the actor
+# on the updated critic), its windows (inside episodes, zero previous action and reward first)
+# and its heads (ReLU embeddings of o and [o, a] next to the hidden state)
+PB="init=pomdp_baselines optim.sequential=true frames.init_updates=true optim.head_shortcut=true
+  buffer.inside_episodes=true buffer.zero_first_inputs=true"
 peer() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer Pendulum-V/lstm-td3 env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=pomdp_baselines $PEER
+  run peer Pendulum-V/lstm-td3 env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 $PB $PEER
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=pomdp_baselines $PEER
+  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 loss.kl_weight=0 $PB $PEER
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode encoder.steps=3 algo=td3 algo.policy_delay=1 init=pomdp_baselines $PEER
+  run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode encoder.steps=3 algo=td3 algo.policy_delay=1 $PB $PEER
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode encoder.steps=3 algo=sac init=pomdp_baselines $PEER
+  run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode encoder.steps=3 algo=sac $PB $PEER
 }
-peer_schedule() {  # diagnostic: pomdp-baselines' update schedule (sequential step, initial burst), 5k frames
+# the earlier peer runs (docs/results/peer/diagnostic/runs/Pendulum-V): our update with only
+# pomdp-baselines' initialisation (peer_init_only, 15k), with PyTorch's (peer_torch_init, 15k),
+# and with its initialisation and schedule (peer_schedule, 5k)
+peer_init_only() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
-  run peer/diagnostic Pendulum-V/lstm-td3-schedule-5k env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=pomdp_baselines $PEER frames.total=5000 optim.sequential=true frames.init_updates=true
+  # shellcheck disable=SC2086
+  run peer/diagnostic Pendulum-V/lstm-td3-init-only env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=pomdp_baselines $PEER
 }
 peer_torch_init() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer Pendulum-V/lstm-td3-torch-init env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=torch $PEER
+  run peer/diagnostic Pendulum-V/lstm-td3-torch-init env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=torch $PEER
+}
+peer_schedule() {
+  local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
+  # shellcheck disable=SC2086
+  run peer/diagnostic Pendulum-V/lstm-td3-schedule-5k env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=pomdp_baselines $PEER frames.total=5000 optim.sequential=true frames.init_updates=true
 }
 
 case "${1:-all}" in
@@ -122,6 +138,7 @@ case "${1:-all}" in
   ablation) ablation ;;
   precision) precision ;;
   peer) peer ;;
+  peer_init_only) peer_init_only ;;
   peer_torch_init) peer_torch_init ;;
   peer_schedule) peer_schedule ;;
   figures)
@@ -140,5 +157,5 @@ case "${1:-all}" in
       done
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" | tee -a docs/results/latent/probe.txt
     done ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_torch_init|peer_schedule|precision|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_torch_init|peer_schedule|precision|figures" >&2; exit 2 ;;
 esac

@@ -48,7 +48,8 @@ def test_same_actions_and_states_as_the_full_policy(algo, encoder, mode, backend
 @pytest.mark.parametrize(
     "kwargs",
     [dict(inputs="o"), dict(inputs="or", features="mean"), dict(inputs="oard", dt_key="dt"),
-     dict(dt_key="dt", steps=3), dict(steps=3), dict(method="rk4")],
+     dict(dt_key="dt", steps=3), dict(steps=3), dict(method="rk4"), dict(head_shortcut=True),
+     dict(head_shortcut=True, algo="td3", encoder="lstm")],
 )  # fmt: skip
 def test_options_are_mirrored(kwargs, backend):
     torch.manual_seed(0)
@@ -57,7 +58,8 @@ def test_options_are_mirrored(kwargs, backend):
     fast, full = agent.exploration_policy, agent.exploration_policy.full_policy
     a, b = act(fast, td, ExplorationType.RANDOM), act(full, td, ExplorationType.RANDOM)
     torch.testing.assert_close(a["action"], b["action"], atol=1e-6, rtol=1e-5)
-    torch.testing.assert_close(a["next", "actor_state"], b["next", "actor_state"], atol=1e-6, rtol=1e-5)
+    for key in agent.actor_encoder.state_keys:
+        torch.testing.assert_close(a["next", key], b["next", key], atol=1e-6, rtol=1e-5, msg=key)
 
 
 def test_weights_are_refreshed_after_an_update():

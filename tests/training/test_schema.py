@@ -163,7 +163,7 @@ def test_agent_kwargs_match_a_hand_written_reference():
         context_size=64, features="params", method="euler", steps=1, dt=0.1, dt_key="dt",
         initial_state="zero", burn_in=0, observation_embedding=32, action_embedding=8,
         reward_embedding=8, kl_weight=0.5, kl_prior="previous", kl_reduction="sum",
-        target_encoders=True, gamma=0.95, num_cells=(128, 128), init="pomdp_baselines",
+        target_encoders=True, gamma=0.95, num_cells=(128, 128), head_shortcut=False, init="pomdp_baselines",
         device="cpu", exploration_noise=0.1, policy_noise=0.2, noise_clip=0.5, actor_q="first",
     )  # fmt: skip
     kwargs = agent_kwargs(cfg)

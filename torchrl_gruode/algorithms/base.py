@@ -148,11 +148,17 @@ class Algorithm:
         num_cells: Sequence[int] = (256, 256),
         observation_key: NestedKey = keys.OBSERVATION,
         context_key: NestedKey = "critic_context",
+        shortcut: int = 0,
     ) -> TensorDictModuleBase:
-        """The critic head; by default the Q MLP of :func:`~torchrl_gruode.algorithms.heads.make_critic_head`."""
+        """The critic head; by default the Q MLP of :func:`~torchrl_gruode.algorithms.heads.make_critic_head`.
+
+        ``shortcut=n`` (``make_agent(head_shortcut=True)``): the head reads ``ReLU(W [o, a])``
+        of ``n`` features instead of the raw ``o`` and ``a``; an algorithm whose heads
+        do not take ``shortcut`` cannot be built with it.
+        """
         return make_critic_head(
             observation_size, action_size, context_size, num_cells=num_cells,
-            observation_key=observation_key, context_key=context_key,
+            observation_key=observation_key, context_key=context_key, shortcut=shortcut,
         )  # fmt: skip
 
     # ------------------------------------------------------------------- loss

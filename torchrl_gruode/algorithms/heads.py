@@ -17,7 +17,7 @@ from torchrl.modules import MLP, ValueOperator
 
 from torchrl_gruode import keys
 
-__all__ = ["MLPHead", "OutputLinear", "bounded_spec", "fp32_output", "make_critic_head"]
+__all__ = ["MLPHead", "OutputLinear", "ShortcutEmbedding", "bounded_spec", "fp32_output", "make_critic_head"]
 
 
 class OutputLinear(nn.Linear):
@@ -64,6 +64,32 @@ def fp32_output(mlp: nn.Sequential) -> nn.Sequential:
     return mlp
 
 
+class ShortcutEmbedding(nn.Module):
+    """``ReLU(Linear(x))``: the embedding a head reads its current inputs through (pomdp-baselines).
+
+    pomdp-baselines' recurrent actor reads ``[h_t, ReLU(W o_t)]`` (the observation's
+    embedding size) and its critic ``[h_t, ReLU(W [o_t, a_t])]`` (the width of the
+    encoder's input embedding); ours, by default, read the raw ``o_t`` (and ``a_t``)
+    next to the context. The layer keeps PyTorch's initialisation under
+    ``init=pomdp_baselines`` (their ``FeatureExtractor`` is a plain ``nn.Linear``):
+    :func:`~torchrl_gruode.initialization.init_mlp_` skips it.
+
+    Examples:
+        >>> import torch
+        >>> ShortcutEmbedding(3, 8)(torch.randn(5, 3)).min() >= 0
+        tensor(True)
+    """
+
+    def __init__(self, in_features: int, out_features: int):
+        super().__init__()
+        if int(out_features) < 1:
+            raise ValueError(f"a shortcut embedding needs out_features >= 1, got out_features={out_features}")
+        self.linear = nn.Linear(in_features, out_features)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.relu(self.linear(x))
+
+
 class MLPHead(nn.Module):
     """A ReLU MLP over the concatenated inputs (TorchRL's ``MLP`` concatenates), then ``out_map``.
 
@@ -72,15 +98,34 @@ class MLPHead(nn.Module):
         num_cells: hidden layer sizes.
         out_map: applied to the MLP's output (``nn.Tanh()``, ``NormalParamExtractor()``, ...).
 
+    Keyword Args:
+        shortcut: ``0`` (default): the MLP reads the inputs as they come. ``n > 0``: every
+            input but the last (the context) is concatenated and embedded by a
+            :class:`ShortcutEmbedding` of ``n`` features first, as pomdp-baselines' heads;
+            ``in_features`` is still the width of the raw inputs.
+        context_features: the last input's width (required with ``shortcut``).
+
     Examples:
         >>> import torch
         >>> head = MLPHead(5, 2, (8,), nn.Tanh())
         >>> head(torch.zeros(3, 4), torch.zeros(3, 1)).shape
         torch.Size([3, 2])
+        >>> head = MLPHead(5, 2, (8,), nn.Tanh(), shortcut=6, context_features=1)
+        >>> head(torch.zeros(3, 4), torch.zeros(3, 1)).shape, head.mlp[0].in_features
+        (torch.Size([3, 2]), 7)
     """
 
-    def __init__(self, in_features: int, out_features: int, num_cells: Sequence[int], out_map: nn.Module):
+    def __init__(
+        self, in_features: int, out_features: int, num_cells: Sequence[int], out_map: nn.Module,
+        *, shortcut: int = 0, context_features: int | None = None,
+    ):  # fmt: skip
         super().__init__()
+        self.shortcut = None
+        if shortcut:
+            if context_features is None:
+                raise ValueError("MLPHead(shortcut=n) needs context_features, the last input's width")
+            self.shortcut = ShortcutEmbedding(in_features - context_features, shortcut)
+            in_features = shortcut + context_features
         # ReLU hidden layers, as the networks of the code the paper builds on
         self.mlp = MLP(
             in_features=in_features, out_features=out_features, num_cells=list(num_cells),
@@ -90,6 +135,9 @@ class MLPHead(nn.Module):
         self.out_map = out_map
 
     def forward(self, *inputs):
+        if self.shortcut is not None:
+            *current, context = inputs
+            inputs = (self.shortcut(torch.cat(current, -1) if len(current) > 1 else current[0]), context)
         return self.out_map(self.mlp(*inputs))
 
 
@@ -113,8 +161,12 @@ def make_critic_head(
     num_cells: Sequence[int] = (256, 256),
     observation_key: NestedKey = keys.OBSERVATION,
     context_key: NestedKey = "critic_context",
+    shortcut: int = 0,
 ) -> ValueOperator:
     """The Q MLP on ``(observation, action, context)``, writing ``"state_action_value"``.
+
+    ``shortcut=n``: the MLP reads ``[ReLU(W [o, a]), context]`` with ``n`` embedding
+    features (pomdp-baselines' critic, see :class:`MLPHead`).
 
     Examples:
         >>> import torch
@@ -124,11 +176,21 @@ def make_critic_head(
         ...                  "critic_context": torch.zeros(5, 8)}, [5])
         >>> q(td)["state_action_value"].shape
         torch.Size([5, 1])
+        >>> q = make_critic_head(3, 2, 8, shortcut=4)
+        >>> q(td)["state_action_value"].shape, q.module.mlp[0].in_features
+        (torch.Size([5, 1]), 12)
     """
+    in_keys = [observation_key, keys.ACTION, context_key]
+    if shortcut:
+        head = MLPHead(
+            observation_size + action_size + context_size, 1, num_cells, nn.Identity(),
+            shortcut=shortcut, context_features=context_size,
+        )  # fmt: skip
+        return ValueOperator(head, in_keys=in_keys)
     net = MLP(
         in_features=observation_size + action_size + context_size,
         out_features=1,
         num_cells=list(num_cells),
         activation_class=nn.ReLU,
     )
-    return ValueOperator(fp32_output(net), in_keys=[observation_key, keys.ACTION, context_key])
+    return ValueOperator(fp32_output(net), in_keys=in_keys)

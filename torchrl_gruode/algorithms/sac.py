@@ -62,9 +62,13 @@ class SAC(Algorithm):
         num_cells: Sequence[int] = (256, 256),
         observation_key: NestedKey = keys.OBSERVATION,
         context_key: NestedKey = ACTOR_CONTEXT,
+        shortcut: int = 0,
     ) -> ProbabilisticActor:
         """A ``ProbabilisticActor``: MLP -> ``(loc, scale)`` -> ``TanhNormal`` over the action box."""
-        net = MLPHead(observation_size + context_size, 2 * action_size, num_cells, NormalParamExtractor())
+        net = MLPHead(
+            observation_size + context_size, 2 * action_size, num_cells, NormalParamExtractor(),
+            shortcut=shortcut, context_features=context_size,
+        )  # fmt: skip
         module = TensorDictModule(net, in_keys=[observation_key, context_key], out_keys=["loc", "scale"])
         return ProbabilisticActor(
             module,

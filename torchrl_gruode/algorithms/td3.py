@@ -83,9 +83,13 @@ class TD3(Algorithm):
         num_cells: Sequence[int] = (256, 256),
         observation_key: NestedKey = keys.OBSERVATION,
         context_key: NestedKey = ACTOR_CONTEXT,
+        shortcut: int = 0,
     ) -> TensorDictModule:
         """MLP -> tanh, writing ``"action"`` in ``[-1, 1]``."""
-        net = MLPHead(observation_size + context_size, action_size, num_cells, nn.Tanh())
+        net = MLPHead(
+            observation_size + context_size, action_size, num_cells, nn.Tanh(),
+            shortcut=shortcut, context_features=context_size,
+        )  # fmt: skip
         return TensorDictModule(net, in_keys=[observation_key, context_key], out_keys=[keys.ACTION])
 
     def make_loss(

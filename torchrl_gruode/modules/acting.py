@@ -175,16 +175,22 @@ class _HeadStep:
 
     def _build(self, dry: bool):
         lins = [m for m in self.layers if isinstance(m, nn.Linear)]
-        sources = [p for lin in lins for p in (lin.weight, lin.bias)]
+        shortcut = getattr(self.head, "shortcut", None)
+        extra = [shortcut.linear] if shortcut is not None else []
+        sources = [p for lin in lins + extra for p in (lin.weight, lin.bias)]
         if dry:
             return sources, None
         values = {}
         for i, lin in enumerate(lins):
             values.update(transposed_linear(lin, str(i)))
+        if extra:
+            values.update(transposed_linear(extra[0], "shortcut"))
         return sources, values
 
     def __call__(self, xp, obs, features):
         w = self.weights.get(xp)
+        if "shortcut_w" in w:  # pomdp-baselines' heads: ReLU(W o) next to the context
+            obs = xp.relu(xp.addmm(w["shortcut_b"], obs, w["shortcut_w"]))
         y, k = xp.cat([obs, features]), 0
         for layer in self.layers:
             if isinstance(layer, nn.Linear):

@@ -19,6 +19,7 @@ from torchrl.envs import EnvBase
 from torchrl_gruode import keys
 from torchrl_gruode.agents import Agent
 from torchrl_gruode.envs import make_env
+from torchrl_gruode.training.window_start import ZeroWindowStart
 
 __all__ = [
     "task_name",
@@ -102,6 +103,8 @@ def make_replay_buffer(
     burn_in: int = 0,
     device: str = "cpu",
     max_episode_steps: int | None = None,
+    inside_episodes: bool = False,
+    zero_first_inputs: bool = False,
 ) -> TensorDictReplayBuffer:
     """A TorchRL replay buffer sampling ``[num_slices, window]`` batches of slices or whole episodes.
 
@@ -128,6 +131,12 @@ def make_replay_buffer(
         device: the storage's device.
         max_episode_steps: the env's episode length (``env_info(name)["max_steps"]``);
             required with ``slice_len=-1``.
+        inside_episodes: windows start only where they fit inside their episode
+            (no ``span``; pomdp-baselines' valid starts); an episode shorter than a
+            window is still sampled whole, padded. False (default): any start.
+        zero_first_inputs: zero the previous action and reward at each window's
+            first step, as pomdp-baselines builds its windows
+            (:class:`~torchrl_gruode.training.window_start.ZeroWindowStart`).
 
     Examples:
         >>> rb = make_replay_buffer(size=1000, num_slices=4, slice_len=8)
@@ -170,7 +179,7 @@ def make_replay_buffer(
         traj_key=TRAJ_KEY,
         strict_length=False,
         # whole episodes: no span, so that the window (longer than any episode) starts at 0
-        span=False if whole_episodes else (False, True),
+        span=False if whole_episodes or inside_episodes else (False, True),
         output_layout="batch_time",
     )
     cls = EpisodeReplayBuffer if whole_episodes else TensorDictReplayBuffer
@@ -178,6 +187,7 @@ def make_replay_buffer(
         storage=LazyTensorStorage(int(size), device=device),
         sampler=sampler,
         batch_size=int(num_slices) * window,
+        transform=ZeroWindowStart() if zero_first_inputs else None,
     )
 
 

@@ -102,6 +102,10 @@ class BufferConfig:
     size: int = 1_000_000  # transitions
     num_slices: int = 64  # slices per batch
     slice_len: int = 64  # steps per slice (the sampler draws one more for the targets); -1: episodes
+    # pomdp-baselines' windows: starts only where a slice fits inside its episode, and a zero
+    # previous action and reward at every window's first step (no effect with slice_len=-1)
+    inside_episodes: bool = False
+    zero_first_inputs: bool = False
 
 
 @dataclass
@@ -119,6 +123,9 @@ class OptimConfig:
     # (two forward passes per update); False: one joint step (see training.Updater)
     sequential: bool = False
     num_cells: List[int] = _agent(factory=lambda: [256, 256])  # noqa: UP006
+    # the heads read ReLU(W o) (actor) and ReLU(W [o, a]) (critic) next to the context, as
+    # pomdp-baselines' recurrent heads; false: the raw o (and a)
+    head_shortcut: bool = _agent(False)
 
 
 @dataclass

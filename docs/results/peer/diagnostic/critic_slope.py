@@ -35,7 +35,10 @@ def measure(updater, batch):
     td = td_actor.select(*loss.actor_network.in_keys, strict=False)
     head = updater.agent.actor_head.module
     with loss.actor_network_params.to_module(loss.actor_network), torch.no_grad():
-        pre = head.mlp(td["observation"], td[loss.actor_context_key])
+        obs = td["observation"]
+        if getattr(head, "shortcut", None) is not None:  # optim.head_shortcut=true
+            obs = head.shortcut(obs)
+        pre = head.mlp(obs, td[loss.actor_context_key])
         td = loss.actor_network(td)
     action = td[keys.ACTION].detach().requires_grad_(True)
     q_in = td.select(*loss.qvalue_network.in_keys, strict=False).set(keys.ACTION, action)
