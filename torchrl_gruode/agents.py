@@ -13,7 +13,6 @@ the exploration policy, the parameter groups and the target updater
 from __future__ import annotations
 
 import inspect
-
 from dataclasses import dataclass, field
 from typing import Literal
 
