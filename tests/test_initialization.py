@@ -78,7 +78,9 @@ def test_the_config_key_reaches_make_agent():
 
     conf = str(Path(__file__).resolve().parents[1] / "conf")
     with initialize_config_dir(config_dir=conf, version_base="1.3"):
-        assert agent_kwargs(compose("train"))["init"] == "torch"
+        # the task families select the authors' initialisation; the CPU preset pins PyTorch's
+        assert agent_kwargs(compose("train"))["init"] == "pomdp_baselines"
+        assert agent_kwargs(compose("train", overrides=["experiment=cpu_classic"]))["init"] == "torch"
         cfg = compose("train", overrides=["init=pomdp_baselines", "algo=td3", "encoder=lstm"])
     kwargs = agent_kwargs(cfg) | {"hidden_size": 8}
     agent = make_agent(1, 1, **kwargs)

@@ -12,7 +12,6 @@ the exploration policy, the parameter groups and the target updater
 
 from __future__ import annotations
 
-import inspect
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -237,7 +236,9 @@ def make_agent(
         head_shortcut: the heads read their current inputs through a ReLU embedding,
             as pomdp-baselines' recurrent actor (``ReLU(W o_t)``, ``observation_embedding``
             features) and critic (``ReLU(W [o_t, a_t])``, as wide as the encoder's input
-            embedding) do; False (default): the raw ``o_t`` (and ``a_t``).
+            embedding) do; False (default): the raw ``o_t`` (and ``a_t``). Ignored by the
+            algorithms with heads of their own design (``Algorithm.head_shortcut`` False:
+            PEARL, VariBAD, SLAC, VRM, RL2).
         gamma, kl_weight, kl_prior, kl_reduction, target_encoders: loss options.
         alpha_init, exploration_noise, policy_noise, noise_clip: algorithm options
             (SAC's initial entropy coefficient; TD3's noises): each goes to the
@@ -303,16 +304,12 @@ def make_agent(
         if shared_encoder
         else make_encoder(observation_size, action_size, name="critic", **enc_kwargs)
     )
-    actor_shortcut, critic_shortcut = {}, {}
-    if head_shortcut:
-        for method in (algorithm.make_actor_head, algorithm.make_critic_head):
-            if "shortcut" not in inspect.signature(method).parameters:
-                raise ValueError(
-                    f"head_shortcut=True: {type(algorithm).__name__}.{method.__name__} takes no "
-                    "shortcut; use head_shortcut=False with this algorithm"
-                )
+    # head_shortcut applies to the algorithms built on the authors' networks (SAC, TD3); the
+    # baselines with heads of their own design ignore it (Algorithm.head_shortcut)
+    actor_shortcut = critic_shortcut = {}
+    if head_shortcut and algorithm.head_shortcut:
         actor_shortcut = {"shortcut": int(observation_embedding)}
-        critic_shortcut = {"shortcut": int(getattr(critic_encoder.embed, "out_features", observation_embedding))}
+        critic_shortcut = {"shortcut": int(critic_encoder.embed.out_features)}
     actor_head = algorithm.make_actor_head(
         observation_size, action_size, actor_encoder.out_features,
         action_spec=spec, num_cells=num_cells, context_key=actor_encoder.context_key, **actor_shortcut,

@@ -8,15 +8,20 @@
 # is pinned here, so that these runs stay the ones committed under docs/results: gamma
 # 0.99, embeddings 32/16/16 and one Euler step per interval (not the settings of the
 # code the paper runs, REFERENCE.md section 5: gamma 0.9, 32 whole episodes, 32/8/8, 3
-# sub-steps).
+# sub-steps), and our own update (PyTorch's initialisation, one joint step, heads on the raw
+# o and a, windows from any step; not the authors' update, conf/task_family/authors_update.yaml).
+init: torch
 frames:
   total: 20000
   init_random: 1000
   per_batch: 200
+  init_updates: false
 updates_per_frame: 1.0
 buffer:
   num_slices: 16
   slice_len: 32
+  inside_episodes: false
+  zero_first_inputs: false
 encoder:
   hidden_size: 64
   context_size: 32
@@ -27,6 +32,8 @@ encoder:
 optim:
   gamma: 0.99
   num_cells: [128, 128]
+  sequential: false
+  head_shortcut: false
 eval:
   every_frames: 1000
   episodes: 5

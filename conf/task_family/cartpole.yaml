@@ -5,6 +5,9 @@
 # Episode length 1000. The authors count rollouts (episodes), we count frames: an episode
 # that fails early is shorter than 1000 steps, so 5 random rollouts are far fewer frames than
 # frames.init_random below, and an update phase comes every 1000 frames, not after each episode.
+defaults:
+  - authors_update     # the authors' update (initialisation, order, heads, windows)
+  - _self_
 optim:
   gamma: 0.9
   num_cells: [128, 128]
@@ -22,5 +25,6 @@ encoder:
 frames:
   init_random: 5000      # 5 random rollouts x 1000 steps
   per_batch: 1000        # 1 rollout per iteration
+  init_updates: true     # init_random x updates_per_frame updates in one block first (learner.py)
   total: 1000000         # 1000 iterations x 1 rollout x 1000 steps
 updates_per_frame: 1.0   # 1.0 update per collected frame

@@ -2,6 +2,9 @@
 # HalfCheetahDir and HalfCheetahDir-F: the settings of the code the paper runs (the authors'
 # configs/, as pomdp-baselines'; ../shared/REFERENCE.md section 5).
 # An episode is 2 rollouts of 200 steps on one task: 400 steps.
+defaults:
+  - authors_update     # the authors' update (initialisation, order, heads, windows)
+  - _self_
 optim:
   gamma: 0.99
   num_cells: [128, 128, 128]

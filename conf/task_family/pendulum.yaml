@@ -2,6 +2,9 @@
 # Pendulum-P, -V, -F and their irregular versions: the settings of the code the paper runs
 # (the authors' configs/, as pomdp-baselines'; ../shared/REFERENCE.md section 5).
 # Episode length 200; an iteration collects rollouts, then updates (see conf/train.yaml).
+defaults:
+  - authors_update     # the authors' update (initialisation, order, heads, windows)
+  - _self_
 optim:
   gamma: 0.9
   num_cells: [128, 128]
@@ -16,5 +19,6 @@ encoder:
 frames:
   init_random: 1000      # 5 random rollouts x 200 steps
   per_batch: 200         # 1 rollout per iteration
+  init_updates: true     # init_random x updates_per_frame updates in one block first (learner.py)
   total: 50000           # 250 iterations x 1 rollout x 200 steps
 updates_per_frame: 1.0   # 1.0 update per collected frame

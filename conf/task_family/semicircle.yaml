@@ -2,6 +2,9 @@
 # SemiCircle (point robot, sparse reward) and SemiCircle-F: the settings of the code the
 # paper runs (the authors' configs/, as pomdp-baselines'; ../shared/REFERENCE.md section 5).
 # An episode is 2 rollouts of 60 steps on one task: 120 steps.
+defaults:
+  - authors_update     # the authors' update (initialisation, order, heads, windows)
+  - _self_
 optim:
   gamma: 0.9
   num_cells: [128, 128]

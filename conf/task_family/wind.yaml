@@ -2,6 +2,9 @@
 # Wind (point robot pushed by a per-task drift) and Wind-F: the settings of the code the
 # paper runs (the authors' configs/, as pomdp-baselines'; ../shared/REFERENCE.md section 5).
 # Episode length 75.
+defaults:
+  - authors_update     # the authors' update (initialisation, order, heads, windows)
+  - _self_
 optim:
   gamma: 0.9
   num_cells: [128, 128]

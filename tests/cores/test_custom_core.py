@@ -110,6 +110,7 @@ def test_a_registered_core_trains_400_frames_through_the_recipe(leaky, tmp_path,
         "buffer.size=10000", "eval.every_frames=400", "eval.episodes=1",
         "checkpoint.every_frames=400", "progress=false", "log_every_updates=1",
         "encoder.hidden_size=8", "encoder.context_size=3", "optim.num_cells=[16,16]",
+        "frames.init_updates=false",  # the update count below is the plain schedule's
     ]  # fmt: skip
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("train", overrides=overrides)

@@ -35,7 +35,8 @@ from torchrl_gruode.training.config import agent_kwargs, env_spec
 
 ROOT = Path(__file__).resolve().parents[2]
 GOLDEN = Path(__file__).with_name("golden.json")
-SIZES = ["encoder.hidden_size=8", "encoder.context_size=3", "optim.num_cells=[16,16]"]
+SIZES = ["encoder.hidden_size=8", "encoder.context_size=3", "optim.num_cells=[16,16]",
+         "init=torch", "optim.head_shortcut=false"]  # the update the numbers were recorded with
 #: name -> overrides; the six encoder configs plus the dt, stored-state and burn-in paths
 CASES = {
     "gruode": ["encoder=gruode"],

@@ -126,7 +126,13 @@ def test_evaluate_recipe_on_an_untrained_agent(tmp_path):
     from PIL import Image
 
     gif = Image.open(result["video"])
-    assert gif.n_frames == 200 and gif.size[0] > 100  # the reset frame and one per step
+    # the reset frame and one per step, 50 ms each: Pillow merges identical consecutive
+    # frames (an untrained actor can hold the pendulum still) and adds up their durations
+    total_ms = 0
+    for i in range(gif.n_frames):
+        gif.seek(i)
+        total_ms += gif.info["duration"]
+    assert total_ms == 200 * 50 and gif.size[0] > 100
 
 
 def test_evaluate_recipe_sweeps_held_out_meta_tasks(tmp_path):

@@ -128,9 +128,15 @@ def test_pomdp_baselines_init_leaves_the_shortcut_at_pytorch_init():
     assert torch.all(mlp_first.bias == 0.1)
 
 
-def test_shortcut_with_an_algorithm_whose_heads_lack_it_is_a_clear_error():
-    with pytest.raises(ValueError, match="head_shortcut=True: RL2.make_actor_head takes no shortcut"):
-        make_agent(3, 1, algo="rl2", encoder="gru", hidden_size=8, head_shortcut=True)
+def test_an_algorithm_with_heads_of_its_own_design_ignores_the_shortcut():
+    torch.manual_seed(0)
+    plain = make_agent(3, 1, algo="rl2", encoder="gru", hidden_size=8)
+    torch.manual_seed(0)
+    agent = make_agent(3, 1, algo="rl2", encoder="gru", hidden_size=8, head_shortcut=True)
+    assert [n for n, _ in agent.loss.named_parameters()] == [n for n, _ in plain.loss.named_parameters()]
+    assert not any("shortcut" in n for n, _ in agent.loss.named_parameters())
+    pearl = make_agent(3, 1, algo="pearl", encoder="gru", hidden_size=8, head_shortcut=True)
+    assert not any("shortcut" in n for n, _ in pearl.loss.named_parameters())
 
 
 def test_shortcut_embedding_needs_a_width():

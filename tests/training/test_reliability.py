@@ -32,6 +32,7 @@ TINY = [
     "buffer.num_slices=4", "buffer.slice_len=8", "buffer.size=10000", "eval.every_frames=1000",
     "eval.episodes=1", "checkpoint.every_frames=100", "progress=false", "log_every_updates=1",
     "encoder.hidden_size=16", "encoder.context_size=4", "optim.num_cells=[32,32]", "algo=sac",
+    "frames.init_updates=false", "optim.sequential=false",  # the counts below: one joint step per update
 ]  # fmt: skip
 
 

@@ -163,7 +163,7 @@ def test_agent_kwargs_match_a_hand_written_reference():
         context_size=64, features="params", method="euler", steps=1, dt=0.1, dt_key="dt",
         initial_state="zero", burn_in=0, observation_embedding=32, action_embedding=8,
         reward_embedding=8, kl_weight=0.5, kl_prior="previous", kl_reduction="sum",
-        target_encoders=True, gamma=0.95, num_cells=(128, 128), head_shortcut=False, init="pomdp_baselines",
+        target_encoders=True, gamma=0.95, num_cells=(128, 128), head_shortcut=True, init="pomdp_baselines",
         device="cpu", exploration_noise=0.1, policy_noise=0.2, noise_clip=0.5, actor_q="first",
     )  # fmt: skip
     kwargs = agent_kwargs(cfg)
@@ -238,6 +238,15 @@ def _renamed(override: str) -> str:
     return f"{RENAMED.get(key, key)}={value}"
 
 
+def _only_keys_of(config: dict, reference: dict) -> dict:
+    """``config`` without the keys ``reference`` lacks (at every depth)."""
+    return {
+        k: _only_keys_of(v, reference[k]) if isinstance(v, dict) and isinstance(reference[k], dict) else v
+        for k, v in config.items()
+        if k in reference
+    }
+
+
 def test_recorded_runs_compare_with_the_configs_they_compose_now():
     """Every kind of run under docs/results, composed again from its command line: the resume
     config-diff finds no difference but the keys added after the run (absent from it), and
@@ -253,6 +262,9 @@ def test_recorded_runs_compare_with_the_configs_they_compose_now():
                                          resolve=True)  # fmt: skip
             diffs = config_differences(upgrade_config(saved), now)
             assert all("<absent> (saved)" in d for d in diffs), (path, diffs)
+            # a key added after the run ran at the schema's default (new options default to
+            # the old behaviour), whatever a task family sets it to now
+            now = _only_keys_of(now, upgrade_config(saved))
             assert agent_kwargs(saved) == agent_kwargs(now), path  # the same agent
             assert env_spec(saved) == env_spec(now), path
 

@@ -82,6 +82,12 @@ def test_env_config_composes_the_settings_of_the_code_the_paper_runs(env_file):
         assert round(cfg.frames.per_batch * cfg.updates_per_frame) == updates
     assert enc.steps == 3  # GRU-ODE: 3 Euler sub-steps of dt / 3
     assert cfg.optim.lr == 3e-4 and cfg.optim.tau == 0.005 and cfg.buffer.size == 1_000_000
+    # the authors' update: their initialisation, order, heads and windows everywhere; the
+    # block of first updates where the ratio is a float (learner.py), not on the meta tasks
+    assert cfg.init == "pomdp_baselines"
+    assert cfg.optim.sequential and cfg.optim.head_shortcut
+    assert cfg.buffer.inside_episodes and cfg.buffer.zero_first_inputs
+    assert cfg.frames.init_updates == isinstance(updates, float)
 
 
 def test_the_command_line_and_presets_win_over_the_task_family():
@@ -117,6 +123,10 @@ CPU_CLASSIC = {
     ("encoder", "reward_embedding"): 16, ("encoder", "steps"): 1, ("optim", "gamma"): 0.99,
     ("optim", "num_cells"): [128, 128], ("eval", "every_frames"): 1000, ("eval", "episodes"): 5,
     ("checkpoint", "every_frames"): 5000, ("log_every_updates",): 200,
+    # and our own update, from before the authors' became the families' default
+    ("init",): "torch", ("frames", "init_updates"): False, ("optim", "sequential"): False,
+    ("optim", "head_shortcut"): False, ("buffer", "inside_episodes"): False,
+    ("buffer", "zero_first_inputs"): False,
 }  # fmt: skip
 
 

@@ -67,6 +67,11 @@ class Algorithm:
         has_targets: whether the loss keeps target networks (a ``SoftUpdate`` moves them).
         log_prob_key: where the exploration policy writes ``log pi(a | history)``; an
             ``"on_policy_rollouts"`` algorithm must name it (its update reads it).
+        head_shortcut: whether ``make_agent(head_shortcut=True)`` applies: the heads of
+            the authors' (pomdp-baselines') networks, ``ReLU`` embeddings of the current
+            observation (and action) next to the context. True for SAC and TD3; the
+            baselines with heads of their own papers' design (PEARL, VariBAD, SLAC, VRM,
+            RL2) keep them and ignore the option.
 
     Examples:
         >>> from torchrl_gruode.algorithms import get_algorithm
@@ -81,6 +86,7 @@ class Algorithm:
     training: ClassVar[Literal["off_policy_slices", "on_policy_rollouts"]] = "off_policy_slices"
     has_targets: ClassVar[bool] = True
     log_prob_key: ClassVar[NestedKey | None] = None
+    head_shortcut: ClassVar[bool] = False
 
     # ---------------------------------------------------------------- options
     @classmethod

@@ -83,6 +83,7 @@ class PEARL(SAC):
 
     #: One encoder for actor and critic: PEARL's context encoder.
     single_encoder: ClassVar[bool] = True
+    head_shortcut: ClassVar[bool] = False  # its paper's heads (raw inputs)
 
     def __init__(
         self,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import ClassVar
 
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
@@ -44,6 +45,8 @@ class SAC(Algorithm):
         ...
         ValueError: alpha_init must be > 0 (the initial entropy coefficient), got alpha_init=0.0
     """
+
+    head_shortcut: ClassVar[bool] = True  # the authors' heads (make_agent(head_shortcut=True))
 
     def __init__(self, *, alpha_init: float = 0.2):
         if not alpha_init > 0:

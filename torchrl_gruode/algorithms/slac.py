@@ -94,6 +94,7 @@ class SLAC(SAC):
 
     #: One encoder: the actor's history (the critic reads the model's latents).
     single_encoder: ClassVar[bool] = True
+    head_shortcut: ClassVar[bool] = False  # its paper's heads (raw inputs)
 
     def __init__(
         self,

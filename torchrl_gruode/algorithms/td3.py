@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import ClassVar
 
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
@@ -52,6 +53,8 @@ class TD3(Algorithm):
         ...
         ValueError: noise_clip must be >= 0, got noise_clip=-1
     """
+
+    head_shortcut: ClassVar[bool] = True  # the authors' heads (make_agent(head_shortcut=True))
 
     def __init__(
         self,

@@ -90,6 +90,7 @@ class VariBAD(SAC):
 
     #: One encoder for actor and critic: the belief (``make_agent`` then shares it).
     single_encoder: ClassVar[bool] = True
+    head_shortcut: ClassVar[bool] = False  # its paper's heads (raw inputs)
 
     def __init__(
         self,

@@ -114,6 +114,7 @@ class VRM(SAC):
 
     #: One encoder for actor and critic: the two models.
     single_encoder: ClassVar[bool] = True
+    head_shortcut: ClassVar[bool] = False  # its paper's heads (raw inputs)
 
     def __init__(
         self,

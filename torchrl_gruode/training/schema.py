@@ -418,7 +418,7 @@ def agent_fields(node: DictConfig, prefix: str = "") -> dict[str, Any]:
 
     Examples:
         >>> agent_fields(OmegaConf.structured(OptimConfig))
-        {'gamma': 0.99, 'num_cells': (256, 256)}
+        {'gamma': 0.99, 'num_cells': (256, 256), 'head_shortcut': False}
         >>> agent_fields(OmegaConf.structured(EncoderConfig), "encoder")
         Traceback (most recent call last):
         ...
