@@ -217,3 +217,28 @@ def test_optimised_passes_equal_the_unoptimised_reference(algo, dt_key, no_sampl
         assert (g is None) == (r is None)
         if r is not None:
             torch.testing.assert_close(g, r, atol=1e-10, rtol=1e-8)
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_the_loop_over_critics_gives_what_vmap_gives(algo, no_sampling_noise):
+    """The losses run TorchRL's loop over the critics (``deactivate_vmap``, faster on a CPU):
+    the same losses and gradients as TorchRL's vmap over them."""
+    results = []
+    for loop in (True, False):
+        agent = agent_for(algo, "gru")
+        assert agent.loss.deactivate_vmap  # the default
+        if not loop:
+            agent.loss.deactivate_vmap = False
+            agent.loss._make_vmap()
+        torch.manual_seed(1)
+        out = agent.loss.losses(slices())
+        total = sum(v for k, v in out.items() if k.startswith("loss_"))
+        grads = torch.autograd.grad(total, [p for p in agent.loss.parameters() if p.requires_grad],
+                                    allow_unused=True)  # fmt: skip
+        results.append(({k: v.detach() for k, v in out.items() if k.startswith("loss_")}, grads))
+    (loop_losses, loop_grads), (vmap_losses, vmap_grads) = results
+    for key in loop_losses:
+        torch.testing.assert_close(loop_losses[key], vmap_losses[key], msg=key)
+    for a, b in zip(loop_grads, vmap_grads):
+        if a is not None or b is not None:
+            torch.testing.assert_close(a, b)

@@ -116,6 +116,10 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
             alpha_init=alpha_init,
             action_spec=action_spec,
             delay_qvalue=True,
+            # TorchRL's loop over the critics instead of vmap: the same numbers, and on a CPU
+            # ~50 ms less per update at the paper's sizes (vmap's batched weight-gradient
+            # products copy their transposed [2, 256, 4160] operands; README "Benchmarks")
+            deactivate_vmap=True,
         )
         self._register_encoders(
             actor_encoder,

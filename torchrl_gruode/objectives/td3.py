@@ -105,6 +105,7 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
             policy_noise=policy_noise,
             noise_clip=noise_clip,
             loss_function=loss_function,
+            deactivate_vmap=True,  # a loop over the critics, faster than vmap (see RecurrentSACLoss)
         )
         self._register_encoders(
             actor_encoder,
