@@ -49,7 +49,8 @@ def test_same_actions_and_states_as_the_full_policy(algo, encoder, mode, backend
     "kwargs",
     [dict(inputs="o"), dict(inputs="or", features="mean"), dict(inputs="oard", dt_key="dt"),
      dict(dt_key="dt", steps=3), dict(steps=3), dict(method="rk4"), dict(head_shortcut=True),
-     dict(head_shortcut=True, algo="td3", encoder="lstm")],
+     dict(head_shortcut=True, algo="td3", encoder="lstm"), dict(features="hidden"),
+     dict(features="hidden", algo="td3", encoder="gru", head_shortcut=True)],
 )  # fmt: skip
 def test_options_are_mirrored(kwargs, backend):
     torch.manual_seed(0)

@@ -48,5 +48,5 @@ def test_context_module_writes_loc_scale_and_features(features):
 
 
 def test_unknown_features_list_the_choices():
-    with pytest.raises(ValueError, match=r"features='probs'; choose one of \('params', 'mean', 'sample'\)"):
+    with pytest.raises(ValueError, match=r"features='probs'; choose one of \('params', 'mean', 'sample', 'hidden'\)"):
         ContextModule(8, 3, features="probs")

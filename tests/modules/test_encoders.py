@@ -146,3 +146,18 @@ def test_parameter_names_are_those_before_the_core_registry(core, key):
     """Checkpoints written before torchrl_gruode.cores load: the cores are the wrapped modules."""
     names = set(ContextEncoder(3, 1, core=core, hidden_size=8, context_size=2).state_dict())
     assert key in names and not any(".module." in n for n in names)
+
+
+@pytest.mark.parametrize("core", ["gruode", "gru", "lstm"])
+def test_hidden_features_are_the_recurrent_state(core):
+    """features="hidden" (RMF's heads read h_t): the fast path, the TensorDict path and a
+    single step all give the core's output, hidden_size wide; the Gaussian is still there."""
+    enc = ContextEncoder(2, 1, core=core, hidden_size=8, context_size=2, features="hidden", dt_key="dt")
+    assert enc.out_features == 8
+    data = batch()
+    out = enc.encode(data)
+    with set_recurrent_mode(True):
+        ref = enc(data.clone())
+    torch.testing.assert_close(out.features, ref[enc.h_key], atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(ref[enc.context_key], ref[enc.h_key])
+    assert out.loc.shape[-1] == 2 and ref[enc.loc_key].shape[-1] == 2

@@ -155,7 +155,9 @@ class _EncoderStep:
         out = xp.addmm(w["head_b"], h, w["head_w"])
         loc, scale = _normal_params(xp, self.extract, out)
         feats = self.context.features
-        if feats == "params":
+        if feats == "hidden":
+            features = h
+        elif feats == "params":
             features = xp.cat([loc, 2.0 * xp.log(scale)])
         elif feats == "mean":
             features = loc

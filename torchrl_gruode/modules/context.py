@@ -7,7 +7,10 @@ through one of three feature maps:
 * ``"params"`` (default, as the paper): ``concat(loc, log(scale**2))``, the mean
   and the log-variance, as the paper's public code feeds them;
 * ``"mean"``: ``loc`` only;
-* ``"sample"``: a reparameterised sample ``loc + scale * eps``.
+* ``"sample"``: a reparameterised sample ``loc + scale * eps``;
+* ``"hidden"``: the recurrent state ``h_t`` itself, as pomdp-baselines' recurrent
+  baselines (RMF) read it; the Gaussian is still computed (for the KL term) but
+  actor and critic do not read it.
 """
 
 from __future__ import annotations
@@ -24,10 +27,10 @@ from torchrl_gruode import keys
 
 __all__ = ["CONTEXT_FEATURES", "GaussianContextHead", "context_features", "ContextModule"]
 
-CONTEXT_FEATURES = ("params", "mean", "sample")
+CONTEXT_FEATURES = ("params", "mean", "sample", "hidden")
 """The ways actor and critic can read a context, see :func:`context_features`."""
 
-ContextFeatures = Literal["params", "mean", "sample"]
+ContextFeatures = Literal["params", "mean", "sample", "hidden"]
 
 
 def check_features(features: str) -> str:
@@ -39,7 +42,7 @@ def check_features(features: str) -> str:
         >>> check_features("logits")
         Traceback (most recent call last):
         ...
-        ValueError: unknown context features='logits'; choose one of ('params', 'mean', 'sample')
+        ValueError: unknown context features='logits'; choose one of ('params', 'mean', 'sample', 'hidden')
     """
     if features not in CONTEXT_FEATURES:
         raise ValueError(
@@ -48,18 +51,23 @@ def check_features(features: str) -> str:
     return features
 
 
-def feature_size(context_size: int, features: str) -> int:
-    """Width of the feature vector for a context of ``context_size`` dims.
+def feature_size(context_size: int, features: str, hidden_size: int | None = None) -> int:
+    """Width of the feature vector for a context of ``context_size`` dims (``"hidden"``: ``hidden_size``).
 
     Examples:
-        >>> feature_size(8, "params"), feature_size(8, "mean")
-        (16, 8)
+        >>> feature_size(8, "params"), feature_size(8, "mean"), feature_size(8, "hidden", 32)
+        (16, 8, 32)
     """
-    return 2 * context_size if check_features(features) == "params" else context_size
+    features = check_features(features)
+    if features == "hidden":
+        if hidden_size is None:
+            raise ValueError("features='hidden' reads the recurrent state: pass hidden_size")
+        return int(hidden_size)
+    return 2 * context_size if features == "params" else context_size
 
 
-def context_features(loc: Tensor, scale: Tensor, features: str = "params") -> Tensor:
-    """The vector that actor or critic reads from a context ``N(loc, scale)``.
+def context_features(loc: Tensor, scale: Tensor, features: str = "params", hidden: Tensor | None = None) -> Tensor:
+    """The vector that actor or critic reads from a context ``N(loc, scale)`` (or ``hidden``, ``h_t``).
 
     Examples:
         >>> import torch
@@ -68,8 +76,14 @@ def context_features(loc: Tensor, scale: Tensor, features: str = "params") -> Te
         torch.Size([2, 6])
         >>> context_features(loc, scale, "mean").shape
         torch.Size([2, 3])
+        >>> context_features(loc, scale, "hidden", hidden=torch.ones(2, 5)).shape
+        torch.Size([2, 5])
     """
     check_features(features)
+    if features == "hidden":
+        if hidden is None:
+            raise ValueError("features='hidden' reads the recurrent state: pass hidden=h")
+        return hidden
     if features == "params":
         return torch.cat([loc, 2.0 * scale.log()], -1)
     if features == "mean":
@@ -162,11 +176,12 @@ class ContextModule(TensorDictModuleBase):
     @property
     def out_features(self) -> int:
         """Width of the features written under the context key."""
-        return feature_size(self.head.context_size, self.features)
+        return feature_size(self.head.context_size, self.features, self.head.hidden_size)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        loc, scale = self.head(tensordict.get(self.in_keys[0]))
+        h = tensordict.get(self.in_keys[0])
+        loc, scale = self.head(h)
         tensordict.set(self.out_keys[0], loc)
         tensordict.set(self.out_keys[1], scale)
-        tensordict.set(self.out_keys[2], context_features(loc, scale, self.features))
+        tensordict.set(self.out_keys[2], context_features(loc, scale, self.features, h))
         return tensordict

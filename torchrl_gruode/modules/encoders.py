@@ -192,8 +192,8 @@ class ContextEncoder(TensorDictModuleBase):
         inputs: which of ``(o, a, r, dt)`` go in, see :func:`check_inputs`.
         hidden_size: the core's state size (128 in the paper).
         context_size: dimensions of the Gaussian context.
-        features: how actor/critic read the context: ``"params"``, ``"mean"`` or
-            ``"sample"``.
+        features: how actor/critic read the context: ``"params"``, ``"mean"``,
+            ``"sample"`` or ``"hidden"`` (``h_t`` itself, as RMF).
         method, steps: ODE solver of the ``gruode`` core (3 Euler steps of ``dt / 3``
             per interval, as the code the paper runs).
         dt: the constant interval the ``gruode`` core integrates over when
@@ -229,7 +229,7 @@ class ContextEncoder(TensorDictModuleBase):
         inputs: str = "oar",
         hidden_size: int = 128,
         context_size: int = 64,
-        features: Literal["params", "mean", "sample"] = "params",
+        features: Literal["params", "mean", "sample", "hidden"] = "params",
         method: str = "euler",
         steps: int = 3,
         dt: float = DEFAULT_DT,
@@ -381,7 +381,7 @@ class ContextEncoder(TensorDictModuleBase):
         )
         h, states = self.core.step(x, prev, is_init=is_init, dt=self.core.interval(tensordict))
         loc, scale = self.context.head(h)
-        return context_features(loc, scale, self.context.features), list(states)
+        return context_features(loc, scale, self.context.features, h), list(states)
 
     # ------------------------------------------------------ training fast path
     def encode(
@@ -432,7 +432,7 @@ class ContextEncoder(TensorDictModuleBase):
         dt = self.core.interval(tensordict)  # read and validated once for the window
         h, final = self.core.scan(x, is_init=is_init, dt=dt, h0=initial_state, valid=valid)
         loc, scale = self.context.head(h)
-        return EncoderOutput(loc, scale, context_features(loc, scale, self.context.features), final)
+        return EncoderOutput(loc, scale, context_features(loc, scale, self.context.features, h), final)
 
     def _stored_state(self, td: TensorDictBase, key: str) -> Tensor:
         value = td.get(key, None)

@@ -170,7 +170,7 @@ class EncoderConfig:
     inputs: str = _agent("oar")  # o: observation, a: previous action, r: previous reward, d: dt
     hidden_size: int = _agent(128)  # each env's task family (conf/task_family/) sets the sizes
     context_size: int = _agent(64)
-    features: str = _agent("params")  # how actor/critic read the context: params | mean | sample
+    features: str = _agent("params")  # how actor/critic read the context: params | mean | sample | hidden
     method: str = _agent("euler")  # euler | midpoint | heun | rk4 | dopri5
     steps: int = _agent(1)  # solver sub-steps per interval
     dt: float = _agent(DEFAULT_DT)  # constant interval on regular tasks (paper: 0.1)
