@@ -8,6 +8,7 @@
 #   bash docs/results/reproduce.sh peer        # pomdp-baselines' recurrent-TD3 protocol and update on Pendulum-V, 5 seeds
 #   bash docs/results/reproduce.sh peer_init_only   # diagnostic: LSTM-TD3, our update with pomdp-baselines' init only
 #   bash docs/results/reproduce.sh peer_torch_init  # diagnostic: the same with PyTorch's default initialisation
+#   bash docs/results/reproduce.sh peer_hidden      # diagnostic: the peer protocol with heads on h_t (encoder.features=hidden)
 #   bash docs/results/reproduce.sh peer_schedule  # LSTM-TD3 peer protocol with the authors' update schedule, 5k frames
 #   bash docs/results/reproduce.sh precision   # Pendulum-V, CartPole-V gruode: bf16 vs fp32 updates, 5 seeds
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
@@ -123,6 +124,11 @@ peer_torch_init() {
   # shellcheck disable=SC2086
   run peer/diagnostic Pendulum-V/lstm-td3-torch-init env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=torch $PEER
 }
+peer_hidden() {  # diagnostic: pomdp-baselines' update with heads on h_t itself (their LSTM agent's context)
+  local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
+  # shellcheck disable=SC2086
+  run peer/diagnostic Pendulum-V/lstm-td3-hidden env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 encoder.features=hidden $PB $PEER
+}
 peer_schedule() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
@@ -139,6 +145,7 @@ case "${1:-all}" in
   precision) precision ;;
   peer) peer ;;
   peer_init_only) peer_init_only ;;
+  peer_hidden) peer_hidden ;;
   peer_torch_init) peer_torch_init ;;
   peer_schedule) peer_schedule ;;
   figures)
@@ -157,5 +164,5 @@ case "${1:-all}" in
       done
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" | tee -a docs/results/latent/probe.txt
     done ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_torch_init|peer_schedule|precision|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_hidden|peer_torch_init|peer_schedule|precision|figures" >&2; exit 2 ;;
 esac
