@@ -159,8 +159,8 @@ class Algorithm:
         """The critic head; by default the Q MLP of :func:`~torchrl_gruode.algorithms.heads.make_critic_head`.
 
         ``shortcut=n`` (``make_agent(head_shortcut=True)``): the head reads ``ReLU(W [o, a])``
-        of ``n`` features instead of the raw ``o`` and ``a``; an algorithm whose heads
-        do not take ``shortcut`` cannot be built with it.
+        of ``n`` features instead of the raw ``o`` and ``a``. ``make_agent`` passes it only
+        to an algorithm whose :attr:`head_shortcut` is True; the others ignore the option.
         """
         return make_critic_head(
             observation_size, action_size, context_size, num_cells=num_cells,
