@@ -26,6 +26,18 @@ def close(a, b):
     return all(torch.allclose(x, y, atol=1e-6, rtol=0) for x, y in zip(a.values(True, True), b.values(True, True)))
 
 
+def reseed_actor_loss(loss, seed: int = 7):
+    """Reseed torch before each actor loss: a sequential update's actor pass draws no value-loss
+    noise before it (it computes no value loss), the reference's joint step does."""
+    original = loss.actor_loss
+
+    def actor_loss(td):
+        torch.manual_seed(seed)
+        return original(td)
+
+    loss.actor_loss = actor_loss
+
+
 @pytest.mark.parametrize("algo", ["td3", "sac"])
 def test_sequential_critic_is_the_joint_ones_and_the_actor_sees_the_stepped_critic(algo, slice_batch):
     torch.manual_seed(0)
@@ -36,6 +48,8 @@ def test_sequential_critic_is_the_joint_ones_and_the_actor_sees_the_stepped_crit
     def run(agent, **kwargs):
         return Updater(agent, make_optimizer(agent, lr=1e-2), **kwargs)
 
+    for a in (sequential, critic_first):  # the same policy noise in both actor losses (SAC)
+        reseed_actor_loss(a.loss)
     torch.manual_seed(1)
     metrics = run(sequential, sequential=True).step(batch)
     torch.manual_seed(1)
@@ -65,3 +79,62 @@ def test_sequential_respects_the_policy_delay(slice_batch):
     before = params(agent.loss)
     metrics = updater.step(slice_batch(1, B, T, OBS, ACT))  # update 1: the critic alone
     assert "loss_actor" not in metrics.keys() and close(before["actor"], params(agent.loss)["actor"])
+
+
+def count_passes(loss) -> list:
+    calls = []
+    for enc in {id(e): e for e in (loss.actor_encoder, loss.critic_encoder)}.values():
+        original = enc.encode
+
+        def encode(*args, _original=original, **kwargs):
+            calls.append(1)
+            return _original(*args, **kwargs)
+
+        enc.encode = encode
+    return calls
+
+
+@pytest.mark.parametrize(("algo", "first", "second"), [("td3", 3, 2), ("sac", 3, 2)])
+def test_the_actor_pass_runs_no_target_passes(algo, first, second, slice_batch):
+    """TD3's critic pass: critic, target actor, target critic; SAC's: critic, actor (its next
+    actions), target critic. The actor pass: the actor's and the critic's encoders only."""
+    torch.manual_seed(0)
+    agent = make_agent(OBS, ACT, algo=algo, encoder="gru", hidden_size=8, context_size=2, num_cells=(8,))
+    calls = count_passes(agent.loss)
+    Updater(agent, make_optimizer(agent, lr=1e-2), sequential=True).step(slice_batch(0, B, T, OBS, ACT))
+    assert len(calls) == first + second
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+@pytest.mark.parametrize("shared", [False, True])
+def test_the_actor_pass_gives_the_full_pass_actor_terms(algo, shared, slice_batch):
+    torch.manual_seed(0)
+    agent = make_agent(OBS, ACT, algo=algo, encoder="gruode", hidden_size=8, context_size=2,
+                       num_cells=(8,), shared_encoder=shared)  # fmt: skip
+    loss, batch = agent.loss, slice_batch(0, B, T, OBS, ACT)
+    assert loss.supports_actor_pass
+    _, full, _ = loss.prepare(batch, actor=True)
+    alone, outputs = loss.prepare_actor(batch)
+    for key in alone.keys(True, True):
+        assert torch.equal(alone[key], full[key]), key
+    assert alone["actor_context"].requires_grad and not alone["critic_context"].requires_grad
+    reseed_actor_loss(loss)
+    terms = loss.losses(batch, actor=True)
+    first = loss.losses(batch, actor=False)
+    actor_terms = loss.losses(batch, actor=True, critic=False)
+    assert set(actor_terms.keys()) == set(terms.keys()) - set(first.keys())
+    for key in actor_terms.keys():
+        assert torch.allclose(actor_terms[key], terms[key], atol=1e-6), key
+    actor_terms["loss_actor"].backward()
+    critic_grads = [p.grad for p in loss.qvalue_network_params.values(True, True)]
+    assert all(g is None or not g.any() for g in critic_grads)
+
+
+def test_losses_that_replace_prepare_have_no_actor_pass(slice_batch):
+    agent = make_agent(OBS, ACT, algo="pearl", hidden_size=8, context_size=2, num_cells=(8,))
+    assert not agent.loss.supports_actor_pass
+    with pytest.raises(NotImplementedError, match="replaces prepare"):
+        agent.loss.prepare_actor(slice_batch(0, B, T, OBS, ACT))
+    plain = make_agent(OBS, ACT, encoder="gru", hidden_size=8, context_size=2, num_cells=(8,))
+    with pytest.raises(ValueError, match="actor=True or critic=True"):
+        plain.loss.losses(slice_batch(0, B, T, OBS, ACT), actor=False, critic=False)

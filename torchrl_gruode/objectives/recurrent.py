@@ -294,6 +294,25 @@ class RecurrentLossMixin:
     def _encode(self, encoder: ContextEncoder, batch: TensorDictBase, valid: Tensor, params=None):
         return encode_window(encoder, batch, valid, burn_in=self.burn_in, params=params)
 
+    def _checked_mask(self, batch: TensorDictBase) -> Tensor:
+        """The batch's mask of real steps, after checking it holds every key the loss reads."""
+        k = self.tensor_keys
+        mask = slice_mask(batch, k.mask)
+        missing = [key for key in self.in_keys if key != k.mask and batch.get(key, None) is None]
+        if missing:
+            raise KeyError(
+                f"{type(self).__name__} reads {missing}, which the batch lacks (all it reads: "
+                f"loss.in_keys; rename with loss.set_keys)"
+            )
+        return mask
+
+    @property
+    def supports_actor_pass(self) -> bool:
+        """Whether :meth:`prepare_actor` (``losses(batch, critic=False)``: the actor-side terms
+        alone, the second pass of ``Updater(sequential=True)``) applies: True unless a
+        subclass replaces :meth:`prepare` (its passes may need more than the actor's)."""
+        return type(self).prepare is RecurrentLossMixin.prepare
+
     def prepare(self, batch: TensorDictBase, *, actor: bool = True):
         """Encoder passes and the tensordicts for the value and actor losses.
 
@@ -304,13 +323,7 @@ class RecurrentLossMixin:
             ``"is_init"`` to the trained steps').
         """
         k = self.tensor_keys
-        mask = slice_mask(batch, k.mask)
-        missing = [key for key in self.in_keys if key != k.mask and batch.get(key, None) is None]
-        if missing:
-            raise KeyError(
-                f"{type(self).__name__} reads {missing}, which the batch lacks (all it reads: "
-                f"loss.in_keys; rename with loss.set_keys)"
-            )
+        mask = self._checked_mask(batch)
         actor_enc, critic_enc = self.actor_encoder, self.critic_encoder
 
         critic_out = self._encode(critic_enc, batch, mask)
@@ -349,6 +362,60 @@ class RecurrentLossMixin:
         outputs = {"critic": critic_out, "actor": actor_out, "mask": mask, "is_init": is_init}
         return td_value, td_actor, outputs
 
+    def prepare_actor(self, batch: TensorDictBase):
+        """The actor loss's inputs alone, as the actor pass of ``Updater(sequential=True)``
+        needs them (``losses(batch, critic=False)``): the actor's pass with gradients, the
+        critic's without (the actor loss reads its contexts detached; with a shared encoder
+        it is the actor's pass), no target passes, no value tensordict.
+
+        Returns:
+            ``(td_actor, outputs)``, as :meth:`prepare`'s.
+
+        Raises:
+            NotImplementedError: the loss replaces :meth:`prepare` (``supports_actor_pass``
+                is False), so its actor terms may need more than these passes.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> from torchrl_gruode.agents import make_agent
+            >>> loss = make_agent(3, 1, encoder="gru", hidden_size=8).loss
+            >>> z = lambda dtype=torch.float32: torch.zeros(4, 5, 1, dtype=dtype)
+            >>> batch = TensorDict({"observation": torch.randn(4, 5, 3), "prev_action": z(),
+            ...     "prev_reward": z(), "is_init": z(torch.bool), "action": z(), "next": {"reward": z(),
+            ...     "done": z(torch.bool), "terminated": z(torch.bool)}}, [4, 5])
+            >>> td_actor, outputs = loss.prepare_actor(batch)
+            >>> list(td_actor.keys()), outputs["critic"].features.requires_grad
+            (['observation', 'action', 'actor_context', 'critic_context', 'collector'], False)
+        """
+        if not self.supports_actor_pass:
+            raise NotImplementedError(
+                f"{type(self).__name__} replaces prepare(), so its actor-side terms need its "
+                "own passes: call losses(batch, actor=True) (critic=True)"
+            )
+        k = self.tensor_keys
+        mask = self._checked_mask(batch)
+        if self.shared_encoder:
+            critic_out = actor_out = self._encode(self.actor_encoder, batch, mask)
+        else:
+            actor_out = self._encode(self.actor_encoder, batch, mask)
+            with torch.no_grad():
+                critic_out = self._encode(self.critic_encoder, batch, mask)
+        batch = batch[:, self.burn_in :]
+        mask = mask[:, self.burn_in :]
+        td_actor = TensorDict(
+            {
+                self.observation_key: batch.get(k.observation),
+                k.action: batch.get(k.action),
+                self.actor_context_key: actor_out.features,
+                self.critic_context_key: critic_out.features.detach(),
+                keys.MASK: mask,
+            },
+            batch_size=batch.shape,
+        )
+        outputs = {"critic": critic_out, "actor": actor_out, "mask": mask, "is_init": batch.get(k.is_init)}
+        return td_actor, outputs
+
     def _loss_td(self, batch, critic_out: EncoderOutput, next_actor_ctx, next_critic_ctx):
         """The tensordict TorchRL's loss methods read (TorchRL's keys; the mask at ``keys.MASK``,
         where its masked reductions look)."""
@@ -376,9 +443,9 @@ class RecurrentLossMixin:
             batch_size=batch.shape,
         )
 
-    def _kl_terms(self, outputs, *, actor: bool) -> dict[str, Tensor]:
+    def _kl_terms(self, outputs, *, actor: bool, critic: bool = True) -> dict[str, Tensor]:
         out = {}
-        pairs = [("critic", self.kl_critic)]
+        pairs = [("critic", self.kl_critic)] if critic else []
         if actor and not self.shared_encoder:
             pairs.append(("actor", self.kl_actor))
         for name, kl in pairs:

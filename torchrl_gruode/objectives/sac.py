@@ -134,16 +134,24 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
         )
         self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)  # one-step TD targets
 
-    def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
-        """The SAC terms for a ``[slices, time]`` batch; ``actor=False`` keeps the value loss only.
+    def losses(self, batch: TensorDictBase, *, actor: bool = True, critic: bool = True) -> TensorDict:
+        """The SAC terms for a ``[slices, time]`` batch; ``actor=False`` keeps the value loss only,
+        ``critic=False`` the actor-side terms only (actor, entropy coefficient, actor KL: the
+        actor pass of ``Updater(sequential=True)``, with no value loss and no target passes).
 
         ``q_value`` is the mean over valid steps of ``min_j Q_j(o, a~)`` at the policy's
         action, read off the actor loss (no extra pass of the Q heads).
         """
-        td_value, td_actor, outputs = self.prepare(batch, actor=actor)
-        loss_qvalue, _ = self.qvalue_v2_loss(td_value)
+        if critic:
+            td_value, td_actor, outputs = self.prepare(batch, actor=actor)
+        elif actor:
+            td_value, (td_actor, outputs) = None, self.prepare_actor(batch)
+        else:
+            raise ValueError("losses needs actor=True or critic=True (no terms to compute)")
         alpha = self.log_alpha.detach().exp()
-        out = {"loss_qvalue": loss_qvalue, "alpha": alpha}
+        out = {}
+        if critic:
+            out.update(loss_qvalue=self.qvalue_v2_loss(td_value)[0], alpha=alpha)
         if actor:
             loss_actor, meta = self.actor_loss(td_actor)
             log_prob = meta["log_prob"]
@@ -157,5 +165,6 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
                 # loss_actor = mean(alpha log_prob - min_j Q_j) over the same steps
                 q_value=(alpha * mean_log_prob - loss_actor).detach(),
             )
-        out.update(self._kl_terms(outputs, actor=actor))
+        # the actor pass alone: its KL only (a subclass's _kl_terms never sees critic=False)
+        out.update(self._kl_terms(outputs, actor=actor) if critic else self._kl_terms(outputs, actor=True, critic=False))
         return TensorDict(out, batch_size=[])

@@ -121,19 +121,27 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
         self.make_value_estimator(ValueEstimators.TD0, gamma=gamma)  # one-step TD targets
         self.actor_q = actor_q
 
-    def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDict:
-        """The value loss (and, when ``actor``, the actor loss) for a ``[slices, time]`` batch."""
-        td_value, td_actor, outputs = self.prepare(batch, actor=actor)
-        loss_qvalue, meta = self.value_loss(td_value)
-        out = {
-            "loss_qvalue": loss_qvalue,
-            "q_value": masked_mean(meta["pred_value"], td_value.get(keys.MASK)),
-        }
+    def losses(self, batch: TensorDictBase, *, actor: bool = True, critic: bool = True) -> TensorDict:
+        """The value loss (and, when ``actor``, the actor loss) for a ``[slices, time]`` batch;
+        ``critic=False``: the actor-side terms only (actor loss, actor KL: the actor pass of
+        ``Updater(sequential=True)``, with no value loss and no target passes)."""
+        if critic:
+            td_value, td_actor, outputs = self.prepare(batch, actor=actor)
+        elif actor:
+            td_value, (td_actor, outputs) = None, self.prepare_actor(batch)
+        else:
+            raise ValueError("losses needs actor=True or critic=True (no terms to compute)")
+        out = {}
+        if critic:
+            loss_qvalue, meta = self.value_loss(td_value)
+            out["loss_qvalue"] = loss_qvalue
+            out["q_value"] = masked_mean(meta["pred_value"], td_value.get(keys.MASK))
         if actor and self.actor_q == "first":
             out["loss_actor"], _ = self.actor_loss(td_actor)  # TorchRL's: -Q1
         elif actor:
             out["loss_actor"] = self.twin_actor_loss(td_actor, reduce="min")
-        out.update(self._kl_terms(outputs, actor=actor))
+        # the actor pass alone: its KL only (a subclass's _kl_terms never sees critic=False)
+        out.update(self._kl_terms(outputs, actor=actor) if critic else self._kl_terms(outputs, actor=True, critic=False))
         return TensorDict(out, batch_size=[])
 
     def twin_actor_loss(self, td_actor: TensorDictBase, *, reduce: str = "min") -> torch.Tensor:

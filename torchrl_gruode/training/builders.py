@@ -375,7 +375,11 @@ class Updater:
         sequential: pomdp-baselines' order (``policies/models/policy_rnn.py``): the
             critic-side terms (value loss, critic KL) stepped first, then the actor-side
             terms computed again on the updated critic and stepped (two forward passes
-            per update). ``False`` (default): all terms from one forward pass, one step.
+            per update). Where the loss has an actor pass of its own
+            (``loss.supports_actor_pass``: the recurrent SAC and TD3 losses) the second
+            pass computes only what the actor terms read (the actor's and the critic's
+            encoder passes, no target passes, no value loss); other losses compute all
+            their terms again and the critic-side ones are dropped. ``False`` (default): all terms from one forward pass, one step.
             The roles' gradients are disjoint (see :func:`make_optimizer`), so the only
             difference is which critic the actor loss sees; a logged gradient norm is
             that of both steps' gradients together (``grad_clip`` clips each step's).
@@ -413,6 +417,7 @@ class Updater:
         self.num_updates = 0
         self.sequential = bool(sequential)
         self._losses = agent.loss.losses
+        self._actor_pass = bool(getattr(agent.loss, "supports_actor_pass", False))
         self.compiled = False  # whether any scan was compiled
         if compile:
             cores = [e.core for e in agent.encoders if hasattr(getattr(e, "core", None), "scan")]
@@ -431,7 +436,7 @@ class Updater:
         actor = self.num_updates % self.policy_delay == 0
         if self.sequential and actor:
             metrics, norms = self._descend(batch, actor=False)  # the critic's step first
-            second, more = self._descend(batch, actor=True, skip=tuple(metrics.keys()))
+            second, more = self._descend(batch, actor=True, skip=tuple(metrics.keys()), actor_pass=self._actor_pass)
             metrics.update(second)
             for name, norm in more.items():  # a pass with no terms gave no norms
                 norms[name] = norm if name not in norms else norms[name].square().add(norm.square()).sqrt()
@@ -444,15 +449,17 @@ class Updater:
         self.num_updates += 1
         return metrics
 
-    def _descend(self, batch: TensorDictBase, *, actor: bool, skip: tuple = ()):
+    def _descend(self, batch: TensorDictBase, *, actor: bool, skip: tuple = (), actor_pass: bool = False):
         """Losses, backward of their ``loss_*`` terms (those not in ``skip``), clipping and
-        one optimiser step; returns the terms (detached) and each group's gradient norm."""
+        one optimiser step; returns the terms (detached) and each group's gradient norm.
+        ``actor_pass``: the loss's actor-side terms alone (``losses(batch, critic=False)``)."""
+        kwargs = {"actor": actor, "critic": False} if actor_pass else {"actor": actor}
         if self.precision == "bf16":
             with torch.autocast(self.device.type, dtype=torch.bfloat16):
-                out = self._losses(batch, actor=actor)
+                out = self._losses(batch, **kwargs)
             out = out.apply(_to_fp32)  # the losses and logged terms in fp32
         else:
-            out = self._losses(batch, actor=actor)
+            out = self._losses(batch, **kwargs)
         if skip:
             out = out.exclude(*skip)
         terms = [out[k] for k in out.keys() if k.startswith("loss_")]
