@@ -16,6 +16,7 @@ frames:
   init_random: 1000
   per_batch: 200
   init_updates: false
+  random_actions: spec
 updates_per_frame: 1.0
 buffer:
   num_slices: 16

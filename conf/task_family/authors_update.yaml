@@ -7,7 +7,11 @@
 # recurrent_critic.py), and windows that start inside their episode with a zero previous
 # action and reward (seq_replay_buffer_vanilla.py; no effect with whole episodes).
 # The families with a float updates-per-frame ratio also make their first updates in one
-# block (frames.init_updates; learner.py). Each value false / torch is one override away.
+# block (frames.init_updates; learner.py). Their random frames draw from the native action
+# bounds as [-1, 1] units, clipped at the step and stored as drawn (learner.py samples the
+# env's native action_space; envs/pomdp/wrappers.py clips): half of Pendulum's random actions
+# are full torque (frames.random_actions; no change where the native bounds are [-1, 1]).
+# Each value false / torch / spec is one override away.
 init: pomdp_baselines
 optim:
   sequential: true
@@ -15,3 +19,5 @@ optim:
 buffer:
   inside_episodes: true
   zero_first_inputs: true
+frames:
+  random_actions: native

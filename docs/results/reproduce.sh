@@ -9,6 +9,7 @@
 #   bash docs/results/reproduce.sh peer_init_only   # diagnostic: LSTM-TD3, our update with pomdp-baselines' init only
 #   bash docs/results/reproduce.sh peer_torch_init  # diagnostic: the same with PyTorch's default initialisation
 #   bash docs/results/reproduce.sh peer_hidden      # diagnostic: the peer protocol with heads on h_t (encoder.features=hidden)
+#   bash docs/results/reproduce.sh peer_native      # diagnostic: the peer protocol with pomdp-baselines' random frames
 #   bash docs/results/reproduce.sh peer_schedule  # LSTM-TD3 peer protocol with the authors' update schedule, 5k frames
 #   bash docs/results/reproduce.sh precision   # Pendulum-V, CartPole-V gruode: bf16 vs fp32 updates, 5 seeds
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
@@ -100,16 +101,23 @@ PEER="frames.total=15000 frames.init_random=1000 frames.per_batch=200 updates_pe
 # and its heads (ReLU embeddings of o and [o, a] next to the hidden state)
 PB="init=pomdp_baselines optim.sequential=true frames.init_updates=true optim.head_shortcut=true
   buffer.inside_episodes=true buffer.zero_first_inputs=true"
+# our own update (as experiment=cpu_classic), for the diagnostics that vary one item of PB at a
+# time: the task families' defaults are now the authors' update
+OURS="optim.sequential=false frames.init_updates=false optim.head_shortcut=false
+  buffer.inside_episodes=false buffer.zero_first_inputs=false frames.random_actions=spec"
+# the random frames of the committed peer runs (uniform in [-1, 1]; they predate
+# frames.random_actions=native, now the task families' default: peer_native)
+SPEC_RANDOM="frames.random_actions=spec"
 peer() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer Pendulum-V/lstm-td3 env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 $PB $PEER
+  run peer Pendulum-V/lstm-td3 env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 $PB $SPEC_RANDOM $PEER
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 loss.kl_weight=0 $PB $PEER
+  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 loss.kl_weight=0 $PB $SPEC_RANDOM $PEER
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode encoder.steps=3 algo=td3 algo.policy_delay=1 $PB $PEER
+  run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode encoder.steps=3 algo=td3 algo.policy_delay=1 $PB $SPEC_RANDOM $PEER
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode encoder.steps=3 algo=sac $PB $PEER
+  run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode encoder.steps=3 algo=sac $PB $SPEC_RANDOM $PEER
 }
 # the earlier peer runs (docs/results/peer/diagnostic/runs/Pendulum-V): our update with only
 # pomdp-baselines' initialisation (peer_init_only, 15k), with PyTorch's (peer_torch_init, 15k),
@@ -117,22 +125,28 @@ peer() {
 peer_init_only() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer/diagnostic Pendulum-V/lstm-td3-init-only env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=pomdp_baselines $PEER
+  run peer/diagnostic Pendulum-V/lstm-td3-init-only env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=pomdp_baselines $OURS $PEER
 }
 peer_torch_init() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer/diagnostic Pendulum-V/lstm-td3-torch-init env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=torch $PEER
+  run peer/diagnostic Pendulum-V/lstm-td3-torch-init env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=torch $OURS $PEER
 }
 peer_hidden() {  # diagnostic: pomdp-baselines' update with heads on h_t itself (their LSTM agent's context)
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer/diagnostic Pendulum-V/lstm-td3-hidden env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 encoder.features=hidden $PB $PEER
+  run peer/diagnostic Pendulum-V/lstm-td3-hidden env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 encoder.features=hidden $PB $SPEC_RANDOM $PEER
+}
+peer_native() {  # diagnostic: pomdp-baselines' update and its random frames (native bounds, half full torque)
+  local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
+  # shellcheck disable=SC2086
+  run peer/diagnostic Pendulum-V/lstm-td3-native-random env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 frames.random_actions=native $PB $PEER
 }
 peer_schedule() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer/diagnostic Pendulum-V/lstm-td3-schedule-5k env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=pomdp_baselines $PEER frames.total=5000 optim.sequential=true frames.init_updates=true
+  run peer/diagnostic Pendulum-V/lstm-td3-schedule-5k env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 init=pomdp_baselines $PEER frames.total=5000 optim.sequential=true frames.init_updates=true \
+    optim.head_shortcut=false buffer.inside_episodes=false buffer.zero_first_inputs=false frames.random_actions=spec
 }
 
 case "${1:-all}" in
@@ -146,6 +160,7 @@ case "${1:-all}" in
   peer) peer ;;
   peer_init_only) peer_init_only ;;
   peer_hidden) peer_hidden ;;
+  peer_native) peer_native ;;
   peer_torch_init) peer_torch_init ;;
   peer_schedule) peer_schedule ;;
   figures)
@@ -164,5 +179,5 @@ case "${1:-all}" in
       done
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" | tee -a docs/results/latent/probe.txt
     done ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_hidden|peer_torch_init|peer_schedule|precision|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_hidden|peer_native|peer_torch_init|peer_schedule|precision|figures" >&2; exit 2 ;;
 esac

@@ -8,7 +8,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_gruode.envs import TaskEnv, make_gym_env
+from torchrl_gruode.envs import TaskEnv, make_env, make_gym_env
 
 
 def test_wraps_any_box_gymnasium_env():
@@ -57,3 +57,36 @@ def test_validation():
         TaskEnv(gym.make("CartPole-v1"), delta=0.02)
     with pytest.raises(ValueError, match="delta must be > 0"):
         TaskEnv(gym.make("Pendulum-v1"), delta=0.0)
+
+
+# ---------------------------------------------------------------- native random actions
+def test_native_random_actions_span_the_native_bounds_and_are_stored_as_drawn():
+    """pomdp-baselines' random frames: uniform in Pendulum's [-2, 2] read as [-1, 1] units."""
+    env = make_env("Pendulum-V", seed=0, random_actions="native")
+    torch.manual_seed(0)
+    td = env.rollout(400, break_when_any_done=False)  # no policy: env.rand_action
+    action = td["action"]
+    assert -2 <= float(action.min()) < -1.9 and 1.9 < float(action.max()) <= 2
+    assert 0.4 < float((action.abs() > 1).float().mean()) < 0.6  # half of them full torque
+    assert torch.equal(td["next", "prev_action"], action)  # recorded as drawn, not clipped
+    assert env.action_spec.space.high.item() == 1.0  # the policy's range is unchanged
+
+
+def test_a_native_random_action_acts_as_its_clipped_value():
+    drawn, clipped = make_env("Pendulum-V", seed=3, random_actions="native"), make_env("Pendulum-V", seed=3)
+    a, b = drawn.reset(), clipped.reset()
+    for value in (1.7, -2.0, 0.4):
+        a = drawn.step(a.set("action", torch.tensor([value])))["next"]
+        b = clipped.step(b.set("action", torch.tensor([max(-1.0, min(1.0, value))])))["next"]
+        assert torch.equal(a["observation"], b["observation"]) and torch.equal(a["reward"], b["reward"])
+
+
+def test_native_random_actions_change_nothing_where_the_native_bounds_are_the_unit_box():
+    env = make_env("HopperBLT-P", seed=0, random_actions="native")
+    torch.manual_seed(0)
+    assert float(env.rand_action(env.reset())["action"].abs().max()) <= 1
+
+
+def test_random_actions_must_be_spec_or_native():
+    with pytest.raises(ValueError, match=r"random_actions must be one of \('spec', 'native'\), got 'wide'"):
+        make_env("Pendulum-V", random_actions="wide")

@@ -129,10 +129,12 @@ def test_each_default_is_stated_once():
 def test_env_options_live_in_the_env_group():
     cfg = config("encoder=framestack", "env=CartPole-V")
     assert cfg.env.frame_stack == 3 and "frame_stack" not in cfg.encoder
-    assert env_spec(cfg) == ("CartPole-V", {"frame_stack": 3})
+    # the training env's random frames as the task family's (the authors'); evaluation has none
+    assert env_spec(cfg) == ("CartPole-V", {"frame_stack": 3, "random_actions": "native"})
+    assert env_spec(cfg, evaluation=True) == ("CartPole-V", {"frame_stack": 3})
     cfg = config("encoder=oracle", "env=HopperBLT-P")
     assert cfg.env.full_observation and env_spec(cfg)[0] == "HopperBLT-F"
-    assert env_spec(config("encoder=framestack", "env.frame_stack=2"))[1] == {"frame_stack": 2}
+    assert env_spec(config("encoder=framestack", "env.frame_stack=2"))[1]["frame_stack"] == 2
 
 
 def test_the_loss_section_holds_the_kl_and_the_target_encoders():
@@ -213,7 +215,7 @@ def test_a_saved_plain_config_is_upgraded_and_typed():
     assert typed.env.frame_stack == 3 and "frame_stack" not in typed.encoder
     assert OmegaConf.get_type(typed.algo) is TD3Config
     assert agent_kwargs(saved) == agent_kwargs(config("encoder=framestack", "algo=td3"))
-    assert env_spec(saved) == ("Pendulum-V", {"frame_stack": 3})
+    assert env_spec(saved) == ("Pendulum-V", {"frame_stack": 3, "random_actions": "native"})
     assert upgrade_config(upgrade_config(saved)) == upgrade_config(saved)
     with pytest.raises(ValueError, match=r"unknown algo.name='ppo'; choose one of \('sac', 'td3'"):
         typed_config({"algo": {"name": "ppo"}})

@@ -88,6 +88,7 @@ def test_env_config_composes_the_settings_of_the_code_the_paper_runs(env_file):
     assert cfg.optim.sequential and cfg.optim.head_shortcut
     assert cfg.buffer.inside_episodes and cfg.buffer.zero_first_inputs
     assert cfg.frames.init_updates == isinstance(updates, float)
+    assert cfg.frames.random_actions == "native"  # learner.py samples the native action space
 
 
 def test_the_command_line_and_presets_win_over_the_task_family():
@@ -126,7 +127,7 @@ CPU_CLASSIC = {
     # and our own update, from before the authors' became the families' default
     ("init",): "torch", ("frames", "init_updates"): False, ("optim", "sequential"): False,
     ("optim", "head_shortcut"): False, ("buffer", "inside_episodes"): False,
-    ("buffer", "zero_first_inputs"): False,
+    ("buffer", "zero_first_inputs"): False, ("frames", "random_actions"): "spec",
 }  # fmt: skip
 
 

@@ -243,7 +243,10 @@ _OPTION_DEFAULTS: dict[str, Any] = {
     "task_set": "train",
     "task_index": None,
     "render_mode": None,
+    "random_actions": "spec",
 }
+#: what the collector's random frames draw from (``make_env(random_actions=...)``)
+RANDOM_ACTIONS = ("spec", "native")
 _GYM_OPTIONS = (
     "expose_state", "dt_sampling", "delta", "scale_reward", "task_set", "task_index", "render_mode",
 )  # fmt: skip
@@ -280,6 +283,10 @@ def _check_options(
                 f"render_mode='rgb_array' is not supported on {task.name!r}: only Pendulum, "
                 "the PyBullet and the MuJoCo tasks render."
             )
+    if opts.get("random_actions", "spec") not in RANDOM_ACTIONS:
+        raise ValueError(
+            f"random_actions must be one of {RANDOM_ACTIONS}, got {opts['random_actions']!r}."
+        )
     if not isinstance(opts["expose_state"], bool):
         raise ValueError(f"expose_state must be a bool, got {opts['expose_state']!r}.")
     if "frame_stack" in opts:
@@ -381,6 +388,14 @@ def make_env(
             task of that set; ``None`` draws one per episode).
             ``render_mode`` (None or "rgb_array"; Pendulum, PyBullet and MuJoCo tasks):
             frames from ``env.base_env.gym_env.render()`` (MuJoCo needs an OpenGL backend).
+            ``random_actions`` ("spec", default, or "native"): what ``env.rand_action`` (the
+            collector's random frames) draws from. "spec": uniform in ``[-1, 1]``. "native":
+            uniform within the task's native action bounds read as ``[-1, 1]`` units, e.g.
+            ``[-2, 2]`` on Pendulum, the action clipped to ``[-1, 1]`` at the step and stored
+            as drawn: pomdp-baselines' and the paper's code sample their env's native
+            ``action_space`` and their wrapper clips (``envs/pomdp/wrappers.py``), so half of
+            Pendulum's random actions are full torque. No change on tasks whose native
+            bounds are ``[-1, 1]``.
 
     Raises:
         ValueError: unknown name (with the closest match), unknown option, or an
@@ -402,13 +417,20 @@ def make_env(
         ValueError: Unknown env name 'Pendulm-V'. Did you mean 'Pendulum-V'? ...
     """
     task = _task(name)
-    opts = _check_options(task, options, (*_GYM_OPTIONS, "frame_stack"))
+    opts = _check_options(task, options, (*_GYM_OPTIONS, "frame_stack", "random_actions"))
     frame_stack = opts.pop("frame_stack")
+    random_actions = opts.pop("random_actions")
+    gym_env = make_gym_env(name, **opts)
+    random_bounds = None
+    if random_actions == "native" and task.spec.rescale_action:
+        native = gym_env.unwrapped.action_space
+        random_bounds = (native.low, native.high)
     env = TaskEnv(
-        make_gym_env(name, **opts),
+        gym_env,
         delta=opts["delta"] if opts["dt_sampling"] is not None else task.spec.delta,
         dt_from_info=opts["dt_sampling"] is not None,
         expose_state=opts["expose_state"],
+        random_action_bounds=random_bounds,
         device=device,
     )
     transforms = [InitTracker(), StepCounter(max_steps=task.spec.max_steps), RewardSum()]

@@ -55,6 +55,12 @@ class TaskEnv(EnvBase):
         dt_from_info: read ``"dt"`` from ``info["dt"]`` at every step.
         expose_state: add ``"state"`` from ``info["state"]`` (see
             :class:`~.observation.PartialObservation`).
+        random_action_bounds: ``(low, high)``: :meth:`rand_action` (the collector's random
+            frames) draws uniformly from these bounds instead of the action space's. An
+            action outside the action space is clipped to it before the gymnasium step and
+            recorded as drawn (``"action"``, ``"prev_action"``), as pomdp-baselines' and the
+            paper's code do with their native action bounds (see :func:`~.registry.make_env`'s
+            ``random_actions``).
         device: the device of the returned tensors.
 
     Examples:
@@ -66,6 +72,10 @@ class TaskEnv(EnvBase):
         (True, 0.0)
         >>> td["next", "prev_reward"].equal(td["next", "reward"]), td["dt"][0].item()
         (True, 0.05000000074505806)
+        >>> wide = TaskEnv(gym.make("Pendulum-v1"), delta=0.05, random_action_bounds=([-4.0], [4.0]))
+        >>> draws = torch.stack([wide.rand_action()["action"] for _ in range(100)]).abs()
+        >>> bool(draws.max() > 2), bool(draws.max() <= 4)  # beyond 2: clipped to 2 at the step
+        (True, True)
     """
 
     def __init__(
@@ -75,6 +85,7 @@ class TaskEnv(EnvBase):
         delta: float,
         dt_from_info: bool = False,
         expose_state: bool = False,
+        random_action_bounds: tuple[Any, Any] | None = None,
         device: str | torch.device = "cpu",
     ) -> None:
         super().__init__(device=device, batch_size=_EMPTY)
@@ -99,9 +110,24 @@ class TaskEnv(EnvBase):
             dtype=torch.float32,
             device=device,
         )
+        self._random_bounds = None
+        prev_action_spec = action_spec.clone()
+        if random_action_bounds is not None:
+            low, high = (torch.as_tensor(b, dtype=torch.float32).expand(act_space.shape) for b in random_action_bounds)
+            if not bool((low < high).all()):
+                raise ValueError(
+                    f"random_action_bounds must have low < high, got low={low.tolist()}, high={high.tolist()}"
+                )
+            self._random_bounds = (low.to(device), high.to(device))
+            self._clip = (act_space.low, act_space.high)
+            prev_action_spec = Bounded(
+                low=torch.minimum(action_spec.space.low, self._random_bounds[0]),
+                high=torch.maximum(action_spec.space.high, self._random_bounds[1]),
+                shape=act_space.shape, dtype=torch.float32, device=device,
+            )  # fmt: skip  (the recorded actions may lie outside the action space)
         observation = {
             "observation": Unbounded(shape=obs_space.shape, dtype=torch.float32, device=device),
-            "prev_action": action_spec.clone(),
+            "prev_action": prev_action_spec,
             "prev_reward": Unbounded(shape=(1,), dtype=torch.float32, device=device),
             "dt": Unbounded(shape=(1,), dtype=torch.float32, device=device),
         }
@@ -136,10 +162,24 @@ class TaskEnv(EnvBase):
         if self.expose_state:
             data["state"] = torch.from_numpy(info["state"])
 
+    def rand_action(self, tensordict: TensorDictBase | None = None) -> TensorDictBase:
+        """A uniformly random action: from ``random_action_bounds`` when given, else from the
+        action space (TorchRL's ``rand_action``)."""
+        if self._random_bounds is None:
+            return super().rand_action(tensordict)
+        low, high = self._random_bounds
+        action = low + (high - low) * torch.rand(low.shape, device=low.device)
+        if tensordict is None:
+            return TensorDict({"action": action}, batch_size=_EMPTY)
+        return tensordict.set("action", action)
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
         cpu_action = action.detach() if self._on_cpu else action.detach().cpu()
-        obs, reward, terminated, truncated, info = self._env.step(cpu_action.numpy())
+        sent = cpu_action.numpy()
+        if self._random_bounds is not None:  # random actions may lie outside the action space
+            sent = np.clip(sent, *self._clip)
+        obs, reward, terminated, truncated, info = self._env.step(sent)
         # One small NumPy array per entry wrapped by from_numpy: a third of the cost of
         # torch.tensor([x]) at these sizes, and this runs at every environment step.
         reward = np.array([reward], dtype=np.float32)

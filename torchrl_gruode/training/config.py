@@ -43,8 +43,11 @@ def env_spec(cfg, *, evaluation: bool = False) -> tuple[str, dict[str, Any]]:
         ('SemiCircle-F', {'task_set': 'eval'})
         >>> env_spec({"env": {"name": "Pendulum-V"}, "encoder": {"frame_stack": 3}})  # a saved run
         ('Pendulum-V', {'frame_stack': 3})
+        >>> env_spec({"env": {"name": "Pendulum-V"}, "frames": {"random_actions": "native"}})
+        ('Pendulum-V', {'random_actions': 'native'})
     """
-    env = typed_config(cfg).env
+    typed = typed_config(cfg)
+    env = typed.env
     name = task_name(env.name, full_observation=env.full_observation)
     env_info(name)  # unknown names fail here, before anything is built
     options = to_dict(env.options)
@@ -52,6 +55,8 @@ def env_spec(cfg, *, evaluation: bool = False) -> tuple[str, dict[str, Any]]:
         options["frame_stack"] = env.frame_stack
     if evaluation and env_info(name)["meta"]:
         options["task_set"] = "eval"
+    if not evaluation and typed.frames.random_actions != "spec":  # the training env's random frames
+        options["random_actions"] = typed.frames.random_actions
     return name, options
 
 

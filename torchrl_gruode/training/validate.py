@@ -112,6 +112,7 @@ TRAIN_RULES: tuple[Rule, ...] = (
     int_at_least("frames.total", 1),
     int_at_least("frames.per_batch", 1),
     int_at_least("frames.init_random", 0),
+    one_of("frames.random_actions", ["spec", "native"]),
     int_at_least("frames.rollouts_per_iter", 1),
     non_negative("updates_per_frame"),
     int_at_least("buffer.size", 1),
