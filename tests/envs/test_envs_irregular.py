@@ -197,3 +197,24 @@ def test_delta_option_changes_the_mean_interval():
     td = env.rollout(200, break_when_any_done=False)
     assert td["next", "dt"].max() <= 0.02 and abs(td["next", "dt"].mean() - 0.01) < 0.002
     assert td["dt"][0].item() == pytest.approx(0.01)
+
+
+# ---------------------------------------------------------------- an encoder input without dt
+@pytest.mark.parametrize("task", ["Pendulum-V", "CartPole-V"])
+def test_the_unscaled_prev_reward_is_the_reward_before_the_surrogate_scaling(task):
+    env = make_env(task, seed=0, dt_sampling="uniform", prev_reward="unscaled")
+    torch.manual_seed(0)
+    td = env.rollout(50, break_when_any_done=False)
+    nxt = td["next"]
+    # the TD target's reward stays the surrogate r * dt / delta; the encoders' input is r
+    assert torch.allclose(nxt["prev_reward"] * nxt["dt"] / 0.05, nxt["reward"], rtol=1e-5, atol=1e-6)
+    assert not torch.allclose(nxt["prev_reward"], nxt["reward"])
+    if task == "CartPole-V":  # +1 per step however long the interval: nothing of dt is left
+        assert torch.equal(nxt["prev_reward"], torch.ones_like(nxt["prev_reward"]))
+
+
+def test_the_unscaled_prev_reward_needs_irregular_times():
+    with pytest.raises(ValueError, match="prev_reward='unscaled' is not supported on 'Pendulum-V' without dt_sampling"):
+        make_env("Pendulum-V", prev_reward="unscaled")
+    with pytest.raises(ValueError, match=r"prev_reward must be one of \('reward', 'unscaled'\), got 'raw'"):
+        make_env("Pendulum-V", dt_sampling="uniform", prev_reward="raw")

@@ -19,7 +19,9 @@ the regular task's reward, and a step over a longer interval weighs more. With
 ``scale_reward=False`` the per-step reward is returned unscaled.
 
 The drawn interval is returned in ``info["dt"]`` (float32, shape ``[1]``); after a
-reset it is ``delta``. The intervals come from their own ``numpy`` Generator, seeded
+reset it is ``delta``. ``info["step_reward"]`` (float32, ``[1]``) is the per-step reward
+before the scaling, whatever ``scale_reward``: an input that does not carry ``dt``
+(``make_env(..., prev_reward="unscaled")``). The intervals come from their own ``numpy`` Generator, seeded
 by ``reset(seed=...)``, so a seed fixes the whole sequence of intervals.
 """
 
@@ -181,6 +183,8 @@ class IrregularObservationTimes(gym.Wrapper):
         >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
         >>> bool(0.0 < info["dt"][0] <= 0.1)
         True
+        >>> bool(np.isclose(reward, info["step_reward"][0] * info["dt"][0] / 0.05))  # the surrogate
+        True
     """
 
     def __init__(
@@ -207,6 +211,7 @@ class IrregularObservationTimes(gym.Wrapper):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         dt = self.sampler.sample()
         obs, reward, terminated, info = self.env.advance(action, dt)
+        info["step_reward"] = np.array([reward], dtype=np.float32)
         if self.scale_reward:
             reward = reward * dt / self.sampler.delta
         info["dt"] = np.array([dt], dtype=np.float32)

@@ -244,9 +244,12 @@ _OPTION_DEFAULTS: dict[str, Any] = {
     "task_index": None,
     "render_mode": None,
     "random_actions": "spec",
+    "prev_reward": "reward",
 }
 #: what the collector's random frames draw from (``make_env(random_actions=...)``)
 RANDOM_ACTIONS = ("spec", "native")
+#: what ``"prev_reward"`` (the encoders' reward input) holds (``make_env(prev_reward=...)``)
+PREV_REWARDS = ("reward", "unscaled")
 _GYM_OPTIONS = (
     "expose_state", "dt_sampling", "delta", "scale_reward", "task_set", "task_index", "render_mode",
 )  # fmt: skip
@@ -283,6 +286,13 @@ def _check_options(
                 f"render_mode='rgb_array' is not supported on {task.name!r}: only Pendulum, "
                 "the PyBullet and the MuJoCo tasks render."
             )
+    if opts.get("prev_reward", "reward") not in PREV_REWARDS:
+        raise ValueError(f"prev_reward must be one of {PREV_REWARDS}, got {opts['prev_reward']!r}.")
+    if opts.get("prev_reward") == "unscaled" and opts["dt_sampling"] is None:
+        raise ValueError(
+            f"prev_reward='unscaled' is not supported on {task.name!r} without dt_sampling: only "
+            "irregular observation times scale the reward by the interval."
+        )
     if opts.get("random_actions", "spec") not in RANDOM_ACTIONS:
         raise ValueError(
             f"random_actions must be one of {RANDOM_ACTIONS}, got {opts['random_actions']!r}."
@@ -396,6 +406,12 @@ def make_env(
             ``action_space`` and their wrapper clips (``envs/pomdp/wrappers.py``), so half of
             Pendulum's random actions are full torque. No change on tasks whose native
             bounds are ``[-1, 1]``.
+            ``prev_reward`` ("reward", default, or "unscaled"; with ``dt_sampling`` only):
+            what ``"prev_reward"``, the encoders' reward input, holds. "unscaled": the
+            per-step reward before the surrogate scaling by ``dt / delta``, so that an
+            encoder that is not given ``dt`` cannot read it off the reward (on CartPole
+            the scaled reward is exactly ``dt / delta``); ``"reward"`` (the TD target's)
+            stays the surrogate.
 
     Raises:
         ValueError: unknown name (with the closest match), unknown option, or an
@@ -417,9 +433,10 @@ def make_env(
         ValueError: Unknown env name 'Pendulm-V'. Did you mean 'Pendulum-V'? ...
     """
     task = _task(name)
-    opts = _check_options(task, options, (*_GYM_OPTIONS, "frame_stack", "random_actions"))
+    opts = _check_options(task, options, (*_GYM_OPTIONS, "frame_stack", "random_actions", "prev_reward"))
     frame_stack = opts.pop("frame_stack")
     random_actions = opts.pop("random_actions")
+    unscaled = opts.pop("prev_reward") == "unscaled"
     gym_env = make_gym_env(name, **opts)
     random_bounds = None
     if random_actions == "native" and task.spec.rescale_action:
@@ -431,6 +448,7 @@ def make_env(
         dt_from_info=opts["dt_sampling"] is not None,
         expose_state=opts["expose_state"],
         random_action_bounds=random_bounds,
+        prev_reward_key="step_reward" if unscaled else None,
         device=device,
     )
     transforms = [InitTracker(), StepCounter(max_steps=task.spec.max_steps), RewardSum()]

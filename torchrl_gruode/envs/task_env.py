@@ -61,6 +61,9 @@ class TaskEnv(EnvBase):
             recorded as drawn (``"action"``, ``"prev_action"``), as pomdp-baselines' and the
             paper's code do with their native action bounds (see :func:`~.registry.make_env`'s
             ``random_actions``).
+        prev_reward_key: read ``"prev_reward"`` from ``info[prev_reward_key]`` after a step
+            instead of the reward (e.g. ``"step_reward"``, an irregular task's reward before
+            the surrogate scaling by ``dt``); ``"reward"`` stays the env's reward.
         device: the device of the returned tensors.
 
     Examples:
@@ -86,6 +89,7 @@ class TaskEnv(EnvBase):
         dt_from_info: bool = False,
         expose_state: bool = False,
         random_action_bounds: tuple[Any, Any] | None = None,
+        prev_reward_key: str | None = None,
         device: str | torch.device = "cpu",
     ) -> None:
         super().__init__(device=device, batch_size=_EMPTY)
@@ -99,6 +103,7 @@ class TaskEnv(EnvBase):
         self.delta = float(delta)
         self.dt_from_info = dt_from_info
         self.expose_state = expose_state
+        self.prev_reward_key = prev_reward_key
         self._on_cpu = self.device is None or self.device.type == "cpu"
         self._pending_seed: int | None = None
 
@@ -188,13 +193,24 @@ class TaskEnv(EnvBase):
             "observation": torch.from_numpy(obs),
             "reward": torch.from_numpy(reward),
             "prev_action": cpu_action.to(torch.float32, copy=True),
-            "prev_reward": torch.from_numpy(reward.copy()),
+            "prev_reward": torch.from_numpy(
+                reward.copy() if self.prev_reward_key is None else self._info_reward(info)
+            ),
             "terminated": torch.from_numpy(np.array([terminated], dtype=bool)),
             "truncated": torch.from_numpy(np.array([truncated], dtype=bool)),
             "done": torch.from_numpy(np.array([done], dtype=bool)),
         }
         self._extras(data, info)
         return self._finish(data)
+
+    def _info_reward(self, info: dict[str, Any]) -> np.ndarray:
+        value = info.get(self.prev_reward_key)
+        if value is None:
+            raise KeyError(
+                f"prev_reward_key={self.prev_reward_key!r}: the gymnasium env's info has no such "
+                f"entry (it has {sorted(info)})"
+            )
+        return np.asarray(value, dtype=np.float32).reshape(1)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
         seed, self._pending_seed = self._pending_seed, None
