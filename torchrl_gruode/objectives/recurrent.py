@@ -416,6 +416,22 @@ class RecurrentLossMixin:
         outputs = {"critic": critic_out, "actor": actor_out, "mask": mask, "is_init": batch.get(k.is_init)}
         return td_actor, outputs
 
+    def _passes(self, batch: TensorDictBase, *, actor: bool, critic: bool):
+        """:meth:`prepare` (``critic``) or :meth:`prepare_actor` (the actor pass alone), as
+        ``(td_value, td_actor, outputs)``; ``td_value`` is None for the actor pass."""
+        if critic:
+            return self.prepare(batch, actor=actor)
+        if not actor:
+            raise ValueError("losses needs actor=True or critic=True (no terms to compute)")
+        return (None, *self.prepare_actor(batch))
+
+    def _context_kl(self, outputs, *, actor: bool, critic: bool) -> dict[str, Tensor]:
+        """The KL terms of the passes: :meth:`_kl_terms` (a subclass's, for its whole pass),
+        or the actor's alone for the actor pass (only the base losses have one)."""
+        if critic:
+            return self._kl_terms(outputs, actor=actor)
+        return RecurrentLossMixin._kl_terms(self, outputs, actor=True, critic=False)
+
     def _loss_td(self, batch, critic_out: EncoderOutput, next_actor_ctx, next_critic_ctx):
         """The tensordict TorchRL's loss methods read (TorchRL's keys; the mask at ``keys.MASK``,
         where its masked reductions look)."""

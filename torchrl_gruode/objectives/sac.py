@@ -142,12 +142,7 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
         ``q_value`` is the mean over valid steps of ``min_j Q_j(o, a~)`` at the policy's
         action, read off the actor loss (no extra pass of the Q heads).
         """
-        if critic:
-            td_value, td_actor, outputs = self.prepare(batch, actor=actor)
-        elif actor:
-            td_value, (td_actor, outputs) = None, self.prepare_actor(batch)
-        else:
-            raise ValueError("losses needs actor=True or critic=True (no terms to compute)")
+        td_value, td_actor, outputs = self._passes(batch, actor=actor, critic=critic)
         alpha = self.log_alpha.detach().exp()
         out = {}
         if critic:
@@ -165,6 +160,5 @@ class RecurrentSACLoss(RecurrentLossMixin, SACLoss):
                 # loss_actor = mean(alpha log_prob - min_j Q_j) over the same steps
                 q_value=(alpha * mean_log_prob - loss_actor).detach(),
             )
-        # the actor pass alone: its KL only (a subclass's _kl_terms never sees critic=False)
-        out.update(self._kl_terms(outputs, actor=actor) if critic else self._kl_terms(outputs, actor=True, critic=False))
+        out.update(self._context_kl(outputs, actor=actor, critic=critic))
         return TensorDict(out, batch_size=[])

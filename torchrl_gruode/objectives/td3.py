@@ -125,12 +125,7 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
         """The value loss (and, when ``actor``, the actor loss) for a ``[slices, time]`` batch;
         ``critic=False``: the actor-side terms only (actor loss, actor KL: the actor pass of
         ``Updater(sequential=True)``, with no value loss and no target passes)."""
-        if critic:
-            td_value, td_actor, outputs = self.prepare(batch, actor=actor)
-        elif actor:
-            td_value, (td_actor, outputs) = None, self.prepare_actor(batch)
-        else:
-            raise ValueError("losses needs actor=True or critic=True (no terms to compute)")
+        td_value, td_actor, outputs = self._passes(batch, actor=actor, critic=critic)
         out = {}
         if critic:
             loss_qvalue, meta = self.value_loss(td_value)
@@ -140,8 +135,7 @@ class RecurrentTD3Loss(RecurrentLossMixin, TD3Loss):
             out["loss_actor"], _ = self.actor_loss(td_actor)  # TorchRL's: -Q1
         elif actor:
             out["loss_actor"] = self.twin_actor_loss(td_actor, reduce="min")
-        # the actor pass alone: its KL only (a subclass's _kl_terms never sees critic=False)
-        out.update(self._kl_terms(outputs, actor=actor) if critic else self._kl_terms(outputs, actor=True, critic=False))
+        out.update(self._context_kl(outputs, actor=actor, critic=critic))
         return TensorDict(out, batch_size=[])
 
     def twin_actor_loss(self, td_actor: TensorDictBase, *, reduce: str = "min") -> torch.Tensor:
