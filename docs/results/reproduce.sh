@@ -9,7 +9,7 @@
 #   bash docs/results/reproduce.sh peer_init_only   # diagnostic: LSTM-TD3, our update with pomdp-baselines' init only
 #   bash docs/results/reproduce.sh peer_torch_init  # diagnostic: the same with PyTorch's default initialisation
 #   bash docs/results/reproduce.sh peer_hidden      # diagnostic: the peer protocol with heads on h_t (encoder.features=hidden)
-#   bash docs/results/reproduce.sh peer_native      # diagnostic: the peer protocol with pomdp-baselines' random frames
+#   bash docs/results/reproduce.sh peer_notebook    # the peer protocol with the notebook's first frames (random from [-2, 2], no update block)
 #   bash docs/results/reproduce.sh peer_schedule  # LSTM-TD3 peer protocol with the authors' update schedule, 5k frames
 #   bash docs/results/reproduce.sh precision   # Pendulum-V, CartPole-V gruode: bf16 vs fp32 updates, 5 seeds
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
@@ -96,28 +96,29 @@ PEER="frames.total=15000 frames.init_random=1000 frames.per_batch=200 updates_pe
   encoder.reward_embedding=8 eval.every_frames=1000 eval.episodes=10 checkpoint.every_frames=5000
   log_every_updates=200 progress=false"
 # pomdp-baselines' update itself (docs/results/peer/README.md, items 1-6): its initialisation,
-# its schedule (1000 updates in one block after the random frames; critic step, then the actor
-# on the updated critic), its windows (inside episodes, zero previous action and reward first)
-# and its heads (ReLU embeddings of o and [o, a] next to the hidden state)
-PB="init=pomdp_baselines optim.sequential=true frames.init_updates=true optim.head_shortcut=true
+# its order (critic step, then the actor on the updated critic), its windows (inside
+# episodes, zero previous action and reward first) and its heads (ReLU embeddings of o and
+# [o, a] next to the hidden state); the first frames (FIRST_FRAMES, items 7-8) apart
+PB="init=pomdp_baselines optim.sequential=true optim.head_shortcut=true
   buffer.inside_episodes=true buffer.zero_first_inputs=true"
 # our own update (as experiment=cpu_classic), for the diagnostics that vary one item of PB at a
 # time: the task families' defaults are now the authors' update
 OURS="optim.sequential=false frames.init_updates=false optim.head_shortcut=false
   buffer.inside_episodes=false buffer.zero_first_inputs=false frames.random_actions=spec"
-# the random frames of the committed peer runs (uniform in [-1, 1]; they predate
-# frames.random_actions=native, now the task families' default: peer_native)
-SPEC_RANDOM="frames.random_actions=spec"
+# the committed peer runs also made learner.py's block of first updates and drew their random
+# frames uniformly in [-1, 1] (they predate frames.random_actions=native, now the task
+# families' default); the notebook makes no block and draws from [-2, 2] (peer_notebook)
+FIRST_FRAMES="frames.init_updates=true frames.random_actions=spec"
 peer() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer Pendulum-V/lstm-td3 env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 $PB $SPEC_RANDOM $PEER
+  run peer Pendulum-V/lstm-td3 env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 $PB $FIRST_FRAMES $PEER
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 loss.kl_weight=0 $PB $SPEC_RANDOM $PEER
+  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 loss.kl_weight=0 $PB $FIRST_FRAMES $PEER
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode encoder.steps=3 algo=td3 algo.policy_delay=1 $PB $SPEC_RANDOM $PEER
+  run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode encoder.steps=3 algo=td3 algo.policy_delay=1 $PB $FIRST_FRAMES $PEER
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode encoder.steps=3 algo=sac $PB $SPEC_RANDOM $PEER
+  run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode encoder.steps=3 algo=sac $PB $FIRST_FRAMES $PEER
 }
 # the earlier peer runs (docs/results/peer/diagnostic/runs/Pendulum-V): our update with only
 # pomdp-baselines' initialisation (peer_init_only, 15k), with PyTorch's (peer_torch_init, 15k),
@@ -135,12 +136,12 @@ peer_torch_init() {
 peer_hidden() {  # diagnostic: pomdp-baselines' update with heads on h_t itself (their LSTM agent's context)
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer/diagnostic Pendulum-V/lstm-td3-hidden env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 encoder.features=hidden $PB $SPEC_RANDOM $PEER
+  run peer/diagnostic Pendulum-V/lstm-td3-hidden env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 encoder.features=hidden $PB $FIRST_FRAMES $PEER
 }
-peer_native() {  # diagnostic: pomdp-baselines' update and its random frames (native bounds, half full torque)
+peer_notebook() {  # pomdp-baselines' update with the notebook's first frames: random from [-2, 2], no block of updates
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer/diagnostic Pendulum-V/lstm-td3-native-random env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 frames.random_actions=native $PB $PEER
+  run peer/diagnostic Pendulum-V/lstm-td3-notebook env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 frames.random_actions=native frames.init_updates=false $PB $PEER
 }
 peer_schedule() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
@@ -160,7 +161,7 @@ case "${1:-all}" in
   peer) peer ;;
   peer_init_only) peer_init_only ;;
   peer_hidden) peer_hidden ;;
-  peer_native) peer_native ;;
+  peer_notebook) peer_notebook ;;
   peer_torch_init) peer_torch_init ;;
   peer_schedule) peer_schedule ;;
   figures)
@@ -179,5 +180,5 @@ case "${1:-all}" in
       done
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" | tee -a docs/results/latent/probe.txt
     done ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_hidden|peer_native|peer_torch_init|peer_schedule|precision|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_hidden|peer_notebook|peer_torch_init|peer_schedule|precision|figures" >&2; exit 2 ;;
 esac
