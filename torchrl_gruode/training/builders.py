@@ -379,8 +379,8 @@ class Updater:
             (``loss.supports_actor_pass``: the recurrent SAC and TD3 losses) the second
             pass computes only what the actor terms read (the actor's and the critic's
             encoder passes, no target passes, no value loss); other losses compute all
-            their terms again and the critic-side ones are dropped. ``False`` (default): all terms from one forward pass, one step.
-            The roles' gradients are disjoint (see :func:`make_optimizer`), so the only
+            their terms again and the critic-side ones are dropped. ``False`` (default):
+            all terms from one forward pass, one step. The roles' gradients are disjoint (see :func:`make_optimizer`), so the only
             difference is which critic the actor loss sees; a logged gradient norm is
             that of both steps' gradients together (``grad_clip`` clips each step's).
 
