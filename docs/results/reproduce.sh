@@ -138,10 +138,10 @@ peer_hidden() {  # diagnostic: pomdp-baselines' update with heads on h_t itself 
   # shellcheck disable=SC2086
   run peer/diagnostic Pendulum-V/lstm-td3-hidden env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 encoder.features=hidden $PB $FIRST_FRAMES $PEER
 }
-peer_notebook() {  # pomdp-baselines' update with the notebook's first frames: random from [-2, 2], no block of updates
+peer_notebook() {  # all of pomdp-baselines' notebook: items 1-6 (item 2: the actor on min(Q1, Q2)) and its first frames (7-8)
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer/diagnostic Pendulum-V/lstm-td3-notebook env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 frames.random_actions=native frames.init_updates=false $PB $PEER
+  run peer/diagnostic Pendulum-V/lstm-td3-notebook env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 algo.actor_q=min frames.random_actions=native frames.init_updates=false $PB $PEER
 }
 peer_schedule() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
