@@ -353,12 +353,7 @@ class RecurrentLossMixin:
         td = self._loss_td(batch, critic_out, next_actor_ctx, next_critic_ctx)
         value_mask = next_step_mask(mask, is_init, batch.get(("next", k.terminated)))
         td_value = td.copy().set(keys.MASK, value_mask)
-        td_actor = None
-        if actor:
-            td_actor = td.copy()
-            td_actor.set(self.actor_context_key, actor_out.features)
-            td_actor.set(self.critic_context_key, critic_out.features.detach())
-            td_actor.set(keys.MASK, mask)
+        td_actor = self._actor_td(batch, actor_out, critic_out, mask) if actor else None
         outputs = {"critic": critic_out, "actor": actor_out, "mask": mask, "is_init": is_init}
         return td_value, td_actor, outputs
 
@@ -393,7 +388,6 @@ class RecurrentLossMixin:
                 f"{type(self).__name__} replaces prepare(), so its actor-side terms need its "
                 "own passes: call losses(batch, actor=True) (critic=True)"
             )
-        k = self.tensor_keys
         mask = self._checked_mask(batch)
         if self.shared_encoder:
             critic_out = actor_out = self._encode(self.actor_encoder, batch, mask)
@@ -403,7 +397,17 @@ class RecurrentLossMixin:
                 critic_out = self._encode(self.critic_encoder, batch, mask)
         batch = batch[:, self.burn_in :]
         mask = mask[:, self.burn_in :]
-        td_actor = TensorDict(
+        outputs = {
+            "critic": critic_out, "actor": actor_out, "mask": mask,
+            "is_init": batch.get(self.tensor_keys.is_init),
+        }  # fmt: skip
+        return self._actor_td(batch, actor_out, critic_out, mask), outputs
+
+    def _actor_td(self, batch, actor_out: EncoderOutput, critic_out: EncoderOutput, mask: Tensor):
+        """The tensordict the actor losses read: the observation, the action, the actor's
+        context and the critic's (detached), the mask of real steps."""
+        k = self.tensor_keys
+        return TensorDict(
             {
                 self.observation_key: batch.get(k.observation),
                 k.action: batch.get(k.action),
@@ -413,8 +417,6 @@ class RecurrentLossMixin:
             },
             batch_size=batch.shape,
         )
-        outputs = {"critic": critic_out, "actor": actor_out, "mask": mask, "is_init": batch.get(k.is_init)}
-        return td_actor, outputs
 
     def _passes(self, batch: TensorDictBase, *, actor: bool, critic: bool):
         """:meth:`prepare` (``critic``) or :meth:`prepare_actor` (the actor pass alone), as

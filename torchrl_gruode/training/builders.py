@@ -380,9 +380,10 @@ class Updater:
             pass computes only what the actor terms read (the actor's and the critic's
             encoder passes, no target passes, no value loss); other losses compute all
             their terms again and the critic-side ones are dropped. ``False`` (default):
-            all terms from one forward pass, one step. The roles' gradients are disjoint (see :func:`make_optimizer`), so the only
-            difference is which critic the actor loss sees; a logged gradient norm is
-            that of both steps' gradients together (``grad_clip`` clips each step's).
+            all terms from one forward pass, one step. The roles' gradients are disjoint
+            (see :func:`make_optimizer`), so the only difference is which critic the actor
+            loss sees; a logged gradient norm is that of both steps' gradients together
+            (``grad_clip`` clips each step's).
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
@@ -436,7 +437,9 @@ class Updater:
         actor = self.num_updates % self.policy_delay == 0
         if self.sequential and actor:
             metrics, norms = self._descend(batch, actor=False)  # the critic's step first
-            second, more = self._descend(batch, actor=True, skip=tuple(metrics.keys()), actor_pass=self._actor_pass)
+            second, more = self._descend(
+                batch, actor=True, skip=tuple(metrics.keys()), actor_pass=self._actor_pass
+            )
             metrics.update(second)
             for name, norm in more.items():  # a pass with no terms gave no norms
                 norms[name] = norm if name not in norms else norms[name].square().add(norm.square()).sqrt()
