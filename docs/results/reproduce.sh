@@ -10,6 +10,7 @@
 #   bash docs/results/reproduce.sh peer_torch_init  # diagnostic: the same with PyTorch's default initialisation
 #   bash docs/results/reproduce.sh peer_hidden      # diagnostic: the peer protocol with heads on h_t (encoder.features=hidden)
 #   bash docs/results/reproduce.sh peer_notebook    # the peer protocol with the notebook's first frames (random from [-2, 2], no update block)
+#   bash docs/results/reproduce.sh peer_notebook_v0 # the same on gym 0.18's Pendulum-v0 integration order (+env.options.dynamics=v0)
 #   bash docs/results/reproduce.sh peer_schedule  # LSTM-TD3 peer protocol with the authors' update schedule, 5k frames
 #   bash docs/results/reproduce.sh precision   # Pendulum-V, CartPole-V gruode: bf16 vs fp32 updates, 5 seeds
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
@@ -143,6 +144,11 @@ peer_notebook() {  # all of pomdp-baselines' notebook: items 1-6 (item 2: the ac
   # shellcheck disable=SC2086
   run peer/diagnostic Pendulum-V/lstm-td3-notebook env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 algo.actor_q=min frames.random_actions=native frames.init_updates=false $PB $PEER
 }
+peer_notebook_v0() {  # peer_notebook on gym 0.18's Pendulum-v0 integration order, the env of the published run
+  local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
+  # shellcheck disable=SC2086
+  run peer/diagnostic Pendulum-V/lstm-td3-notebook-v0 env=Pendulum-V +env.options.dynamics=v0 encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 algo.actor_q=min frames.random_actions=native frames.init_updates=false $PB $PEER
+}
 peer_schedule() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
@@ -162,6 +168,7 @@ case "${1:-all}" in
   peer_init_only) peer_init_only ;;
   peer_hidden) peer_hidden ;;
   peer_notebook) peer_notebook ;;
+  peer_notebook_v0) peer_notebook_v0 ;;
   peer_torch_init) peer_torch_init ;;
   peer_schedule) peer_schedule ;;
   figures)
@@ -180,5 +187,5 @@ case "${1:-all}" in
       done
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" | tee -a docs/results/latent/probe.txt
     done ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_hidden|peer_notebook|peer_torch_init|peer_schedule|precision|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_torch_init|peer_schedule|precision|figures" >&2; exit 2 ;;
 esac

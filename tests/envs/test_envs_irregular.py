@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -218,3 +221,66 @@ def test_the_unscaled_prev_reward_needs_irregular_times():
         make_env("Pendulum-V", prev_reward="unscaled")
     with pytest.raises(ValueError, match=r"prev_reward must be one of \('reward', 'unscaled'\), got 'raw'"):
         make_env("Pendulum-V", dt_sampling="uniform", prev_reward="raw")
+
+
+# --------------------------------------------------------------------------- Pendulum-v0 order
+V0_REFERENCE = Path(__file__).parent / "data" / "pendulum_v0_gym018.json"
+
+
+def test_v0_dynamics_match_gym_0_18_pendulum_v0():
+    # recorded from gym 0.18.0's own Pendulum-v0 (the env of pomdp-baselines' first commit);
+    # 12 of its 40 steps hit the 8 rad/s clip, where v0 and v1 differ
+    ref = json.loads(V0_REFERENCE.read_text())
+    env = IrregularPendulumEnv(dynamics="v0")
+    env.reset(seed=0)
+    env.state = np.array(ref["state"])
+    for u, obs, reward in zip(ref["torques"], ref["observations"], ref["rewards"]):
+        got, r, *_ = env.step(np.array([u], np.float32))
+        np.testing.assert_allclose(got, obs, rtol=0, atol=1e-6)
+        assert r == pytest.approx(reward, abs=1e-6)
+
+
+def test_v1_dynamics_differ_from_v0_only_past_the_speed_limit():
+    ref = json.loads(V0_REFERENCE.read_text())
+    v0, v1 = IrregularPendulumEnv(dynamics="v0"), IrregularPendulumEnv()
+    for env in (v0, v1):
+        env.reset(seed=0)
+        env.state = np.array(ref["state"])
+    for u in ref["torques"][:2]:  # below 8 rad/s: the same step up to rounding
+        a, b = v0.step(np.array([u], np.float32))[0], v1.step(np.array([u], np.float32))[0]
+        np.testing.assert_allclose(a, b, atol=1e-9)
+    v0.state, v1.state = np.array([0.0, 7.9]), np.array([0.0, 7.9])
+    v0.step(np.array([2.0], np.float32))
+    v1.step(np.array([2.0], np.float32))
+    assert v0.state[0] == pytest.approx(0.05 * 8.2)  # the unclipped velocity moved the angle
+    assert v1.state[0] == pytest.approx(0.05 * 8.0)  # the clipped one
+    assert v0.state[1] == v1.state[1] == 8.0
+
+
+def test_make_env_dynamics_option_reaches_the_physics():
+    env = make_env("Pendulum-F", seed=4, dynamics="v0")
+    assert env.base_env.gym_env.unwrapped.dynamics == "v0"
+    twin = IrregularPendulumEnv(dynamics="v0")
+    td = env.reset()
+    for _ in range(30):
+        twin.state = env.base_env.gym_env.unwrapped.state.copy()
+        td = env.rand_step(td)
+        obs, reward, *_ = twin.step(2.0 * td["action"].numpy())
+        np.testing.assert_allclose(td["next", "observation"].numpy(), obs, rtol=1e-5, atol=1e-6)
+        td = step_mdp(td)
+    irregular = make_env("Pendulum-V", seed=0, dynamics="v0", dt_sampling="uniform")
+    assert irregular.base_env.gym_env.unwrapped.dynamics == "v0"
+    irregular.rollout(5)
+    assert type(make_env("Pendulum-V").base_env.gym_env.unwrapped).__name__ == "PendulumEnv"
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "match"),
+    [
+        ("Pendulum-V", "v2", r"dynamics must be one of \('v1', 'v0'\), got 'v2'"),
+        ("CartPole-V", "v0", r"dynamics='v0' is not supported on 'CartPole-V'"),
+    ],
+)
+def test_dynamics_option_is_checked(name, value, match):
+    with pytest.raises(ValueError, match=match):
+        make_env(name, dynamics=value)

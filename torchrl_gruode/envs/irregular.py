@@ -31,7 +31,7 @@ from typing import Any, Literal, Protocol, runtime_checkable
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.envs.classic_control.pendulum import PendulumEnv
+from gymnasium.envs.classic_control.pendulum import PendulumEnv, angle_normalize
 
 from .cartpole import substeps
 
@@ -131,9 +131,20 @@ class AdvanceableEnv(Protocol):
 class IrregularPendulumEnv(PendulumEnv):
     """gymnasium's ``Pendulum-v1`` whose physics can run over any interval.
 
-    :meth:`advance` repeats gymnasium's own semi-implicit Euler step with sub-steps of
+    :meth:`advance` repeats the env's own semi-implicit Euler step with sub-steps of
     at most 0.05 s (the nominal step) and returns the mean per-step reward. ``step``
     is the unchanged 0.05 s step.
+
+    Args:
+        render_mode: as gymnasium's ``PendulumEnv``.
+        g: gravity, as gymnasium's ``PendulumEnv``.
+        dynamics: the order of one Euler step. ``"v1"`` (default, gymnasium's and gym
+            >= 0.21's ``Pendulum-v1``): the new velocity is clipped to ``[-8, 8]``, then
+            integrated into the angle. ``"v0"`` (gym <= 0.18's ``Pendulum-v0``, which
+            pomdp-baselines' first commit and the paper's code ran): the angle integrates
+            the new velocity before the clip, with the gravity term written
+            ``-3 g / (2 l) sin(theta + pi)``. The two differ only while the velocity
+            exceeds 8 rad/s (and in rounding).
 
     Examples:
         >>> import numpy as np
@@ -143,11 +154,40 @@ class IrregularPendulumEnv(PendulumEnv):
         >>> obs, reward, terminated, info = env.advance(np.zeros(1, np.float32), 0.1)
         >>> round(float(obs[2]), 3)  # two 0.05 s sub-steps of 15 * sin(theta)
         0.731
+        >>> v0 = IrregularPendulumEnv(dynamics="v0")
+        >>> _ = v0.reset(seed=0)
+        >>> v0.state = np.array([0.0, 7.9])  # the step takes the velocity past 8 rad/s
+        >>> _ = v0.step(np.array([2.0], np.float32))
+        >>> round(float(v0.state[0]), 4), float(v0.state[1])  # the angle moved 0.05 * 8.2
+        (0.41, 8.0)
     """
 
-    def __init__(self, render_mode: str | None = None, g: float = 10.0) -> None:
+    DYNAMICS = ("v1", "v0")
+
+    def __init__(
+        self, render_mode: str | None = None, g: float = 10.0, dynamics: str = "v1"
+    ) -> None:
+        if dynamics not in self.DYNAMICS:
+            raise ValueError(f"dynamics must be one of {self.DYNAMICS}, got {dynamics!r}.")
         super().__init__(render_mode=render_mode, g=g)
         self.nominal_dt = self.dt
+        self.dynamics = dynamics
+
+    def step(self, u):  # noqa: D102 - gymnasium's step, or gym 0.18's order (see the class)
+        if self.dynamics == "v1":
+            return super().step(u)
+        th, thdot = self.state
+        g, m, length, dt = self.g, self.m, self.l, self.dt
+        u = np.clip(u, -self.max_torque, self.max_torque)[0]
+        self.last_u = u
+        costs = angle_normalize(th) ** 2 + 0.1 * thdot**2 + 0.001 * (u**2)
+        newthdot = thdot + (-3 * g / (2 * length) * np.sin(th + np.pi) + 3.0 / (m * length**2) * u) * dt
+        newth = th + newthdot * dt
+        newthdot = np.clip(newthdot, -self.max_speed, self.max_speed)
+        self.state = np.array([newth, newthdot])
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), -costs, False, False, {}
 
     def advance(self, action: np.ndarray, duration: float) -> tuple[np.ndarray, float, bool, dict]:
         """Hold ``action`` for ``duration`` seconds; returns ``(obs, mean_reward, False, {})``."""
@@ -156,7 +196,7 @@ class IrregularPendulumEnv(PendulumEnv):
         self.dt = h
         try:
             for _ in range(n):
-                obs, reward, _, _, _ = PendulumEnv.step(self, action)
+                obs, reward, _, _, _ = self.step(action)
                 total += float(reward)
         finally:
             self.dt = self.nominal_dt

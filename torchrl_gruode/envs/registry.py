@@ -59,11 +59,14 @@ FAMILIES: tuple[str, ...] = ("classic", "pybullet", "mujoco", "meta")
 
 
 # --------------------------------------------------------------------------- systems
-def _pendulum(irregular: bool, render_mode: str | None = None, **_: Any) -> gym.Env:
+def _pendulum(
+    irregular: bool, render_mode: str | None = None, dynamics: str = "v1", **_: Any
+) -> gym.Env:
     from gymnasium.envs.classic_control.pendulum import PendulumEnv
 
-    cls = IrregularPendulumEnv if irregular else PendulumEnv
-    return cls(render_mode=render_mode)
+    if irregular or dynamics != "v1":
+        return IrregularPendulumEnv(render_mode=render_mode, dynamics=dynamics)
+    return PendulumEnv(render_mode=render_mode)
 
 
 def _cartpole(irregular: bool, **_: Any) -> gym.Env:
@@ -245,6 +248,7 @@ _OPTION_DEFAULTS: dict[str, Any] = {
     "render_mode": None,
     "random_actions": "spec",
     "prev_reward": "reward",
+    "dynamics": "v1",
 }
 #: what the collector's random frames draw from (``make_env(random_actions=...)``)
 RANDOM_ACTIONS = ("spec", "native")
@@ -252,6 +256,7 @@ RANDOM_ACTIONS = ("spec", "native")
 PREV_REWARDS = ("reward", "unscaled")
 _GYM_OPTIONS = (
     "expose_state", "dt_sampling", "delta", "scale_reward", "task_set", "task_index", "render_mode",
+    "dynamics",
 )  # fmt: skip
 #: the systems whose gymnasium env renders frames (``render_mode="rgb_array"``)
 _RENDERING_FAMILIES = ("pybullet", "mujoco")
@@ -297,6 +302,13 @@ def _check_options(
         raise ValueError(
             f"random_actions must be one of {RANDOM_ACTIONS}, got {opts['random_actions']!r}."
         )
+    if task.system == "Pendulum":
+        if opts["dynamics"] not in IrregularPendulumEnv.DYNAMICS:
+            raise ValueError(
+                f"dynamics must be one of {IrregularPendulumEnv.DYNAMICS}, got {opts['dynamics']!r}."
+            )
+    else:
+        not_applicable("dynamics", "only Pendulum has a choice of integration order")
     if not isinstance(opts["expose_state"], bool):
         raise ValueError(f"expose_state must be a bool, got {opts['expose_state']!r}.")
     if "frame_stack" in opts:
@@ -360,7 +372,7 @@ def make_gym_env(name: str, **options: Any) -> gym.Env:
     if spec.family == "meta":
         env = spec.build(irregular, task_set=opts["task_set"], task_index=opts["task_index"])
     else:
-        env = spec.build(irregular, render_mode=opts["render_mode"])
+        env = spec.build(irregular, render_mode=opts["render_mode"], dynamics=opts["dynamics"])
     if irregular:
         sampler = IntervalSampler(opts["dt_sampling"], opts["delta"])
         env = IrregularObservationTimes(env, sampler, scale_reward=opts["scale_reward"])
@@ -412,6 +424,11 @@ def make_env(
             encoder that is not given ``dt`` cannot read it off the reward (on CartPole
             the scaled reward is exactly ``dt / delta``); ``"reward"`` (the TD target's)
             stays the surrogate.
+            ``dynamics`` ("v1", default, or "v0"; Pendulum only): the order of the Euler
+            step. "v1" is gymnasium's ``Pendulum-v1`` (velocity clipped to 8 rad/s, then
+            integrated into the angle); "v0" is gym <= 0.18's ``Pendulum-v0``, which
+            pomdp-baselines' published run and the paper's code ran (the angle integrates
+            the velocity before the clip); see :class:`~.irregular.IrregularPendulumEnv`.
 
     Raises:
         ValueError: unknown name (with the closest match), unknown option, or an
