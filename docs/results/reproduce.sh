@@ -12,6 +12,8 @@
 #   bash docs/results/reproduce.sh peer_notebook    # the peer protocol with the notebook's first frames (random from [-2, 2], no update block)
 #   bash docs/results/reproduce.sh peer_notebook_v0 # the same on gym 0.18's Pendulum-v0 integration order (+env.options.dynamics=v0)
 #   bash docs/results/reproduce.sh peer_schedule  # LSTM-TD3 peer protocol with the authors' update schedule, 5k frames
+#   bash docs/results/reproduce.sh comparison_classic    # the comparisons issue: 4 tasks x gruode, gru, lstm, mlp, 5 seeds, faithful settings
+#   bash docs/results/reproduce.sh comparison_irregular  # the 4 irregular tasks x 4 arms (with the constant-dt GRU-ODE control), 5 seeds
 #   bash docs/results/reproduce.sh precision   # Pendulum-V, CartPole-V gruode: bf16 vs fp32 updates, 5 seeds
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
 #
@@ -67,6 +69,40 @@ irregular() {  # $1: task
   run irregular "$1-irregular/gruode+dt" env="$1-irregular" encoder=gruode encoder.use_env_dt=true
   run irregular "$1-irregular/gru+dt" env="$1-irregular" encoder=gru encoder.inputs=oard
   run irregular "$1-irregular/gru" env="$1-irregular" encoder=gru
+}
+
+# The comparisons issue (15): the paper's classic and irregular comparisons at the settings of
+# the code the paper runs (the task families' defaults, experiment=classic / irregular), 5
+# seeds, all from one commit. Budgets: Pendulum the authors' 50k frames; CartPole the
+# authors' 1M frames do not fit a 2-core CPU (about 2 days a run), so CARTPOLE_FRAMES
+# (default 100000) is stated with its results. The irregular arms all feed the encoders the
+# per-step reward before the surrogate scaling (+env.options.prev_reward=unscaled), so that
+# only the arms with dt see it: gruode reading the env's dt, gruode with a constant dt (the
+# control), gru with dt as an input, gru without dt.
+comparison_budget() {  # $1: task; the frames override of its budget
+  case $1 in CartPole*) echo "frames.total=${CARTPOLE_FRAMES:-100000}" ;; *) echo "frames.total=50000" ;; esac
+}
+comparison_classic() {
+  local SEEDS=${SEEDS_COMPARISON:-"0 1 2 3 4"} EXPERIMENT=classic task enc
+  for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
+    for enc in gruode gru lstm mlp; do
+      run comparison "$task/$enc" env="$task" encoder="$enc" "$(comparison_budget "$task")"
+    done
+  done
+}
+comparison_irregular() {
+  local SEEDS=${SEEDS_COMPARISON:-"0 1 2 3 4"} EXPERIMENT=irregular task budget
+  for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
+    budget=$(comparison_budget "$task")
+    run comparison "$task-irregular/gruode+dt" env="$task-irregular" encoder=gruode \
+      encoder.use_env_dt=true +env.options.prev_reward=unscaled "$budget"
+    run comparison "$task-irregular/gruode-constant-dt" env="$task-irregular" encoder=gruode \
+      encoder.use_env_dt=false +env.options.prev_reward=unscaled "$budget"
+    run comparison "$task-irregular/gru+dt" env="$task-irregular" encoder=gru encoder.inputs=oard \
+      encoder.use_env_dt=false +env.options.prev_reward=unscaled "$budget"
+    run comparison "$task-irregular/gru" env="$task-irregular" encoder=gru \
+      encoder.use_env_dt=false +env.options.prev_reward=unscaled "$budget"
+  done
 }
 
 precision() {  # the bf16 issue's learning check: bf16 against fp32 updates, at the cpu preset
@@ -164,6 +200,8 @@ case "${1:-all}" in
     classic CartPole-V; classic CartPole-P; irregular CartPole-V; ablation ;;
   ablation) ablation ;;
   precision) precision ;;
+  comparison_classic) comparison_classic ;;
+  comparison_irregular) comparison_irregular ;;
   peer) peer ;;
   peer_init_only) peer_init_only ;;
   peer_hidden) peer_hidden ;;
@@ -187,5 +225,5 @@ case "${1:-all}" in
       done
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" | tee -a docs/results/latent/probe.txt
     done ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_torch_init|peer_schedule|precision|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_torch_init|peer_schedule|precision|comparison_classic|comparison_irregular|figures" >&2; exit 2 ;;
 esac
