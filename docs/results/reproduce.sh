@@ -210,20 +210,27 @@ case "${1:-all}" in
   peer_torch_init) peer_torch_init ;;
   peer_schedule) peer_schedule ;;
   figures)
-    rm -f docs/results/latent/probe.txt
     python recipes/plot.py runs=docs/results/classic/runs out_dir=docs/results/classic
     python recipes/plot.py runs=docs/results/irregular/runs mode=bars out_dir=docs/results/irregular
     python recipes/plot.py runs=[docs/results/classic/runs/Pendulum-V/gruode,docs/results/ablation/runs] \
       label_keys=[loss.target_encoders] out_dir=docs/results/ablation
+    # the latent figures need the trained checkpoints (runs/repro, not committed): on a
+    # fresh clone they are not there, and the committed figures and probe.txt stay as they are
+    probe=$(mktemp)
     for enc in gruode gru; do  # the figure of seed 0; the probe's R^2 of every seed
       r2=""
       for seed in $SEEDS; do
+        ckpt=runs/repro/classic/Pendulum-P/$enc/seed$seed
+        if [ ! -d "$ckpt/checkpoints" ]; then
+          echo "latent: $ckpt has no checkpoints (run 'reproduce.sh classic' first); keeping docs/results/latent as committed" >&2
+          rm -f "$probe"; probe=""; break 2
+        fi
         name=latent_$enc; [ "$seed" = 0 ] || name=latent_${enc}_seed$seed
-        python recipes/latent.py ckpt_path=runs/repro/classic/Pendulum-P/$enc/seed$seed \
-          out_dir=docs/results/latent/$enc name=$name
+        python recipes/latent.py ckpt_path="$ckpt" out_dir=docs/results/latent/$enc name=$name
         r2="$r2 $(python -c "import json; print(round(json.load(open('docs/results/latent/$enc/$name.json'))['probe_r2'], 3))")"
       done
-      echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" | tee -a docs/results/latent/probe.txt
-    done ;;
+      echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" >> "$probe"
+    done
+    if [ -n "$probe" ]; then mv "$probe" docs/results/latent/probe.txt; cat docs/results/latent/probe.txt; fi ;;
   *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_torch_init|peer_schedule|precision|comparison_classic|comparison_irregular|figures" >&2; exit 2 ;;
 esac
