@@ -11,6 +11,7 @@
 #   bash docs/results/reproduce.sh peer_hidden      # diagnostic: the peer protocol with heads on h_t (encoder.features=hidden)
 #   bash docs/results/reproduce.sh peer_notebook    # the peer protocol with the notebook's first frames (random from [-2, 2], no update block)
 #   bash docs/results/reproduce.sh peer_notebook_v0 # the same on gym 0.18's Pendulum-v0 integration order (+env.options.dynamics=v0)
+#   bash docs/results/reproduce.sh peer_notebook_v0_hidden # and the heads on h_t (encoder.features=hidden): no known difference left
 #   bash docs/results/reproduce.sh peer_schedule  # LSTM-TD3 peer protocol with the authors' update schedule, 5k frames
 #   bash docs/results/reproduce.sh comparison_classic    # the comparisons issue: 4 tasks x gruode, gru, lstm, mlp, 5 seeds, faithful settings
 #   bash docs/results/reproduce.sh comparison_irregular  # the 4 irregular tasks x 4 arms (with the constant-dt GRU-ODE control), 5 seeds
@@ -185,6 +186,11 @@ peer_notebook_v0() {  # peer_notebook on gym 0.18's Pendulum-v0 integration orde
   # shellcheck disable=SC2086
   run peer/diagnostic Pendulum-V/lstm-td3-notebook-v0 env=Pendulum-V +env.options.dynamics=v0 encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 algo.actor_q=min frames.random_actions=native frames.init_updates=false $PB $PEER
 }
+peer_notebook_v0_hidden() {  # peer_notebook_v0 with the heads on h_t itself (encoder.features=hidden): every known difference removed
+  local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
+  # shellcheck disable=SC2086
+  run peer/diagnostic Pendulum-V/lstm-td3-notebook-v0-hidden env=Pendulum-V +env.options.dynamics=v0 encoder=lstm encoder.features=hidden algo=td3 algo.policy_delay=1 loss.kl_weight=0 algo.actor_q=min frames.random_actions=native frames.init_updates=false $PB $PEER
+}
 peer_schedule() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
@@ -207,6 +213,7 @@ case "${1:-all}" in
   peer_hidden) peer_hidden ;;
   peer_notebook) peer_notebook ;;
   peer_notebook_v0) peer_notebook_v0 ;;
+  peer_notebook_v0_hidden) peer_notebook_v0_hidden ;;
   peer_torch_init) peer_torch_init ;;
   peer_schedule) peer_schedule ;;
   figures)
@@ -232,5 +239,5 @@ case "${1:-all}" in
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" >> "$probe"
     done
     if [ -n "$probe" ]; then mv "$probe" docs/results/latent/probe.txt; cat docs/results/latent/probe.txt; fi ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_torch_init|peer_schedule|precision|comparison_classic|comparison_irregular|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_notebook_v0_hidden|peer_torch_init|peer_schedule|precision|comparison_classic|comparison_irregular|figures" >&2; exit 2 ;;
 esac
