@@ -129,7 +129,7 @@ class AdvanceableEnv(Protocol):
 
 
 class IrregularPendulumEnv(PendulumEnv):
-    """gymnasium's ``Pendulum-v1`` whose physics can run over any interval.
+    """gymnasium's ``Pendulum-v1`` (or gym 0.18's ``Pendulum-v0``) over any interval.
 
     :meth:`advance` repeats the env's own semi-implicit Euler step with sub-steps of
     at most 0.05 s (the nominal step) and returns the mean per-step reward. ``step``

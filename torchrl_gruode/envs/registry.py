@@ -356,8 +356,8 @@ def make_gym_env(name: str, **options: Any) -> gym.Env:
         name: a task name from :func:`list_envs`.
         **options: ``expose_state`` (full observation in ``info["state"]``),
             ``dt_sampling`` / ``delta`` / ``scale_reward`` (irregular observation times,
-            with the interval in ``info["dt"]``), ``task_set`` / ``task_index`` (meta-RL);
-            see :func:`make_env`.
+            with the interval in ``info["dt"]``), ``task_set`` / ``task_index`` (meta-RL),
+            ``render_mode``, ``dynamics`` (Pendulum's integration order); see :func:`make_env`.
 
     Examples:
         >>> env = make_gym_env("Pendulum-V", dt_sampling="uniform")
