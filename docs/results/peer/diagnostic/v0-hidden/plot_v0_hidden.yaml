@@ -4,7 +4,7 @@ defaults:
   - plot
   - _self_
 runs:
-  - docs/results/peer/diagnostic/runs-partial/Pendulum-V/lstm-td3-notebook-v0-hidden   # partial: snapshot at 13k, the runs go on
+  - docs/results/peer/diagnostic/runs/Pendulum-V/lstm-td3-notebook-v0-hidden
   - docs/results/peer/diagnostic/runs/Pendulum-V/lstm-td3-notebook-v0
   - docs/results/peer/pomdp-baselines-code/runs-265c7bb-partial
 out_dir: docs/results/peer/diagnostic/v0-hidden
@@ -13,7 +13,7 @@ at_frames: [2000, 9000, 10000, 12000, 15000]
 at_window: [12000, 15000]
 label_keys: [encoder.features]   # heads on h_t (hidden) or on the context head's (mean, log-variance)
 names:
-  "lstm encoder.features=hidden-td3": "ours, notebook protocol, v0, heads on h_t (partial, to 13k)"
+  "lstm encoder.features=hidden-td3": "ours, notebook protocol, v0, heads on h_t"
   "lstm encoder.features=params-td3": "ours, notebook protocol, v0, heads on (mean, log-var)"
   "peer_lstm_265c7bb encoder.features=params-td3": "pomdp-baselines 265c7bb, Pendulum-v0 (to 10k-11k)"
 compare:
