@@ -147,6 +147,8 @@ OURS="optim.sequential=false frames.init_updates=false optim.head_shortcut=false
 # frames uniformly in [-1, 1] (they predate frames.random_actions=native, now the task
 # families' default); the notebook makes no block and draws from [-2, 2] (peer_notebook)
 FIRST_FRAMES="frames.init_updates=true frames.random_actions=spec"
+# the notebook's own TD3 actor loss (-min(Q1, Q2), item 2) and first frames (items 7-8)
+NOTEBOOK="algo.actor_q=min frames.random_actions=native frames.init_updates=false"
 peer() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
@@ -179,17 +181,17 @@ peer_hidden() {  # diagnostic: pomdp-baselines' update with heads on h_t itself 
 peer_notebook() {  # all of pomdp-baselines' notebook: items 1-6 (item 2: the actor on min(Q1, Q2)) and its first frames (7-8)
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer/diagnostic Pendulum-V/lstm-td3-notebook env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 algo.actor_q=min frames.random_actions=native frames.init_updates=false $PB $PEER
+  run peer/diagnostic Pendulum-V/lstm-td3-notebook env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 $NOTEBOOK $PB $PEER
 }
 peer_notebook_v0() {  # peer_notebook on gym 0.18's Pendulum-v0 integration order, the env of the published run
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer/diagnostic Pendulum-V/lstm-td3-notebook-v0 env=Pendulum-V +env.options.dynamics=v0 encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 algo.actor_q=min frames.random_actions=native frames.init_updates=false $PB $PEER
+  run peer/diagnostic Pendulum-V/lstm-td3-notebook-v0 env=Pendulum-V +env.options.dynamics=v0 encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 $NOTEBOOK $PB $PEER
 }
 peer_notebook_v0_hidden() {  # peer_notebook_v0 with the heads on h_t itself (encoder.features=hidden): every known difference removed
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer/diagnostic Pendulum-V/lstm-td3-notebook-v0-hidden env=Pendulum-V +env.options.dynamics=v0 encoder=lstm encoder.features=hidden algo=td3 algo.policy_delay=1 loss.kl_weight=0 algo.actor_q=min frames.random_actions=native frames.init_updates=false $PB $PEER
+  run peer/diagnostic Pendulum-V/lstm-td3-notebook-v0-hidden env=Pendulum-V +env.options.dynamics=v0 encoder=lstm encoder.features=hidden algo=td3 algo.policy_delay=1 loss.kl_weight=0 $NOTEBOOK $PB $PEER
 }
 peer_schedule() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
