@@ -6,6 +6,7 @@
 #   bash docs/results/reproduce.sh irregular   # irregular Pendulum-V, CartPole-V: gruode+dt vs gru+dt vs gru
 #   bash docs/results/reproduce.sh ablation    # Pendulum-V gruode with loss.target_encoders=false
 #   bash docs/results/reproduce.sh peer        # pomdp-baselines' recurrent-TD3 protocol and update on Pendulum-V, 5 seeds
+#   bash docs/results/reproduce.sh peer_arms   # the notebook protocol for LSTM-TD3, GRU-TD3, GRU-ODE TD3 and SAC (issue 11 item 8), 5 seeds
 #   bash docs/results/reproduce.sh peer_init_only   # diagnostic: LSTM-TD3, our update with pomdp-baselines' init only
 #   bash docs/results/reproduce.sh peer_torch_init  # diagnostic: the same with PyTorch's default initialisation
 #   bash docs/results/reproduce.sh peer_hidden      # diagnostic: the peer protocol with heads on h_t (encoder.features=hidden)
@@ -148,17 +149,27 @@ OURS="optim.sequential=false frames.init_updates=false optim.head_shortcut=false
 # families' default); the notebook makes no block and draws from [-2, 2] (peer_notebook)
 FIRST_FRAMES="frames.init_updates=true frames.random_actions=spec"
 # the notebook's own TD3 actor loss (-min(Q1, Q2), item 2) and first frames (items 7-8)
-NOTEBOOK="algo.actor_q=min frames.random_actions=native frames.init_updates=false"
-peer() {
+NOTEBOOK_FRAMES="frames.random_actions=native frames.init_updates=false"
+NOTEBOOK="algo.actor_q=min $NOTEBOOK_FRAMES"
+peer() {  # the committed LSTM-TD3 peer runs (learner.py's block of first updates, random frames in [-1, 1])
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
   run peer Pendulum-V/lstm-td3 env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 $PB $FIRST_FRAMES $PEER
+}
+# issue 11 item 8: the notebook protocol (the one closest to pomdp-baselines' code, PB and
+# NOTEBOOK) for all four arms on Pendulum-V as the task defines it (gymnasium's v1); the LSTM
+# arm is peer_notebook's. SAC has no actor_q option (its actor reads min(Q1, Q2) already), so
+# it takes the notebook's first frames only. Checkpoints every 1000 frames, so a run cut off
+# at a session's end goes on from at most 1000 frames back (resume=auto).
+peer_arms() {
+  local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
+  peer_notebook
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 loss.kl_weight=0 $PB $FIRST_FRAMES $PEER
+  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 loss.kl_weight=0 $NOTEBOOK $PB $PEER checkpoint.every_frames=1000
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode encoder.steps=3 algo=td3 algo.policy_delay=1 $PB $FIRST_FRAMES $PEER
+  run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode encoder.steps=3 algo=td3 algo.policy_delay=1 $NOTEBOOK $PB $PEER checkpoint.every_frames=1000
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode encoder.steps=3 algo=sac $PB $FIRST_FRAMES $PEER
+  run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode encoder.steps=3 algo=sac $NOTEBOOK_FRAMES $PB $PEER checkpoint.every_frames=1000
 }
 # the earlier peer runs (docs/results/peer/diagnostic/runs/Pendulum-V): our update with only
 # pomdp-baselines' initialisation (peer_init_only, 15k), with PyTorch's (peer_torch_init, 15k),
@@ -181,7 +192,7 @@ peer_hidden() {  # diagnostic: pomdp-baselines' update with heads on h_t itself 
 peer_notebook() {  # all of pomdp-baselines' notebook: items 1-6 (item 2: the actor on min(Q1, Q2)) and its first frames (7-8)
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer/diagnostic Pendulum-V/lstm-td3-notebook env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 $NOTEBOOK $PB $PEER
+  run peer/diagnostic Pendulum-V/lstm-td3-notebook env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 $NOTEBOOK $PB $PEER checkpoint.every_frames=1000
 }
 peer_notebook_v0() {  # peer_notebook on gym 0.18's Pendulum-v0 integration order, the env of the published run
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
@@ -211,6 +222,7 @@ case "${1:-all}" in
   comparison_classic) comparison_classic ;;
   comparison_irregular) comparison_irregular ;;
   peer) peer ;;
+  peer_arms) peer_arms ;;
   peer_init_only) peer_init_only ;;
   peer_hidden) peer_hidden ;;
   peer_notebook) peer_notebook ;;
@@ -241,5 +253,5 @@ case "${1:-all}" in
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" >> "$probe"
     done
     if [ -n "$probe" ]; then mv "$probe" docs/results/latent/probe.txt; cat docs/results/latent/probe.txt; fi ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_notebook_v0_hidden|peer_torch_init|peer_schedule|precision|comparison_classic|comparison_irregular|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_arms|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_notebook_v0_hidden|peer_torch_init|peer_schedule|precision|comparison_classic|comparison_irregular|figures" >&2; exit 2 ;;
 esac
