@@ -11,7 +11,9 @@ grouping; statistics: AUC / last-k / final, mean ± std with ddof=1, bootstrap C
 Welch's p; curves: the figures; tables: results.md). Writes to ``out_dir``:
 ``curves.png/.pdf`` (one panel per task), with ``mode=bars`` also ``bars.png/.pdf``
 (final returns), ``results.md`` (printed too), ``results.csv``, ``comparisons.csv``,
-and with ``at_frames`` ``at_frames.md/.csv``. Every option: ``conf/plot.yaml``.
+and with ``at_frames`` ``at_frames.md/.csv`` and ``at_frames_comparisons.csv`` (the
+compared pairs' differences at those frames and over ``at_window``, also in
+``at_frames.md``). Every option: ``conf/plot.yaml``.
 """
 
 from __future__ import annotations
@@ -77,12 +79,21 @@ def report(cfg: DictConfig) -> dict[str, Any]:
     if c["at_frames"]:
         window = tuple(c["at_window"]) if c["at_window"] else None
         at = A.returns_at_frames(runs, c["at_frames"], window=window)
+        at_summary = A.at_frames_summary(at)
+        at_metrics = list(next(iter(at_summary.values())))
+        at_rows = A.comparisons(at_summary, c["compare"], tasks=tasks, metrics=at_metrics,
+                                **stats)  # fmt: skip
         at_text = A.at_frames_table(at, names=names, precision=c["precision"])
+        if at_rows:  # the same pairs as results.md, at each frame and over the window
+            at_text += (f"\n\nDifferences (a - b) at those frames, {c['level']:.0%} bootstrap "
+                        "CI, Welch's p:\n\n")
+            at_text += A.comparison_table(at_rows, names=names, precision=c["precision"])
         (out / "at_frames.md").write_text(
             at_text + "\n\nEval return at the given frames: mean "
             "± std over seeds (ddof=1), seed values in brackets.\n"
         )
-        files += [out / "at_frames.md", A.at_frames_csv(at, out / "at_frames.csv")]
+        files += [out / "at_frames.md", A.at_frames_csv(at, out / "at_frames.csv"),
+                  A.comparisons_csv(at_rows, out / "at_frames_comparisons.csv")]  # fmt: skip
         text += "\n" + at_text + "\n"
     return {"summary": summary, "comparisons": rows, "at_frames": at, "text": text,
             "files": files, "runs": len(runs)}  # fmt: skip

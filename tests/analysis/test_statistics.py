@@ -134,6 +134,23 @@ def test_returns_at_frames_and_window():
     assert math.isnan(out["window"]["per_seed"][3])
 
 
+def test_differences_at_frames_use_the_seeds_that_reached_them():
+    runs = [_run("P", "a", s, [1000, 2000], [-1000.0 + 10 * s, -500.0 + 10 * s]) for s in range(3)]
+    runs += [_run("P", "b", s, [1000, 2000], [-1100.0 - s, -700.0 - s]) for s in range(2)]
+    runs += [_run("P", "b", 2, [1000], [-1102.0])]  # still going: no value at 2000
+    with pytest.warns(UserWarning, match="different frames"):
+        at = S.returns_at_frames(runs, [1000, 2000, 3000], window=(1000, 2000))
+    summary = S.at_frames_summary(at)
+    assert summary["P", "b"]["at 2000"]["values"] == [-700.0, -701.0]  # the NaN of seed 2 dropped
+    assert summary["P", "b"]["mean 1000-2000"]["values"] == [-900.0, -901.0, -1102.0]
+    out = S.compare(summary, "P", "a", "b", metrics=["at 1000", "at 2000", "at 3000"])
+    assert out["at 1000"]["diff"] == pytest.approx(-990.0 - (-1101.0)) and out["at 1000"]["n"] == (3, 3)
+    assert out["at 2000"]["diff"] == pytest.approx(-490.0 - (-700.5)) and out["at 2000"]["n"] == (3, 2)
+    assert out["at 2000"]["p"] == pytest.approx(
+        scipy_stats.ttest_ind([-500.0, -490.0, -480.0], [-700.0, -701.0], equal_var=False).pvalue)
+    assert math.isnan(out["at 3000"]["diff"]) and out["at 3000"]["n"] == (0, 0)  # no run got there
+
+
 def test_bootstrap_band_stays_within_the_seeds_and_the_clip():
     rng = np.random.default_rng(3)
     values = np.clip(rng.normal(900.0, 200.0, size=(5, 30)), 0.0, 1000.0)

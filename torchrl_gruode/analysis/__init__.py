@@ -69,6 +69,7 @@ from torchrl_gruode.analysis.runs import (
 from torchrl_gruode.analysis.statistics import (
     METRICS,
     align_curves,
+    at_frames_summary,
     bootstrap_band,
     bootstrap_diff_ci,
     compare,
@@ -95,6 +96,7 @@ __all__ = [
     "METRICS",
     "PALETTE",
     "align_curves",
+    "at_frames_summary",
     "at_frames_csv",
     "at_frames_table",
     "bars_figure",

@@ -35,6 +35,7 @@ import numpy as np
 __all__ = [
     "METRICS",
     "align_curves",
+    "at_frames_summary",
     "bootstrap_band",
     "bootstrap_diff_ci",
     "compare",
@@ -355,6 +356,11 @@ def compare(
     for metric in metrics:
         va = summary[task, a][metric]["values"]
         vb = summary[task, b][metric]["values"]
+        if not len(va) or not len(vb):  # a side without values (e.g. a frame it never reached)
+            nan = float("nan")
+            out[metric] = {"diff": nan, "ci": (nan, nan), "p": nan, "n": (len(va), len(vb)),
+                           "level": level}  # fmt: skip
+            continue
         out[metric] = {
             "diff": float(np.mean(va) - np.mean(vb)),
             "ci": bootstrap_diff_ci(va, vb, level=level, n_boot=n_boot, seed=seed),
@@ -416,6 +422,37 @@ def returns_at_frames(
             stats = describe(have) if have else {"mean": math.nan, "std": math.nan, "n": 0}
             win = {"range": tuple(window), "per_seed": per_seed, **stats}
         out[key] = {"seeds": [r["seed"] for r in members], "at": at, "window": win}
+    return out
+
+
+def at_frames_summary(
+    table: dict[tuple[str, str], dict[str, Any]],
+) -> dict[tuple[str, str], dict[str, dict[str, Any]]]:
+    """:func:`returns_at_frames` as a summary that :func:`compare` reads: a metric per frame.
+
+    The metrics are ``"at <frame>"`` per frame and ``"mean <lo>-<hi>"`` for the window,
+    each ``{"values": [...]}`` over the seeds that have a value there (NaNs dropped), so
+    that the differences at given frames get the same bootstrap CI and Welch p as the
+    per-run metrics.
+
+    Examples:
+        >>> runs = [{"task": "T", "variant": v, "seed": s, "final_frames": 2,
+        ...          "frames": np.array([1, 2]), "returns": np.array([1.0, 2.0]) + s + off}
+        ...         for v, off in (("x", 2.0), ("y", 0.0)) for s in (0, 1, 2)]
+        >>> summary = at_frames_summary(returns_at_frames(runs, [2], window=(1, 2)))
+        >>> sorted(summary["T", "x"]), summary["T", "x"]["at 2"]["values"]
+        (['at 2', 'mean 1-2'], [4.0, 5.0, 6.0])
+        >>> compare(summary, "T", "x", "y", metrics=["at 2"])["at 2"]["diff"]
+        2.0
+    """
+    out = {}
+    for key, row in table.items():
+        cells = {f"at {frame}": stats["per_seed"] for frame, stats in row["at"].items()}
+        if row["window"] is not None:
+            lo, hi = row["window"]["range"]
+            cells[f"mean {lo:g}-{hi:g}"] = row["window"]["per_seed"]
+        out[key] = {m: {"values": [v for v in vals if not math.isnan(v)]}
+                    for m, vals in cells.items()}  # fmt: skip
     return out
 
 

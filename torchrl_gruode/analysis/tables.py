@@ -162,6 +162,7 @@ def comparisons(
     pairs: Sequence[Sequence[str]] | None = None,
     *,
     tasks: Sequence[str] | None = None,
+    metrics: Sequence[str] | None = None,
     level: float = 0.95,
     n_boot: int = 10000,
     seed: int = 0,
@@ -170,6 +171,9 @@ def comparisons(
 
     ``pairs=None``: :data:`DEFAULT_PAIRS`, and a task with exactly two variants none of
     them pairs is compared as its two variants in table order (an ablation's two arms).
+    ``metrics=None``: :data:`~torchrl_gruode.analysis.statistics.METRICS`; others name
+    the summary's own keys (e.g. those of
+    :func:`~torchrl_gruode.analysis.statistics.at_frames_summary`).
     Returns a list of ``{"task", "a", "b", "metrics": compare(...)}`` in task order.
 
     Examples:
@@ -190,8 +194,9 @@ def comparisons(
             chosen = [tuple(have)]
         for a, b in chosen:
             if (task, a) in summary and (task, b) in summary:
-                metrics = compare(summary, task, a, b, level=level, n_boot=n_boot, seed=seed)
-                out.append({"task": task, "a": a, "b": b, "metrics": metrics})
+                stats = compare(summary, task, a, b, metrics=tuple(metrics or METRICS),
+                                level=level, n_boot=n_boot, seed=seed)  # fmt: skip
+                out.append({"task": task, "a": a, "b": b, "metrics": stats})
     return out
 
 
@@ -205,7 +210,8 @@ def comparison_table(
     """Markdown: ``Task | Difference | AUC | Last k | Final``, each cell ``diff [lo, hi], p``.
 
     ``diff`` is mean(a) - mean(b) over seeds, ``[lo, hi]`` its bootstrap CI and ``p``
-    Welch's two-sided p-value.
+    Welch's two-sided p-value. The columns are the rows' metrics (the per-run ones, or
+    e.g. ``at 10000``); a metric a side has no value of reads ``-``.
 
     Examples:
         >>> from torchrl_gruode.analysis.statistics import describe
@@ -216,15 +222,19 @@ def comparison_table(
     """
     if not rows:
         return "(no pair of variants to compare)"
-    heads = [_HEAD[m].format(k=k) for m in METRICS]
+    metrics = list(rows[0]["metrics"])
+    heads = [_HEAD[m].format(k=k) if m in _HEAD else m for m in metrics]
     lines = [
         "| Task | Difference | " + " | ".join(heads) + " |",
         "|---|---|" + "---:|" * len(heads),
     ]
     for row in rows:
         cells = []
-        for m in METRICS:
+        for m in metrics:
             c = row["metrics"][m]
+            if math.isnan(c["diff"]):
+                cells.append("-")
+                continue
             p = "nan" if math.isnan(c["p"]) else f"{c['p']:.3f}"
             lo, hi = c["ci"]
             cells.append(f"{_fmt(c['diff'], precision)} [{_fmt(lo, precision)}, "
