@@ -71,7 +71,7 @@ def report(cfg: DictConfig) -> dict[str, Any]:
         files += A.save_figure(bars, out, stem)
     text = A.results_markdown(summary, rows, tasks=tasks, variants=variants, names=names,
                               precision=c["precision"], bold_best=c["bold_best"],
-                              level=c["level"], n_boot=c["n_boot"])  # fmt: skip
+                              level=c["level"], n_boot=c["n_boot"], seed=c["seed"])  # fmt: skip
     (out / "results.md").write_text(text)
     files += [out / "results.md", A.results_csv(summary, out / "results.csv"),
               A.comparisons_csv(rows, out / "comparisons.csv")]  # fmt: skip

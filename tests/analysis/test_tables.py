@@ -48,6 +48,11 @@ def test_comparisons_and_markdown(summary):
     assert final["ci"][0] < final["diff"] < final["ci"][1]
     text = T.results_markdown(summary, rows, n_boot=2000)
     assert "ddof=1" in text and "bootstrap CI" in text and "Welch" in text
+    assert "2000 resamples of the seeds of each variant, seed 0]" in text
+    assert "With 3 seeds a side (the fewest here)" in text  # 3 seeds of each variant
+    seeded = T.comparisons(summary, n_boot=2000, seed=7)
+    assert seeded[0]["metrics"]["final"]["ci"] != final["ci"]  # the bootstrap's seed counts
+    assert "seed 7]" in T.results_markdown(summary, seeded, n_boot=2000, seed=7)
     lo, hi = final["ci"]
     assert f"{final['diff']:.1f} [{lo:.1f}, {hi:.1f}], p={final['p']:.3f}" in text
     with pytest.raises(ValueError, match="two variants"):

@@ -279,8 +279,12 @@ def results_markdown(
     bold_best: bool = False,
     level: float = 0.95,
     n_boot: int = 10000,
+    seed: int = 0,
 ) -> str:
     """results.md: the results table, the comparisons and what every number is.
+
+    ``level``, ``n_boot`` and ``seed`` are the ones the comparisons ``rows`` were made
+    with (:func:`comparisons`); the text states them and the fewest seeds a side.
 
     Examples:
         >>> from torchrl_gruode.analysis.statistics import describe
@@ -311,12 +315,14 @@ def results_markdown(
         "checkpoint. Commit: run_info.json's git.commit (unrecorded: the run predates it)."
     )
     if rows:
+        fewest = min(min(c["n"]) for row in rows for c in row["metrics"].values())
         text.append("\n" + comparison_table(rows, names=names, precision=precision, k=k))
         text.append(
             f"\nDifference of the means over seeds (first minus second) [{round(level * 100)}% "
-            f"bootstrap CI, {n_boot} resamples of the seeds of each variant, seed 0], "
+            f"bootstrap CI, {n_boot} resamples of the seeds of each variant, seed {seed}], "
             "p = Welch's two-sided t-test. An interval that includes 0: level; one that "
-            "excludes 0: ahead (or behind). With 3 seeds a side a bootstrap CI is optimistic."
+            f"excludes 0: ahead (or behind). With {fewest} seeds a side (the fewest here) a "
+            "bootstrap CI is optimistic: too narrow."
         )
     return "\n".join(text) + "\n"
 
