@@ -19,8 +19,10 @@
 #   bash docs/results/reproduce.sh precision   # Pendulum-V, CartPole-V gruode: bf16 vs fp32 updates, 5 seeds
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
 #
-# Two instances may run side by side (one per core): each run takes a lock folder
-# in runs/repro/locks (remove it to rerun a run that was killed).
+# Several instances may run side by side: each run takes a lock folder in runs/repro/locks
+# holding the instance's PID. A lock whose instance is gone is taken over by the next
+# instance, which resumes the run from its last checkpoint (resume=auto); a lock without a
+# PID (from before this rule) is removed by hand.
 # Budgets: conf/experiment/cpu_classic.yaml (about 13 minutes per run with one torch
 # thread; the paper's full budgets are for a GPU). Full runs (checkpoints, buffers)
 # go to runs/repro/ (not committed); the logs, summary.json, run_info.json and the
@@ -47,6 +49,23 @@ commit_run() {  # $1: run folder, $2: destination folder (relative to the reposi
   echo "could not commit $2" >&2
 }
 
+take_lock() {  # $1: lock folder; succeeds if this instance now holds it
+  # A lock holds its instance's PID. One whose instance is gone (a killed or ended session)
+  # is stale: it is taken over, and the run goes on from its last checkpoint (resume=auto).
+  local lock=$1 pid
+  mkdir -p "$(dirname "$lock")"
+  if ! mkdir "$lock" 2>/dev/null; then
+    pid=$(cat "$lock/pid" 2>/dev/null || true)
+    [ -n "$pid" ] || return 1                # no PID yet (being taken) or an old-style lock
+    kill -0 "$pid" 2>/dev/null && return 1   # its instance is still running
+    mv "$lock" "$lock.stale.$$" 2>/dev/null || return 1  # another instance took it first
+    rm -rf "$lock.stale.$$"
+    mkdir "$lock" 2>/dev/null || return 1
+    echo "taking over the stale lock of PID $pid: $lock" >&2
+  fi
+  echo $$ > "$lock/pid"
+}
+
 run() {  # $1: family, $2: label (folder), $3...: overrides
   local family=$1 label=$2; shift 2
   for seed in $SEEDS; do
@@ -54,8 +73,7 @@ run() {  # $1: family, $2: label (folder), $3...: overrides
     [ -f "$RESULTS_REPO/$dest/summary.json" ] && continue  # already done
     local dir="runs/repro/$family/$label/seed$seed"
     # a second instance of this script (on the other core) skips what this one runs
-    mkdir -p runs/repro/locks
-    mkdir "runs/repro/locks/${dir//\//_}" 2>/dev/null || continue
+    take_lock "runs/repro/locks/${dir//\//_}" || continue
     python recipes/train.py experiment="${EXPERIMENT:-cpu_classic}" "$@" seed="$seed" hydra.run.dir="$dir" resume=auto
     commit_run "$dir" "$dest"
   done
