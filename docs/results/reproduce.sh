@@ -169,6 +169,9 @@ FIRST_FRAMES="frames.init_updates=true frames.random_actions=spec"
 # the notebook's own TD3 actor loss (-min(Q1, Q2), item 2) and first frames (items 7-8)
 NOTEBOOK_FRAMES="frames.random_actions=native frames.init_updates=false"
 NOTEBOOK="algo.actor_q=min $NOTEBOOK_FRAMES"
+# the peer protocol with a checkpoint every 1000 frames (peer_notebook, peer_arms): a run cut
+# off at a session's end goes on from at most 1000 frames back (resume=auto)
+PEER_1K="$PEER checkpoint.every_frames=1000"
 peer() {  # the committed LSTM-TD3 peer runs (learner.py's block of first updates, random frames in [-1, 1])
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
@@ -177,17 +180,16 @@ peer() {  # the committed LSTM-TD3 peer runs (learner.py's block of first update
 # issue 11 item 8: the notebook protocol (the one closest to pomdp-baselines' code, PB and
 # NOTEBOOK) for all four arms on Pendulum-V as the task defines it (gymnasium's v1); the LSTM
 # arm is peer_notebook's. SAC has no actor_q option (its actor reads min(Q1, Q2) already), so
-# it takes the notebook's first frames only. Checkpoints every 1000 frames, so a run cut off
-# at a session's end goes on from at most 1000 frames back (resume=auto).
+# it takes the notebook's first frames only.
 peer_arms() {
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   peer_notebook
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 loss.kl_weight=0 $NOTEBOOK $PB $PEER checkpoint.every_frames=1000
+  run peer Pendulum-V/gru-td3 env=Pendulum-V encoder=gru algo=td3 algo.policy_delay=1 loss.kl_weight=0 $NOTEBOOK $PB $PEER_1K
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode encoder.steps=3 algo=td3 algo.policy_delay=1 $NOTEBOOK $PB $PEER checkpoint.every_frames=1000
+  run peer Pendulum-V/gruode-td3 env=Pendulum-V encoder=gruode encoder.steps=3 algo=td3 algo.policy_delay=1 $NOTEBOOK $PB $PEER_1K
   # shellcheck disable=SC2086
-  run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode encoder.steps=3 algo=sac $NOTEBOOK_FRAMES $PB $PEER checkpoint.every_frames=1000
+  run peer Pendulum-V/gruode-sac env=Pendulum-V encoder=gruode encoder.steps=3 algo=sac $NOTEBOOK_FRAMES $PB $PEER_1K
 }
 # the earlier peer runs (docs/results/peer/diagnostic/runs/Pendulum-V): our update with only
 # pomdp-baselines' initialisation (peer_init_only, 15k), with PyTorch's (peer_torch_init, 15k),
@@ -210,7 +212,7 @@ peer_hidden() {  # diagnostic: pomdp-baselines' update with heads on h_t itself 
 peer_notebook() {  # all of pomdp-baselines' notebook: items 1-6 (item 2: the actor on min(Q1, Q2)) and its first frames (7-8)
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
   # shellcheck disable=SC2086
-  run peer/diagnostic Pendulum-V/lstm-td3-notebook env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 $NOTEBOOK $PB $PEER checkpoint.every_frames=1000
+  run peer/diagnostic Pendulum-V/lstm-td3-notebook env=Pendulum-V encoder=lstm algo=td3 algo.policy_delay=1 loss.kl_weight=0 $NOTEBOOK $PB $PEER_1K
 }
 peer_notebook_v0() {  # peer_notebook on gym 0.18's Pendulum-v0 integration order, the env of the published run
   local SEEDS=${SEEDS_PEER:-"0 1 2 3 4"} EXPERIMENT=classic
