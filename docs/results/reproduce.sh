@@ -17,6 +17,7 @@
 #   bash docs/results/reproduce.sh comparison_classic    # the comparisons issue: 4 tasks x gruode, gru, lstm, mlp, 5 seeds, faithful settings
 #   bash docs/results/reproduce.sh comparison_irregular  # the 4 irregular tasks x 4 arms (with the constant-dt GRU-ODE control), 5 seeds
 #   bash docs/results/reproduce.sh precision   # Pendulum-V, CartPole-V gruode: bf16 vs fp32 updates, 5 seeds
+#   bash docs/results/reproduce.sh meta        # meta-RL (issue 16): SemiCircle, Wind, HalfCheetahDir x the paper's baselines, 5 seeds
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
 #
 # Several instances may run side by side: each run takes a lock folder in runs/repro/locks
@@ -136,6 +137,51 @@ precision() {  # the bf16 issue's learning check: bf16 against fp32 updates, at 
   done
 }
 
+# Meta-RL (issue 16, the paper's Figure 5) at the meta settings of the code the paper runs (the
+# task families' defaults: rollouts and updates per iteration, gamma, sizes; experiment=meta:
+# 20 held-out tasks per evaluation), 5 seeds, seed by seed so that a partial set compares
+# every arm on the same seeds. SemiCircle and Wind: gruode (SAC, the paper's KL), gru (SAC
+# without KL: RMF), PEARL, off-policy VariBAD (BOReL; KL weight 1.0) and the Oracle (the -F
+# task, memoryless). HalfCheetahDir: gruode, RL2 (Duan et al.: GRU, no KL), on-policy VariBAD
+# and the Oracle. The full budgets (1.5M, 750k, 50M frames) do not fit a 2-core CPU. One
+# update with one torch thread, two short runs at once on the 2 cores (c036fa8, SemiCircle / Wind):
+# gruode 431 / 294 ms, gru 247 / 217, PEARL 103 / 129, VariBAD 1185 / 970, Oracle 134 / 145;
+# so one SemiCircle iteration (1000 updates) of the five arms is about 35 min, a Wind
+# iteration (500 updates) about 15 min. The CPU budgets, stated with the results:
+# SEMICIRCLE_FRAMES (default 108000: the 48000 random frames and 20 iterations), WIND_FRAMES
+# (22500: 7500 random frames and 20 iterations), CHEETAH_DIR_FRAMES (1000000: 200000 random
+# frames and 80 iterations for the off-policy arms, 100 for RL2 and VariBAD). About 29, 12
+# and 7 h of both cores. Evaluations every 2 iterations (every 10 on HalfCheetahDir), a
+# checkpoint at each evaluation.
+meta_budget() {  # $1: task; frames, evaluation and checkpoint cadence
+  local frames every
+  case $1 in
+    SemiCircle) frames=${SEMICIRCLE_FRAMES:-108000} every=6000 ;;
+    Wind) frames=${WIND_FRAMES:-22500} every=1500 ;;
+    HalfCheetahDir) frames=${CHEETAH_DIR_FRAMES:-1000000} every=100000 ;;
+  esac
+  echo "frames.total=$frames eval.every_frames=$every checkpoint.every_frames=$every"
+}
+# shellcheck disable=SC2086
+meta() {
+  local EXPERIMENT=meta task seed budget
+  for seed in ${SEEDS_META:-0 1 2 3 4}; do
+    for task in SemiCircle Wind; do
+      budget=$(meta_budget "$task")
+      SEEDS=$seed run meta "$task/gruode" env="$task" encoder=gruode $budget
+      SEEDS=$seed run meta "$task/gru" env="$task" encoder=gru loss.kl_weight=0 $budget
+      SEEDS=$seed run meta "$task/pearl" env="$task" algo=pearl $budget
+      SEEDS=$seed run meta "$task/varibad" env="$task" algo=varibad encoder=gru loss.kl_weight=1.0 $budget
+      SEEDS=$seed run meta "$task/oracle" env="$task" encoder=oracle loss.kl_weight=0 $budget
+    done
+    budget=$(meta_budget HalfCheetahDir)
+    SEEDS=$seed run meta HalfCheetahDir/gruode env=HalfCheetahDir encoder=gruode $budget
+    SEEDS=$seed run meta HalfCheetahDir/rl2 env=HalfCheetahDir algo=rl2 encoder=gru loss.kl_weight=0 $budget
+    SEEDS=$seed run meta HalfCheetahDir/varibad-ppo env=HalfCheetahDir algo=varibad_ppo encoder=gru loss.kl_weight=1.0 $budget
+    SEEDS=$seed run meta HalfCheetahDir/oracle env=HalfCheetahDir encoder=oracle loss.kl_weight=0 $budget
+  done
+}
+
 ablation() {  # the cheaper option of the update-speed issue: targets read the online encoders
   run ablation "Pendulum-V/gruode-online-targets" env=Pendulum-V encoder=gruode loss.target_encoders=false
 }
@@ -239,6 +285,7 @@ case "${1:-all}" in
     classic CartPole-V; classic CartPole-P; irregular CartPole-V; ablation ;;
   ablation) ablation ;;
   precision) precision ;;
+  meta) meta ;;
   comparison_classic) comparison_classic ;;
   comparison_irregular) comparison_irregular ;;
   peer) peer ;;
@@ -273,5 +320,5 @@ case "${1:-all}" in
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" >> "$probe"
     done
     if [ -n "$probe" ]; then mv "$probe" docs/results/latent/probe.txt; cat docs/results/latent/probe.txt; fi ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_arms|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_notebook_v0_hidden|peer_torch_init|peer_schedule|precision|comparison_classic|comparison_irregular|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_arms|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_notebook_v0_hidden|peer_torch_init|peer_schedule|precision|meta|comparison_classic|comparison_irregular|figures" >&2; exit 2 ;;
 esac
