@@ -150,8 +150,10 @@ precision() {  # the bf16 issue's learning check: bf16 against fp32 updates, at 
 # iteration (500 updates) about 15 min. The CPU budgets, stated with the results:
 # SEMICIRCLE_FRAMES (default 108000: the 48000 random frames and 20 iterations), WIND_FRAMES
 # (22500: 7500 random frames and 20 iterations), CHEETAH_DIR_FRAMES (1000000: 200000 random
-# frames and 80 iterations for the off-policy arms, 100 for RL2 and VariBAD). About 29, 12
-# and 7 h of both cores. Evaluations every 2 iterations (every 10 on HalfCheetahDir), a
+# frames and 80 iterations for the off-policy arms, 100 for RL2 and VariBAD). About 29 and 12 h
+# of both cores for the updates alone, and about 8 h for HalfCheetahDir (its acting time is an
+# estimate: only its update times were measured: gruode 286, Oracle 91 ms; an RL2 iteration of
+# 2000 frames and 8 updates 3.1 s, on-policy VariBAD 5.3 s). Evaluations every 2 iterations (every 10 on HalfCheetahDir), a
 # checkpoint at each evaluation.
 meta_budget() {  # $1: task; frames, evaluation and checkpoint cadence
   local frames every
