@@ -87,6 +87,32 @@ def test_mixed_algorithms_split_the_variants_like_the_peer_folders(tmp_path):
     ]  # fmt: skip
 
 
+def test_baselines_with_their_own_encoder_are_named_after_the_algorithm(tmp_path):
+    # the meta folders of reproduce.sh: PEARL's run records encoder=gruode, which it never
+    # builds (its context encoder is its own), VRM reads dt through its own models
+    for folder, enc, algo, dt in (
+        ("gruode", "gruode", "sac", False),
+        ("pearl", "gruode", "pearl", False),
+        ("varibad", "gru", "varibad", False),
+        ("rl2", "gru", "rl2", False),
+        ("vrm+dt", "gruode", "vrm", True),
+    ):
+        R.write_fake_run(tmp_path / folder / "seed0", task="SemiCircle", encoder=enc, algo=algo,
+                         seed=0, frames=[1000], returns=[1.0], use_env_dt=dt)  # fmt: skip
+    runs = R.load_runs(tmp_path)
+    assert {r["path"].parent.name: r["variant"] for r in runs} == {
+        "gruode": "gruode-sac",
+        "pearl": "pearl",
+        "varibad": "gru-varibad",
+        "rl2": "gru-rl2",
+        "vrm+dt": "vrm+dt",
+    }
+    # an algorithm this library does not register keeps the encoder's name
+    R.write_fake_run(tmp_path / "other" / "seed0", task="SemiCircle", encoder="gru",
+                     algo="not-registered", seed=0, frames=[1000], returns=[1.0])  # fmt: skip
+    assert [r["variant"] for r in R.load_runs(tmp_path / "other")] == ["gru-not-registered"]
+
+
 def test_label_and_order_rules():
     enc = {"name": "gru", "inputs": "oar", "use_env_dt": False}
     assert R.variant_label({"encoder": enc}) == "gru"

@@ -70,6 +70,17 @@ PALETTE: dict[str, str] = {
     "lstm-td3": "#2ca02c",
     "mlp-sac": "#7f7f7f",
     "mlp-td3": "#c7c7c7",
+    "oracle-sac": "#000000",
+    # the paper's baselines (their algorithm on the encoder they read, or their own)
+    "pearl": "#d6616b",  # rose
+    "gru-varibad": "#843c39",  # dark red
+    "gru-varibad_ppo": "#e6550d",  # dark orange
+    "gru-rl2": "#31a354",  # dark green
+    "gruode-rl2": "#3182bd",  # mid blue
+    "vrm": "#7b4173",  # plum
+    "vrm+dt": "#ce6dbd",  # orchid
+    "gru-slac": "#8c6d31",  # ochre
+    "gru+dt-slac": "#bd9e39",  # light ochre
 }
 #: Colours for variants :data:`PALETTE` does not name (picked by a hash of the name).
 _SPARE = (
@@ -87,6 +98,12 @@ VARIANT_NAMES: dict[str, str] = {
     "oracle": "oracle (full state)",
     "sac": "SAC",
     "td3": "TD3",
+    "pearl": "PEARL",
+    "varibad": "VariBAD (off-policy)",
+    "varibad_ppo": "VariBAD (on-policy)",
+    "rl2": "RL2",
+    "vrm": "VRM",
+    "slac": "SLAC",
 }
 
 #: ``(lowest, highest)`` return per step of each system, for :func:`return_range`:
@@ -135,6 +152,8 @@ def variant_name(variant: str, names: Mapping[str, str] | None = None) -> str:
         ['GRU-ODE', 'GRU-ODE, observed dt', 'GRU, dt as input', 'memoryless MLP', 'LSTM, TD3']
         >>> variant_name("gruode encoder.target_encoders=False")
         'GRU-ODE, target encoders off'
+        >>> [variant_name(v) for v in ("pearl", "gru-varibad", "gru-rl2", "vrm+dt")]
+        ['PEARL', 'GRU, VariBAD (off-policy)', 'GRU, RL2', 'VRM, dt as input']
         >>> variant_name("gru", {"gru": "my GRU"})
         'my GRU'
     """

@@ -11,7 +11,9 @@ Nothing but files is read:
 
 Grouping (:func:`task_label`, :func:`variant_label`): the task is ``env.name`` (plus
 ``-irregular`` when the env samples its intervals), the variant the encoder (plus ``+dt``
-when it reads the env's interval), and the runs of one ``(task, variant)`` are its seeds.
+when it reads the env's interval; with several algorithms among the runs, ``-<algo>``, or
+the algorithm alone for one with an encoder of its own: :func:`load_runs`), and the runs
+of one ``(task, variant)`` are its seeds.
 
 Examples:
     >>> import tempfile
@@ -59,7 +61,7 @@ RETURN_CSV = Path("logs", "scalars", "eval", "return.csv")
 TASK_ORDER = (
     "Pendulum-P", "Pendulum-V", "CartPole-P", "CartPole-V", "AntBLT-P", "AntBLT-V",
     "WalkerBLT-P", "WalkerBLT-V", "HopperBLT-P", "HopperBLT-V", "HalfCheetahBLT-P",
-    "HalfCheetahBLT-V", "HalfCheetah-Dir", "SemiCircle", "Wind",
+    "HalfCheetahBLT-V", "HalfCheetahDir", "SemiCircle", "Wind",
 )  # fmt: skip
 #: Encoder order of tables and legends (then any other variant alphabetically).
 VARIANT_ORDER = ("gruode", "gru", "lstm", "mlp", "framestack", "oracle")
@@ -343,7 +345,10 @@ def load_runs(
 
     When any run uses an algorithm (``algo.name``) other than the default SAC, each
     variant gets ``-<algo>`` appended (``gruode-td3``, ``gruode-sac``), so that
-    algorithms are never pooled and a TD3 run is named as such.
+    algorithms are never pooled and a TD3 run is named as such. An algorithm with an
+    encoder of its own (one that builds it by ``make_encoder``: PEARL's context encoder,
+    VRM's models) has no use for ``encoder.name``, so its variant is the algorithm's
+    name in its place (``pearl``, ``vrm+dt``).
 
     Examples:
         >>> import tempfile
@@ -355,6 +360,10 @@ def load_runs(
         ['gruode-sac', 'gruode-td3']
         >>> [r["variant"] for r in load_runs(root / "sac")]
         ['gruode']
+        >>> _ = write_fake_run(root / "pearl", task="Pendulum-V", encoder="gruode", algo="pearl",
+        ...                    seed=0, frames=[1000], returns=[-500.0])
+        >>> sorted(r["variant"] for r in load_runs(root))
+        ['gruode-sac', 'gruode-td3', 'pearl']
         >>> load_runs(tempfile.mkdtemp())
         []
     """
@@ -362,8 +371,23 @@ def load_runs(
     runs = [r for r in runs if r is not None]
     if {r["algo"] for r in runs} - {DEFAULT_ALGO}:
         for r in runs:
-            r["variant"] = f"{r['variant']}-{r['algo']}"
+            if _has_own_encoder(r["algo"]):
+                encoder = str(_get(r["config"], "encoder.name"))
+                r["variant"] = r["algo"] + r["variant"].removeprefix(encoder)
+            else:
+                r["variant"] = f"{r['variant']}-{r['algo']}"
     return runs
+
+
+@functools.cache
+def _has_own_encoder(algo: str | None) -> bool:
+    """Whether the registered algorithm ``algo`` builds an encoder of its own (False if unknown)."""
+    from torchrl_gruode.algorithms import get_algorithm  # torch: only when a run needs it
+
+    try:
+        return hasattr(get_algorithm(str(algo)), "make_encoder")
+    except ValueError:  # not registered here (another library's algorithm)
+        return False
 
 
 def _seed_key(run: dict[str, Any]) -> tuple:
