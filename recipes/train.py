@@ -36,7 +36,13 @@ from torchrl_gruode.training import (
     on_policy,
 )
 from torchrl_gruode.training.builders import make_replay_buffer, stored_keys
-from torchrl_gruode.training.config import agent_kwargs, env_spec, logger_kwargs
+from torchrl_gruode.training.config import (
+    agent_kwargs,
+    env_spec,
+    logger_kwargs,
+    optimizer_kwargs,
+    updater_kwargs,
+)
 from torchrl_gruode.training.guard import NonFiniteGuard
 from torchrl_gruode.training.resume import resume_checkpoint, truncate_logs
 from torchrl_gruode.training.run_info import write_run_info
@@ -89,15 +95,9 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
     # --- optimiser, update step (guarded against non-finite values), logger
     run.guard = NonFiniteGuard(skip=cfg.guard.skip_nonfinite)
     run.guard.watch(agent.loss)
-    optim = cfg.optim
-    run.optimizer = make_optimizer(agent, lr=optim.lr, encoder_lr=optim.encoder_lr,
-                                   alpha_lr=optim.alpha_lr, decoder_lr=optim.decoder_lr)
+    run.optimizer = make_optimizer(agent, **optimizer_kwargs(cfg))
     run.guard.watch_optimizer(run.optimizer)
-    run.updater = Updater(
-        agent, run.optimizer, tau=optim.tau, grad_clip=optim.grad_clip,
-        policy_delay=cfg.algo.policy_delay, compile=cfg.compile, precision=cfg.precision,
-        sequential=optim.sequential,
-    )  # fmt: skip
+    run.updater = Updater(agent, run.optimizer, **updater_kwargs(cfg))
     loop.restore(run, state)
     evaluated = bool(run.history["eval"]) and run.last_eval == run.frames
     final_eval_again = run.frames >= cfg.frames.total and not evaluated

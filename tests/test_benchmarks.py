@@ -82,3 +82,15 @@ def test_update_speed_prints_both_precisions_and_the_bf16_ratios_last():
     expected = med["gruode", "bf16"] / med["gruode", "fp32"]
     # (medians printed to 0.1 ms: tiny updates take >= 5 ms, so <= 1% each)
     assert abs(ratios["gruode_bf16_over_fp32"] - expected) <= 0.02 * expected
+
+
+def test_baseline_speed_times_every_arm_and_prints_the_ratios_to_gruode_last():
+    out = run_benchmark("baseline_speed.py", "--tiny", "--repeats", "1", "--warmup", "1",
+                        "--threads", "1")  # fmt: skip
+    med = {arm: number_after(rf"  {arm} +", out) for arm in ("gruode", "gru", "vrm", "slac")}
+    med["vrm_pretrain"] = number_after(r"  vrm-pretrain +", out)
+    last = dict(item.split("=") for item in out.strip().splitlines()[-1].split())
+    assert set(last) == {f"{a}_over_gruode" for a in ("gru", "vrm", "vrm_pretrain", "slac")}
+    for arm, ratio in last.items():  # the printed ratios are those of the printed medians
+        expected = med[arm.removesuffix("_over_gruode")] / med["gruode"]
+        assert abs(float(ratio) - expected) <= 0.01 * expected + 1e-3, (arm, ratio, expected)

@@ -19,7 +19,7 @@ from torchrl_gruode.envs import env_info
 from torchrl_gruode.training.builders import task_name
 from torchrl_gruode.training.schema import agent_fields, typed_config
 
-__all__ = ["env_spec", "agent_kwargs", "logger_kwargs", "to_dict"]
+__all__ = ["env_spec", "agent_kwargs", "optimizer_kwargs", "updater_kwargs", "logger_kwargs", "to_dict"]
 
 
 def to_dict(node) -> dict[str, Any]:
@@ -92,6 +92,33 @@ def agent_kwargs(cfg) -> dict[str, Any]:
             stacklevel=2,
         )
     return kwargs
+
+
+def optimizer_kwargs(cfg) -> dict[str, Any]:
+    """Keyword arguments of :func:`~torchrl_gruode.training.make_optimizer` (off-policy recipe).
+
+    Examples:
+        >>> kw = optimizer_kwargs({"optim": {"lr": 1e-3}})
+        >>> kw["lr"], kw["encoder_lr"], kw["alpha_lr"]
+        (0.001, None, 0.0003)
+    """
+    optim = typed_config(cfg).optim
+    return dict(lr=optim.lr, encoder_lr=optim.encoder_lr, alpha_lr=optim.alpha_lr,
+                decoder_lr=optim.decoder_lr)  # fmt: skip
+
+
+def updater_kwargs(cfg) -> dict[str, Any]:
+    """Keyword arguments of :class:`~torchrl_gruode.training.Updater` but the agent and optimiser.
+
+    Examples:
+        >>> kw = updater_kwargs({"algo": {"name": "td3", "policy_delay": 2}})
+        >>> kw["policy_delay"], kw["precision"], kw["sequential"]
+        (2, 'fp32', False)
+    """
+    cfg = typed_config(cfg)
+    optim = cfg.optim
+    return dict(tau=optim.tau, grad_clip=optim.grad_clip, policy_delay=cfg.algo.policy_delay,
+                compile=cfg.compile, precision=cfg.precision, sequential=optim.sequential)  # fmt: skip
 
 
 def logger_kwargs(cfg) -> dict[str, Any]:
