@@ -16,6 +16,7 @@
 #   bash docs/results/reproduce.sh peer_schedule  # LSTM-TD3 peer protocol with the authors' update schedule, 5k frames
 #   bash docs/results/reproduce.sh comparison_classic    # the comparisons issue: 4 tasks x gruode, gru, lstm, mlp, 5 seeds, faithful settings
 #   bash docs/results/reproduce.sh comparison_irregular  # the 4 irregular tasks x 4 arms (with the constant-dt GRU-ODE control), 5 seeds
+#   bash docs/results/reproduce.sh comparison_model_based  # VRM and SLAC (issue 17) on those 8 tasks, 5 seeds, in the same tables
 #   bash docs/results/reproduce.sh precision   # Pendulum-V, CartPole-V gruode: bf16 vs fp32 updates, 5 seeds
 #   bash docs/results/reproduce.sh meta        # meta-RL (issue 16): SemiCircle, Wind, HalfCheetahDir x the paper's baselines, 5 seeds
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
@@ -123,6 +124,24 @@ comparison_irregular() {
       encoder.use_env_dt=false +env.options.prev_reward=unscaled "$budget"
     run comparison "$task-irregular/gru" env="$task-irregular" encoder=gru \
       encoder.use_env_dt=false +env.options.prev_reward=unscaled "$budget"
+  done
+}
+
+# The model-based baselines (issue 17) in the same folders, so that their rows join the
+# comparisons' tables and figures: VRM (its own models) and SLAC (its latent model; the actor on
+# a GRU encoder) on the 4 classic tasks, and on the irregular ones with dt read by their models
+# (vrm+dt; SLAC's actor reads it as an input, its model as the interval), 5 seeds. One update
+# costs about 1.7 (VRM) and 1.8 (SLAC) GRU-ODE updates (benchmarks/baseline_speed.py).
+comparison_model_based() {
+  local SEEDS=${SEEDS_COMPARISON:-"0 1 2 3 4"} task budget
+  for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
+    budget=$(comparison_budget "$task")
+    EXPERIMENT=classic run comparison "$task/vrm" env="$task" algo=vrm "$budget"
+    EXPERIMENT=classic run comparison "$task/slac" env="$task" algo=slac encoder=gru "$budget"
+    EXPERIMENT=irregular run comparison "$task-irregular/vrm+dt" env="$task-irregular" algo=vrm \
+      encoder.use_env_dt=true +env.options.prev_reward=unscaled "$budget"
+    EXPERIMENT=irregular run comparison "$task-irregular/slac-gru+dt" env="$task-irregular" algo=slac \
+      encoder=gru encoder.inputs=oard encoder.use_env_dt=false +env.options.prev_reward=unscaled "$budget"
   done
 }
 
@@ -290,6 +309,7 @@ case "${1:-all}" in
   meta) meta ;;
   comparison_classic) comparison_classic ;;
   comparison_irregular) comparison_irregular ;;
+  comparison_model_based) comparison_model_based ;;
   peer) peer ;;
   peer_arms) peer_arms ;;
   peer_init_only) peer_init_only ;;
@@ -322,5 +342,5 @@ case "${1:-all}" in
       echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" >> "$probe"
     done
     if [ -n "$probe" ]; then mv "$probe" docs/results/latent/probe.txt; cat docs/results/latent/probe.txt; fi ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_arms|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_notebook_v0_hidden|peer_torch_init|peer_schedule|precision|meta|comparison_classic|comparison_irregular|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_arms|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_notebook_v0_hidden|peer_torch_init|peer_schedule|precision|meta|comparison_classic|comparison_irregular|comparison_model_based|figures" >&2; exit 2 ;;
 esac

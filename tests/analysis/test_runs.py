@@ -80,10 +80,11 @@ def test_mixed_algorithms_split_the_variants_like_the_peer_folders(tmp_path):
     ]  # TD3 alone is named too
     runs = R.load_runs(tmp_path)
     assert {r["path"].parent.name: r["variant"] for r in runs} == {
-        name: name for name in ("lstm-td3", "gru-td3", "gruode-td3", "gruode-sac")
-    }
+        "lstm-td3": "lstm-td3", "gru-td3": "gru-td3", "gruode-td3": "gruode-td3",
+        "gruode-sac": "gruode",  # SAC, the default, keeps the name it has in every other figure
+    }  # fmt: skip
     assert R.order_variants(r["variant"] for r in runs) == [
-        "gruode-sac", "gruode-td3", "gru-td3", "lstm-td3",
+        "gruode", "gruode-td3", "gru-td3", "lstm-td3",
     ]  # fmt: skip
 
 
@@ -101,7 +102,7 @@ def test_baselines_with_their_own_encoder_are_named_after_the_algorithm(tmp_path
                          seed=0, frames=[1000], returns=[1.0], use_env_dt=dt)  # fmt: skip
     runs = R.load_runs(tmp_path)
     assert {r["path"].parent.name: r["variant"] for r in runs} == {
-        "gruode": "gruode-sac",
+        "gruode": "gruode",
         "pearl": "pearl",
         "varibad": "gru-varibad",
         "rl2": "gru-rl2",

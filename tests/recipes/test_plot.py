@@ -128,10 +128,10 @@ def test_peer_mode_reference_points_and_returns_at_frames(tmp_path):
             "reference=pomdp-baselines-lstm-td3",
             "at_frames=[2000,9000,12000,15000]",
             "at_window=[12000,15000]",
-            "compare=[[gru-td3,lstm-td3],[gruode-sac,gru-td3]]",
+            "compare=[[gru-td3,lstm-td3],[gruode,gru-td3]]",
         )
     )
-    assert {v for _, v in out["summary"]} == {"lstm-td3", "gru-td3", "gruode-td3", "gruode-sac"}
+    assert {v for _, v in out["summary"]} == {"lstm-td3", "gru-td3", "gruode-td3", "gruode"}  # SAC: no suffix
     at = out["at_frames"]["Pendulum-V", "gru-td3"]
     assert at["at"][9000]["per_seed"] == [-1500.0 + 800 + 10, -1500.0 + 800 + 11]
     window = [np.mean([-1500.0 + 100 * k + 10 + s for k in (11, 12, 13, 14)]) for s in range(2)]
@@ -144,10 +144,10 @@ def test_peer_mode_reference_points_and_returns_at_frames(tmp_path):
     # the compared pairs at those frames: gru-td3 is 10 above lstm-td3 at every frame
     diffs = {(r["a"], r["b"], r["metric"]): r
              for r in csv.DictReader(open(tmp_path / "out" / "at_frames_comparisons.csv"))}  # fmt: skip
-    assert set(diffs) == {(a, b, m) for a, b in (("gru-td3", "lstm-td3"), ("gruode-sac", "gru-td3"))
+    assert set(diffs) == {(a, b, m) for a, b in (("gru-td3", "lstm-td3"), ("gruode", "gru-td3"))
                           for m in ("at 2000", "at 9000", "at 12000", "at 15000", "mean 12000-15000")}  # fmt: skip
     assert float(diffs["gru-td3", "lstm-td3", "at 9000"]["diff"]) == pytest.approx(10.0)
-    assert float(diffs["gruode-sac", "gru-td3", "mean 12000-15000"]["diff"]) == pytest.approx(20.0)
+    assert float(diffs["gruode", "gru-td3", "mean 12000-15000"]["diff"]) == pytest.approx(20.0)
     assert diffs["gru-td3", "lstm-td3", "at 9000"]["n_a"] == "2"
     assert "| Pendulum-V | GRU, TD3 − LSTM, TD3 | 10.0 [" in table
     assert (tmp_path / "out" / "curves.png").stat().st_size > 0

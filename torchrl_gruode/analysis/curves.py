@@ -62,15 +62,10 @@ PALETTE: dict[str, str] = {
     "mlp": "#7f7f7f",  # grey
     "framestack": "#8c564b",  # brown
     "oracle": "#000000",
-    "gruode-sac": "#1f77b4",
     "gruode-td3": "#9467bd",  # purple
-    "gru-sac": "#ff7f0e",
     "gru-td3": "#e377c2",  # pink
-    "lstm-sac": "#98df8a",
     "lstm-td3": "#2ca02c",
-    "mlp-sac": "#7f7f7f",
     "mlp-td3": "#c7c7c7",
-    "oracle-sac": "#000000",
     # the paper's baselines (their algorithm on the encoder they read, or their own)
     "pearl": "#d6616b",  # rose
     "gru-varibad": "#843c39",  # dark red

@@ -11,8 +11,8 @@ Nothing but files is read:
 
 Grouping (:func:`task_label`, :func:`variant_label`): the task is ``env.name`` (plus
 ``-irregular`` when the env samples its intervals), the variant the encoder (plus ``+dt``
-when it reads the env's interval; with several algorithms among the runs, ``-<algo>``, or
-the algorithm alone for one with an encoder of its own: :func:`load_runs`), and the runs
+when it reads the env's interval; for an algorithm other than SAC ``-<algo>``, or the
+algorithm alone for one with an encoder of its own: :func:`load_runs`), and the runs
 of one ``(task, variant)`` are its seeds.
 
 Examples:
@@ -343,12 +343,13 @@ def load_runs(
 ) -> list[dict[str, Any]]:
     """:func:`load_run` of every run :func:`find_runs` finds (runs without eval left out).
 
-    When any run uses an algorithm (``algo.name``) other than the default SAC, each
-    variant gets ``-<algo>`` appended (``gruode-td3``, ``gruode-sac``), so that
-    algorithms are never pooled and a TD3 run is named as such. An algorithm with an
-    encoder of its own (one that builds it by ``make_encoder``: PEARL's context encoder,
-    VRM's models) has no use for ``encoder.name``, so its variant is the algorithm's
-    name in its place (``pearl``, ``vrm+dt``).
+    A run of an algorithm (``algo.name``) other than the default SAC gets ``-<algo>``
+    appended to its variant (``gruode-td3``; SAC's stays ``gruode``), so that algorithms
+    are never pooled, a TD3 run is named as such, and a SAC variant has the same name (and
+    colour) in every figure. An algorithm with an encoder of its own (one that builds it by
+    ``make_encoder``: PEARL's context encoder, VRM's models) has no use for
+    ``encoder.name``, so its variant is the algorithm's name in its place (``pearl``,
+    ``vrm+dt``).
 
     Examples:
         >>> import tempfile
@@ -357,25 +358,26 @@ def load_runs(
         ...     _ = write_fake_run(root / algo, task="Pendulum-V", encoder="gruode", algo=algo,
         ...                        seed=0, frames=[1000], returns=[-500.0])
         >>> sorted(r["variant"] for r in load_runs(root))
-        ['gruode-sac', 'gruode-td3']
+        ['gruode', 'gruode-td3']
         >>> [r["variant"] for r in load_runs(root / "sac")]
         ['gruode']
         >>> _ = write_fake_run(root / "pearl", task="Pendulum-V", encoder="gruode", algo="pearl",
         ...                    seed=0, frames=[1000], returns=[-500.0])
         >>> sorted(r["variant"] for r in load_runs(root))
-        ['gruode-sac', 'gruode-td3', 'pearl']
+        ['gruode', 'gruode-td3', 'pearl']
         >>> load_runs(tempfile.mkdtemp())
         []
     """
     runs = [load_run(p, label_keys) for p in find_runs(paths)]
     runs = [r for r in runs if r is not None]
-    if {r["algo"] for r in runs} - {DEFAULT_ALGO}:
-        for r in runs:
-            if _has_own_encoder(r["algo"]):
-                encoder = str(_get(r["config"], "encoder.name"))
-                r["variant"] = r["algo"] + r["variant"].removeprefix(encoder)
-            else:
-                r["variant"] = f"{r['variant']}-{r['algo']}"
+    for r in runs:
+        if r["algo"] in (DEFAULT_ALGO, None):
+            continue
+        if _has_own_encoder(r["algo"]):
+            encoder = str(_get(r["config"], "encoder.name"))
+            r["variant"] = r["algo"] + r["variant"].removeprefix(encoder)
+        else:
+            r["variant"] = f"{r['variant']}-{r['algo']}"
     return runs
 
 

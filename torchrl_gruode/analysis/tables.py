@@ -59,7 +59,7 @@ DEFAULT_PAIRS = (
     ("gruode-td3", "gru-td3"),
     ("gruode-td3", "lstm-td3"),
     ("gru-td3", "lstm-td3"),
-    ("gruode-sac", "gruode-td3"),
+    ("gruode", "gruode-td3"),
 )
 _HEAD = {"auc": "AUC", "last_k": "Last {k}", "final": "Final"}
 

@@ -19,9 +19,9 @@ names:
   "lstm-td3": "LSTM-TD3 (ours, notebook protocol)"
   "gru-td3": "GRU-TD3"
   "gruode-td3": "GRU-ODE TD3 (KL 0.5, 3 Euler sub-steps)"
-  "gruode-sac": "GRU-ODE SAC (KL 0.5, 3 Euler sub-steps)"
+  "gruode": "GRU-ODE SAC (KL 0.5, 3 Euler sub-steps)"
 compare:
   - ["gruode-td3", "lstm-td3"]
   - ["gru-td3", "lstm-td3"]
   - ["gruode-td3", "gru-td3"]
-  - ["gruode-sac", "gruode-td3"]
+  - ["gruode", "gruode-td3"]
