@@ -60,6 +60,10 @@ DEFAULT_PAIRS = (
     ("gruode-td3", "lstm-td3"),
     ("gru-td3", "lstm-td3"),
     ("gruode", "gruode-td3"),
+    ("gruode", "vrm"),  # the model-based baselines (Figures 2 and 6)
+    ("gruode", "gru-slac"),
+    ("gruode+dt", "vrm+dt"),
+    ("gruode+dt", "gru+dt-slac"),
 )
 _HEAD = {"auc": "AUC", "last_k": "Last {k}", "final": "Final"}
 
