@@ -13,7 +13,7 @@ repeat (a drift in the machine's load hits all alike), on the same batch:
 * the batch is sampled once from the recipe's replay buffer
   (``make_replay_buffer`` with the task's slices) filled with random-action frames of
   the task, and cloned before each update;
-* arms (``--arms``): ``gruode`` and ``gru`` (SAC), ``vrm`` and ``slac`` past their
+* arms (``--arms``): ``gruode``, ``gru``, ``lstm`` and ``mlp`` (SAC), ``vrm`` and ``slac`` past their
   model pre-training (``algo.pretrain_updates=0``), ``vrm-pretrain`` (an update of VRM's
   first phase, which trains the first-impression model only).
 
@@ -53,6 +53,8 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 ARMS = {
     "gruode": ["encoder=gruode"],
     "gru": ["encoder=gru"],
+    "lstm": ["encoder=lstm"],
+    "mlp": ["encoder=mlp"],
     "vrm": ["algo=vrm", "algo.pretrain_updates=0"],
     "vrm-pretrain": ["algo=vrm"],
     "slac": ["algo=slac", "encoder=gru", "algo.pretrain_updates=0"],
