@@ -101,8 +101,20 @@ irregular() {  # $1: task
 # per-step reward before the surrogate scaling (+env.options.prev_reward=unscaled), so that
 # only the arms with dt see it: gruode reading the env's dt, gruode with a constant dt (the
 # control), gru with dt as an input, gru without dt.
+# What these budgets cost: one update at the task families' settings with one torch thread
+# (benchmarks/baseline_speed.py, trainings paused; ms): Pendulum-V (32 whole episodes of 200
+# steps) gruode 623.9, gru 415.9, lstm 350.5, mlp 221.6, VRM 1099.6, SLAC 1107.0; CartPole-V
+# (32 windows of 64 steps) 194.2, 132.2, 108.4, 72.0, 294.8, 321.8. At one update per frame a
+# 50k-frame Pendulum run is about 8.7 h (gruode) to 3.1 h (mlp) of one core, 15 h for VRM or
+# SLAC; 100k CartPole frames 5.4 h to 2.0 h, about 8.5 h. So comparison_classic is about 180 h
+# of both cores, comparison_irregular about 240 h and comparison_model_based about 480 h (5
+# seeds each). PENDULUM_FRAMES and CARTPOLE_FRAMES set smaller budgets, to be stated with the
+# results; the updates per frame, batches and sizes stay the authors'.
 comparison_budget() {  # $1: task; the frames override of its budget
-  case $1 in CartPole*) echo "frames.total=${CARTPOLE_FRAMES:-100000}" ;; *) echo "frames.total=50000" ;; esac
+  case $1 in
+    CartPole*) echo "frames.total=${CARTPOLE_FRAMES:-100000}" ;;
+    *) echo "frames.total=${PENDULUM_FRAMES:-50000}" ;;
+  esac
 }
 comparison_classic() {
   local SEEDS=${SEEDS_COMPARISON:-"0 1 2 3 4"} EXPERIMENT=classic task enc
