@@ -82,7 +82,8 @@ def arm_config(task: str, arm: str, tiny: bool):
 def build(cfg, seed: int):
     """The agent's updater, as recipes/train.py builds it, and its buffer's keys."""
     torch.manual_seed(seed)
-    env = make_task_env(env_spec(cfg)[0], seed=seed, **env_spec(cfg)[1])
+    name, options = env_spec(cfg)
+    env = make_task_env(name, seed=seed, **options)
     obs, act = env.observation_spec["observation"].shape[-1], env.action_spec.shape[-1]
     agent = make_agent(obs, act, action_spec=env.action_spec, **agent_kwargs(cfg))
     env.close()
@@ -125,7 +126,8 @@ def main() -> None:
 
     configs = {arm: arm_config(args.task, arm, args.tiny) for arm in arms}
     built = {arm: build(cfg, args.seed) for arm, cfg in configs.items()}
-    # one batch for all: the keys every arm stores (VRM and SLAC read no more than the encoders)
+    # one batch for all, from the first arm's buffer settings (the task family's, shared by
+    # every arm): the keys every arm stores (VRM and SLAC read no more than the encoders)
     keys = sorted({k for _, ks in built.values() for k in ks}, key=str)
     first = configs[arms[0]]
     frames = 20 * env_info(env_spec(first)[0])["max_steps"]
