@@ -90,7 +90,8 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
         env.append_transform(primer.clone())
     run.eval_env = make_task_env(eval_name, seed=cfg.seed + 10_000, agent=agent, **eval_options)
     run.max_steps, run.keys = env_info(eval_name)["max_steps"], stored_keys(agent)
-    write_run_info(run.run_dir, cfg, env_ids={"train": env_name, "eval": eval_name}, options=env_options)
+    write_run_info(run.run_dir, cfg, env_ids={"train": env_name, "eval": eval_name}, options=env_options,
+                   resumed_at=None if state is None else state["frames"])  # fmt: skip
 
     # --- optimiser, update step (guarded against non-finite values), logger
     run.guard = NonFiniteGuard(skip=cfg.guard.skip_nonfinite)

@@ -283,6 +283,8 @@ def test_resumed_rl2_run_replays_the_uninterrupted_one(tmp_path, capsys):
     capsys.readouterr()
     resumed = _train()(_config("encoder=gru", "checkpoint.every_frames=240", "resume=true"), tmp_path / "cut")
     assert "resumed at 240 frames, 4 updates" in capsys.readouterr().out
+    info = json.loads((tmp_path / "cut" / "run_info.json").read_text())
+    assert info["started_at"] == 240 and [s["frames"] for s in info["earlier_starts"]] == [0]
     assert resumed["updates"] == full["updates"] == 8
     torch.testing.assert_close(
         torch.tensor([v["loss_objective"] for v in resumed["history"]["losses"]]),

@@ -14,6 +14,8 @@ from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException, MissingConfigException
 from omegaconf import OmegaConf
 
+from torchrl_gruode.analysis.runs import load_run
+
 ROOT = Path(__file__).resolve().parents[2]
 CONF = str(ROOT / "conf")
 
@@ -88,8 +90,17 @@ def test_resumed_run_reproduces_the_uninterrupted_one(tmp_path):
     full, _ = run(tmp_path / "full", *common)
     first, _ = run(tmp_path / "resumed", *common[1:], "frames.total=200")
     assert first["frames"] == 200
+    first_info = json.loads((tmp_path / "resumed" / "run_info.json").read_text())
+    assert first_info["started_at"] == 0 and "earlier_starts" not in first_info
     resumed, _ = run(tmp_path / "resumed", *common, "resume=true")
     assert resumed["frames"] == 600 and resumed["updates"] == full["updates"]
+    # the resume is on record: this start's frames, and the first start's commit and command
+    info = json.loads((tmp_path / "resumed" / "run_info.json").read_text())
+    assert info["started_at"] == 200
+    assert info["earlier_starts"] == [
+        {"frames": 0, "git": first_info["git"], "command": first_info["command"]}
+    ]
+    assert load_run(tmp_path / "resumed")["resumed"] and not load_run(tmp_path / "full")["resumed"]
     assert len(resumed["history"]["losses"]) == len(full["history"]["losses"]) == 18
     for a, b in zip(full["history"]["losses"], resumed["history"]["losses"]):
         for key in ("loss_qvalue", "loss_actor", "loss_kl_critic", "alpha"):

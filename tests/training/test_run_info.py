@@ -60,6 +60,26 @@ def test_without_a_git_program_both_are_null(repo, monkeypatch):
     assert git_state(repo / "pkg") == {"commit": None, "dirty": None}
 
 
+def test_each_resume_keeps_every_earlier_start(tmp_path, monkeypatch):
+    cfg = OmegaConf.create({"seed": 0})
+    for argv, resumed_at in ((["train.py"], None), (["train.py", "resume=true"], 300),
+                             (["train.py", "resume=auto"], 700)):  # fmt: skip
+        monkeypatch.setattr(sys, "argv", argv)
+        path = write_run_info(tmp_path, cfg, env_ids={}, options={}, resumed_at=resumed_at)
+    info = json.loads(path.read_text())
+    assert info["started_at"] == 700 and info["command"][1:] == ["train.py", "resume=auto"]
+    assert [(s["frames"], s["command"][1:]) for s in info["earlier_starts"]] == [
+        (0, ["train.py"]), (300, ["train.py", "resume=true"]),
+    ]  # fmt: skip
+    # a fresh start over the folder (no checkpoint resumed) is a new record
+    info = json.loads(write_run_info(tmp_path, cfg, env_ids={}, options={}).read_text())
+    assert info["started_at"] == 0 and "earlier_starts" not in info
+    # a resume whose earlier record is unreadable says so instead of inventing one
+    path.write_text("{not json")
+    info = json.loads(write_run_info(tmp_path, cfg, env_ids={}, options={}, resumed_at=5).read_text())
+    assert info["earlier_starts"] == [{"frames": None, "git": None, "command": None}]
+
+
 def test_run_info_records_the_package_commit_the_command_and_versions(tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "argv", ["recipes/train.py", "env=Pendulum-V", "seed=3"])
     path = write_run_info(tmp_path, OmegaConf.create({"seed": 3}), env_ids={"train": "x"}, options={})

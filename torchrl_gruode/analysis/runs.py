@@ -293,8 +293,9 @@ def load_run(run_dir: str | Path, label_keys: Sequence[str] = ()) -> dict[str, A
     """One run's eval curve, labels and provenance, or None (with a warning) without an eval.
 
     Returns a dict with ``path``, ``task``, ``variant``, ``seed``, ``algo``, ``config``,
-    ``commit`` (:func:`run_commit`), ``resumed`` (the CSV logs a step twice: the run was
-    resumed from a checkpoint), ``frames`` and ``returns`` (the eval curve, arrays),
+    ``commit`` (:func:`run_commit`), ``resumed`` (the run was resumed from a checkpoint:
+    ``run_info.json`` records earlier starts, or, for runs older than that record, the
+    CSV logs a step twice), ``frames`` and ``returns`` (the eval curve, arrays),
     ``final_frames`` and ``final_return`` (its last evaluation).
 
     Examples:
@@ -322,6 +323,7 @@ def load_run(run_dir: str | Path, label_keys: Sequence[str] = ()) -> dict[str, A
     if len(frames) == 0:
         warnings.warn(f"{run_dir}: no evaluation logged yet, skipped", stacklevel=2)
         return None
+    resumed = resumed or bool(info.get("earlier_starts"))
     return {
         "path": run_dir,
         "task": task_label(config),

@@ -334,7 +334,8 @@ def train(cfg, run_dir: str | Path) -> dict:
         env.append_transform(primer.clone())
     run.eval_env = make_trial_env(eval_name, seed=cfg.seed + 10_000, agent=agent, **trial, **eval_options)
     run.max_steps = algo.episodes_per_trial * env_info(eval_name)["max_steps"]
-    write_run_info(run.run_dir, cfg, env_ids={"train": env_name, "eval": eval_name}, options=env_options)
+    write_run_info(run.run_dir, cfg, env_ids={"train": env_name, "eval": eval_name}, options=env_options,
+                   resumed_at=None if state is None else state["frames"])  # fmt: skip
 
     run.guard = NonFiniteGuard(skip=cfg.guard.skip_nonfinite)
     run.guard.watch(agent.loss)

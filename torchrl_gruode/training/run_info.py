@@ -87,11 +87,18 @@ def command_line() -> list[str]:
     return [sys.executable, *sys.argv]
 
 
-def write_run_info(run_dir: str | Path, cfg, *, env_ids: dict[str, str], options: dict[str, Any]) -> Path:
+def write_run_info(
+    run_dir: str | Path, cfg, *, env_ids: dict[str, str], options: dict[str, Any],
+    resumed_at: int | None = None,
+) -> Path:  # fmt: skip
     """Write ``run_info.json``: git state, the command, versions, env ids and options, the config.
 
     Keys: ``git`` (``{"commit", "dirty"}``, see :func:`git_state`), ``command``
-    (see :func:`command_line`), ``versions``, ``env_ids``, ``env_options``, ``config``.
+    (see :func:`command_line`), ``versions``, ``env_ids``, ``env_options``, ``config``:
+    this start's; ``started_at``: the frames it started at (0, or ``resumed_at`` for a
+    run resumed from a checkpoint). A resumed run also keeps ``earlier_starts``: the
+    ``frames``, ``git`` and ``command`` of every earlier start, so that a resume is never
+    undisclosed and a run continued by other code says which.
 
     Examples:
         >>> import json, tempfile
@@ -100,6 +107,10 @@ def write_run_info(run_dir: str | Path, cfg, *, env_ids: dict[str, str], options
         ...                       env_ids={"train": "Pendulum-V"}, options={})
         >>> json.loads(path.read_text())["env_ids"]
         {'train': 'Pendulum-V'}
+        >>> path = write_run_info(path.parent, OmegaConf.create({"seed": 0}),
+        ...                       env_ids={"train": "Pendulum-V"}, options={}, resumed_at=5000)
+        >>> [start["frames"] for start in json.loads(path.read_text())["earlier_starts"]]
+        [0]
     """
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -112,5 +123,18 @@ def write_run_info(run_dir: str | Path, cfg, *, env_ids: dict[str, str], options
         "config": OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else cfg,
     }
     path = run_dir / "run_info.json"
+    info["started_at"] = 0 if resumed_at is None else int(resumed_at)
+    if resumed_at is not None:
+        info["earlier_starts"] = _earlier_starts(path)
     path.write_text(json.dumps(info, indent=1, default=str))
     return path
+
+
+def _earlier_starts(path: Path) -> list[dict[str, Any]]:
+    """Every start ``path`` records: its own earlier starts, then the start it describes."""
+    try:
+        last = json.loads(path.read_text())
+    except (OSError, ValueError):  # no readable record of the earlier start
+        return [{"frames": None, "git": None, "command": None}]
+    this = {"frames": last.get("started_at", 0), "git": last.get("git"), "command": last.get("command")}
+    return [*last.get("earlier_starts", []), this]
