@@ -11,8 +11,8 @@ repeat (a drift in the machine's load hits all alike), on the same batch:
   (training/config.py), so the sizes are the task family's (Pendulum: 32 whole
   episodes, hidden 128, MLPs [128, 128]);
 * the batch is sampled once from the recipe's replay buffer
-  (``make_replay_buffer`` with the task's slices) filled with random-action frames of
-  the task, and cloned before each update;
+  (``make_replay_buffer(**buffer_kwargs(cfg))``, the task's slices) filled with
+  random-action frames of the task, and cloned before each update;
 * arms (``--arms``): ``gruode``, ``gru``, ``lstm`` and ``mlp`` (SAC), ``vrm`` and ``slac`` past their
   model pre-training (``algo.pretrain_updates=0``), ``vrm-pretrain`` (an update of VRM's
   first phase, which trains the first-impression model only).
@@ -43,6 +43,7 @@ from torchrl_gruode.training import Updater, make_optimizer, make_replay_buffer,
 from torchrl_gruode.training.builders import make_task_env
 from torchrl_gruode.training.config import (
     agent_kwargs,
+    buffer_kwargs,
     env_spec,
     optimizer_kwargs,
     updater_kwargs,
@@ -95,11 +96,7 @@ def sample_batch(cfg, keys: list, *, seed: int, frames: int):
     """One batch of the recipe's replay buffer filled with random-action frames of the task."""
     name, options = env_spec(cfg)
     env = make_task_env(name, seed=seed, **options)
-    buffer = make_replay_buffer(
-        size=frames, num_slices=cfg.buffer.num_slices, slice_len=cfg.buffer.slice_len,
-        max_episode_steps=env_info(name)["max_steps"], inside_episodes=cfg.buffer.inside_episodes,
-        zero_first_inputs=cfg.buffer.zero_first_inputs,
-    )  # fmt: skip
+    buffer = make_replay_buffer(**{**buffer_kwargs(cfg), "size": frames})
     collector = Collector(env, None, frames_per_batch=frames, total_frames=frames, compact_obs=True)
     for data in collector:  # policy None: uniform random actions
         buffer.extend(data.select(*keys, strict=False))

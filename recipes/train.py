@@ -38,6 +38,7 @@ from torchrl_gruode.training import (
 from torchrl_gruode.training.builders import make_replay_buffer, stored_keys
 from torchrl_gruode.training.config import (
     agent_kwargs,
+    buffer_kwargs,
     env_spec,
     logger_kwargs,
     optimizer_kwargs,
@@ -73,11 +74,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
     validate_config(cfg)  # ranges, before anything is built (keys and types: at composition)
     run = loop.TrainingRun(cfg, Path(run_dir))
     (env_name, env_options), (eval_name, eval_options) = env_spec(cfg), env_spec(cfg, evaluation=True)
-    run.buffer = make_replay_buffer(
-        size=cfg.buffer.size, num_slices=cfg.buffer.num_slices, slice_len=cfg.buffer.slice_len,
-        burn_in=cfg.encoder.burn_in, max_episode_steps=env_info(env_name)["max_steps"],
-        inside_episodes=cfg.buffer.inside_episodes, zero_first_inputs=cfg.buffer.zero_first_inputs,
-    )  # fmt: skip
+    run.buffer = make_replay_buffer(**buffer_kwargs(cfg))
     # --- resume: the checkpoint is read and its config compared before any env is built
     state = resume_checkpoint(cfg, run.ckpt_dir, run.buffer)  # None: a fresh start
     torch.manual_seed(cfg.seed)

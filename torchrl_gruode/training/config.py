@@ -19,7 +19,10 @@ from torchrl_gruode.envs import env_info
 from torchrl_gruode.training.builders import task_name
 from torchrl_gruode.training.schema import agent_fields, typed_config
 
-__all__ = ["env_spec", "agent_kwargs", "optimizer_kwargs", "updater_kwargs", "logger_kwargs", "to_dict"]
+__all__ = [
+    "env_spec", "agent_kwargs", "buffer_kwargs", "optimizer_kwargs", "updater_kwargs",
+    "logger_kwargs", "to_dict",
+]  # fmt: skip
 
 
 def to_dict(node) -> dict[str, Any]:
@@ -92,6 +95,23 @@ def agent_kwargs(cfg) -> dict[str, Any]:
             stacklevel=2,
         )
     return kwargs
+
+
+def buffer_kwargs(cfg) -> dict[str, Any]:
+    """Keyword arguments of :func:`~torchrl_gruode.training.make_replay_buffer` (off-policy recipe).
+
+    The ``buffer`` group, the encoder's ``burn_in`` and the training task's episode length.
+
+    Examples:
+        >>> kw = buffer_kwargs({"env": {"name": "Pendulum-V"}, "buffer": {"num_slices": 8}})
+        >>> kw["num_slices"], kw["max_episode_steps"], kw["burn_in"]
+        (8, 200, 0)
+    """
+    typed = typed_config(cfg)
+    buffer = typed.buffer
+    return dict(size=buffer.size, num_slices=buffer.num_slices, slice_len=buffer.slice_len,
+                burn_in=typed.encoder.burn_in, max_episode_steps=env_info(env_spec(typed)[0])["max_steps"],
+                inside_episodes=buffer.inside_episodes, zero_first_inputs=buffer.zero_first_inputs)  # fmt: skip
 
 
 def optimizer_kwargs(cfg) -> dict[str, Any]:

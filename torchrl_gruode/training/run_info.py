@@ -121,9 +121,9 @@ def write_run_info(
         "env_ids": env_ids,
         "env_options": options,
         "config": OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else cfg,
+        "started_at": 0 if resumed_at is None else int(resumed_at),
     }
     path = run_dir / "run_info.json"
-    info["started_at"] = 0 if resumed_at is None else int(resumed_at)
     if resumed_at is not None:
         info["earlier_starts"] = _earlier_starts(path)
     path.write_text(json.dumps(info, indent=1, default=str))
