@@ -95,47 +95,57 @@ irregular() {  # $1: task
 
 # The comparisons issue (15): the paper's classic and irregular comparisons at the settings of
 # the code the paper runs (the task families' defaults, experiment=classic / irregular), 5
-# seeds, all from one commit. Budgets: Pendulum the authors' 50k frames; CartPole the
-# authors' 1M frames do not fit a 2-core CPU (about 2 days a run), so CARTPOLE_FRAMES
-# (default 100000) is stated with its results. The irregular arms all feed the encoders the
+# seeds, all from one commit. Budgets (frames): the authors' are 50k on Pendulum and 1M on
+# CartPole. Neither fits a 2-core CPU at one update per frame (below), so the defaults are
+# PENDULUM_FRAMES=15000 (the peer check's 15k, where the recurrent TD3 arms there are near
+# -200) and CARTPOLE_FRAMES=30000, stated with the results; PENDULUM_FRAMES=50000
+# CARTPOLE_FRAMES=1000000 give the authors'. The updates per frame, batches and sizes stay
+# the authors'. The irregular arms all feed the encoders the
 # per-step reward before the surrogate scaling (+env.options.prev_reward=unscaled), so that
 # only the arms with dt see it: gruode reading the env's dt, gruode with a constant dt (the
 # control), gru with dt as an input, gru without dt.
-# What these budgets cost: one update at the task families' settings with one torch thread
+# What the budgets cost: one update at the task families' settings with one torch thread
 # (benchmarks/baseline_speed.py, trainings paused; ms): Pendulum-V (32 whole episodes of 200
 # steps) gruode 623.9, gru 415.9, lstm 350.5, mlp 221.6, VRM 1099.6, SLAC 1107.0; CartPole-V
-# (32 windows of 64 steps) 194.2, 132.2, 108.4, 72.0, 294.8, 321.8. At one update per frame a
-# 50k-frame Pendulum run is about 8.7 h (gruode) to 3.1 h (mlp) of one core, 15 h for VRM or
-# SLAC; 100k CartPole frames 5.4 h to 2.0 h, about 8.5 h. So comparison_classic is about 180 h
-# of both cores, comparison_irregular about 240 h and comparison_model_based about 480 h (5
-# seeds each). PENDULUM_FRAMES and CARTPOLE_FRAMES set smaller budgets, to be stated with the
-# results; the updates per frame, batches and sizes stay the authors'.
-comparison_budget() {  # $1: task; the frames override of its budget
+# (32 windows of 64 steps) 194.2, 132.2, 108.4, 72.0, 294.8, 321.8. Updates alone, 5 seeds,
+# in hours of both cores: at the defaults comparison_classic about 55, comparison_irregular
+# about 70, comparison_model_based about 140 (a 15k-frame Pendulum run is 2.6 h of one core
+# for gruode, 0.9 h for mlp, 4.6 h for VRM or SLAC); at the authors' budgets (CartPole
+# 100k) about 180, 240 and 480. Each task runs seed by seed (every arm of seed 0, then of
+# seed 1, ...), so a partial set compares the arms on the same seeds.
+comparison_budget() {  # $1: task; the overrides of its budget and cadence (words, unquoted)
+  # an evaluation (10 deterministic episodes) and a checkpoint every 1000 frames: 15 points on
+  # a 15k-frame curve for the area and the last 5, and at most 1000 frames lost to a stop
+  local cadence="eval.every_frames=1000 eval.episodes=10 checkpoint.every_frames=1000"
   case $1 in
-    CartPole*) echo "frames.total=${CARTPOLE_FRAMES:-100000}" ;;
-    *) echo "frames.total=${PENDULUM_FRAMES:-50000}" ;;
+    CartPole*) echo "frames.total=${CARTPOLE_FRAMES:-30000} $cadence" ;;
+    *) echo "frames.total=${PENDULUM_FRAMES:-15000} $cadence" ;;
   esac
 }
 comparison_classic() {
-  local SEEDS=${SEEDS_COMPARISON:-"0 1 2 3 4"} EXPERIMENT=classic task enc
+  local EXPERIMENT=classic task seed enc
   for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
-    for enc in gruode gru lstm mlp; do
-      run comparison "$task/$enc" env="$task" encoder="$enc" "$(comparison_budget "$task")"
+    for seed in ${SEEDS_COMPARISON:-0 1 2 3 4}; do
+      for enc in gruode gru lstm mlp; do
+        SEEDS=$seed run comparison "$task/$enc" env="$task" encoder="$enc" $(comparison_budget "$task")
+      done
     done
   done
 }
 comparison_irregular() {
-  local SEEDS=${SEEDS_COMPARISON:-"0 1 2 3 4"} EXPERIMENT=irregular task budget
+  local EXPERIMENT=irregular task seed budget unscaled=+env.options.prev_reward=unscaled
   for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
     budget=$(comparison_budget "$task")
-    run comparison "$task-irregular/gruode+dt" env="$task-irregular" encoder=gruode \
-      encoder.use_env_dt=true +env.options.prev_reward=unscaled "$budget"
-    run comparison "$task-irregular/gruode-constant-dt" env="$task-irregular" encoder=gruode \
-      encoder.use_env_dt=false +env.options.prev_reward=unscaled "$budget"
-    run comparison "$task-irregular/gru+dt" env="$task-irregular" encoder=gru encoder.inputs=oard \
-      encoder.use_env_dt=false +env.options.prev_reward=unscaled "$budget"
-    run comparison "$task-irregular/gru" env="$task-irregular" encoder=gru \
-      encoder.use_env_dt=false +env.options.prev_reward=unscaled "$budget"
+    for seed in ${SEEDS_COMPARISON:-0 1 2 3 4}; do
+      SEEDS=$seed run comparison "$task-irregular/gruode+dt" env="$task-irregular" encoder=gruode \
+        encoder.use_env_dt=true $unscaled $budget
+      SEEDS=$seed run comparison "$task-irregular/gruode-constant-dt" env="$task-irregular" encoder=gruode \
+        encoder.use_env_dt=false $unscaled $budget
+      SEEDS=$seed run comparison "$task-irregular/gru+dt" env="$task-irregular" encoder=gru encoder.inputs=oard \
+        encoder.use_env_dt=false $unscaled $budget
+      SEEDS=$seed run comparison "$task-irregular/gru" env="$task-irregular" encoder=gru \
+        encoder.use_env_dt=false $unscaled $budget
+    done
   done
 }
 
@@ -145,15 +155,17 @@ comparison_irregular() {
 # (vrm+dt; SLAC's actor reads it as an input, its model as the interval), 5 seeds. One update
 # costs about 1.7 (VRM) and 1.8 (SLAC) GRU-ODE updates (benchmarks/baseline_speed.py).
 comparison_model_based() {
-  local SEEDS=${SEEDS_COMPARISON:-"0 1 2 3 4"} task budget
+  local task seed budget unscaled=+env.options.prev_reward=unscaled
   for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
     budget=$(comparison_budget "$task")
-    EXPERIMENT=classic run comparison "$task/vrm" env="$task" algo=vrm "$budget"
-    EXPERIMENT=classic run comparison "$task/slac" env="$task" algo=slac encoder=gru "$budget"
-    EXPERIMENT=irregular run comparison "$task-irregular/vrm+dt" env="$task-irregular" algo=vrm \
-      encoder.use_env_dt=true +env.options.prev_reward=unscaled "$budget"
-    EXPERIMENT=irregular run comparison "$task-irregular/slac-gru+dt" env="$task-irregular" algo=slac \
-      encoder=gru encoder.inputs=oard encoder.use_env_dt=false +env.options.prev_reward=unscaled "$budget"
+    for seed in ${SEEDS_COMPARISON:-0 1 2 3 4}; do
+      SEEDS=$seed EXPERIMENT=classic run comparison "$task/vrm" env="$task" algo=vrm $budget
+      SEEDS=$seed EXPERIMENT=classic run comparison "$task/slac" env="$task" algo=slac encoder=gru $budget
+      SEEDS=$seed EXPERIMENT=irregular run comparison "$task-irregular/vrm+dt" env="$task-irregular" \
+        algo=vrm encoder.use_env_dt=true $unscaled $budget
+      SEEDS=$seed EXPERIMENT=irregular run comparison "$task-irregular/slac-gru+dt" env="$task-irregular" \
+        algo=slac encoder=gru encoder.inputs=oard encoder.use_env_dt=false $unscaled $budget
+    done
   done
 }
 
