@@ -348,23 +348,34 @@ case "${1:-all}" in
     python recipes/plot.py runs=docs/results/irregular/runs mode=bars out_dir=docs/results/irregular
     python recipes/plot.py runs=[docs/results/classic/runs/Pendulum-V/gruode,docs/results/ablation/runs] \
       label_keys=[loss.target_encoders] out_dir=docs/results/ablation
-    # the latent figures need the trained checkpoints (runs/repro, not committed): on a
-    # fresh clone they are not there, and the committed figures and probe.txt stay as they are
-    probe=$(mktemp)
-    for enc in gruode gru; do  # the figure of seed 0; the probe's R^2 of every seed
-      r2=""
-      for seed in $SEEDS; do
-        ckpt=runs/repro/classic/Pendulum-P/$enc/seed$seed
-        if [ ! -d "$ckpt/checkpoints" ]; then
-          echo "latent: $ckpt has no checkpoints (run 'reproduce.sh classic' first); keeping docs/results/latent as committed" >&2
-          rm -f "$probe"; probe=""; break 2
-        fi
-        name=latent_$enc; [ "$seed" = 0 ] || name=latent_${enc}_seed$seed
-        python recipes/latent.py ckpt_path="$ckpt" out_dir=docs/results/latent/$enc name=$name
-        r2="$r2 $(python -c "import json; print(round(json.load(open('docs/results/latent/$enc/$name.json'))['probe_r2'], 3))")"
+    # the campaigns' tables and figures (comparisons, meta-RL), once their runs are committed
+    [ -d docs/results/comparison/runs/Pendulum-V ] &&
+      python recipes/plot.py --config-dir docs/results/comparison --config-name plot_classic
+    [ -d docs/results/comparison/runs/Pendulum-V-irregular ] &&
+      python recipes/plot.py --config-dir docs/results/comparison --config-name plot_irregular
+    [ -d docs/results/meta/runs ] && python recipes/plot.py --config-dir docs/results/meta --config-name plot_meta
+    # the latent figures (Fig. 3) of the comparison runs on Pendulum-P: the contexts of GRU-ODE,
+    # GRU and the memoryless encoder (the control), velocity and position panels on the paper's
+    # logarithmic colour scale, 70 episodes (21 held out) per seed, and the probe table over
+    # seeds with the observation controls. The checkpoints (runs/repro) are not committed: on a
+    # fresh clone there are none, and the committed figures and tables stay as they are.
+    latent=()
+    for enc in gruode gru mlp; do
+      for seed in ${SEEDS_COMPARISON:-0 1 2 3 4}; do
+        ckpt=runs/repro/comparison/Pendulum-P/$enc/seed$seed
+        [ -d "$ckpt/checkpoints" ] || continue
+        python recipes/latent.py ckpt_path="$ckpt" out_dir=docs/results/latent/comparison/$enc \
+          name=latent_seed$seed hidden=[theta_dot,theta] color_scale=symlog
+        latent+=("docs/results/latent/comparison/$enc/latent_seed$seed.json")
       done
-      echo "$enc probe R^2 (theta_dot, seeds $SEEDS):$r2" >> "$probe"
     done
-    if [ -n "$probe" ]; then mv "$probe" docs/results/latent/probe.txt; cat docs/results/latent/probe.txt; fi ;;
+    if [ ${#latent[@]} -gt 0 ]; then
+      python -c 'import json, sys; from torchrl_gruode.analysis import latent_table
+print(latent_table([json.load(open(p)) for p in sys.argv[1:]]))' "${latent[@]}" \
+        > docs/results/latent/comparison/probe.md
+      cat docs/results/latent/comparison/probe.md
+    else
+      echo "latent: no checkpoints in runs/repro/comparison/Pendulum-P (run 'reproduce.sh comparison_classic' first); keeping docs/results/latent as committed" >&2
+    fi ;;
   *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_arms|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_notebook_v0_hidden|peer_torch_init|peer_schedule|precision|meta|comparison_classic|comparison_irregular|comparison_model_based|figures" >&2; exit 2 ;;
 esac

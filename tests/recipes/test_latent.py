@@ -55,6 +55,14 @@ def test_recipe_on_a_tiny_run(tiny_runs, tmp_path):
     again = latent.analyse(run, episodes=4, projection="pca", out_dir=tmp_path / "again", seed=0)
     assert again["probe_r2"] == out["probe_r2"]
     assert again["episode_returns"] == out["episode_returns"]
+    # the table over seeds (reproduce.sh figures): z_t, then every control, from the json
+    from torchrl_gruode.analysis import latent_table
+
+    rows = latent_table([saved, json.loads((tmp_path / "again" / "latent.json").read_text())]).splitlines()
+    assert len(rows) == 2 + 1 + len(saved["controls"])
+    assert rows[2] == f"| Pendulum-P | GRU-ODE | z_t | 0, 0 | 1, 1 | {saved['probe_r2']:.3f} ± 0.000 |"
+    assert rows[-1].startswith("| Pendulum-P | GRU-ODE | dtheta_t | 0, 0 | 1, 1 | ")
+    assert float(rows[-1].split("|")[6].split("±")[0]) > 0.95
 
 
 def test_recipe_config_prints_the_probe_r2(tiny_runs, tmp_path, capsys):

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from hydra import compose, initialize_config_dir
 
 from torchrl_gruode.analysis import write_fake_run
@@ -166,3 +167,49 @@ def test_no_runs_is_an_error(tmp_path):
 
 def test_fixture_made_what_these_tests_assume(tiny_runs):
     assert tiny_runs["encoders"] == ENCODERS and tiny_runs["seeds"] == SEEDS
+
+
+def _fake_variant(variant: str) -> dict:
+    """write_fake_run's encoder, algo and use_env_dt of a variant name the analysis gives."""
+    base, _, algo = variant.partition("-")
+    if base.removesuffix("+dt") in ("vrm", "pearl"):  # named after the algorithm
+        algo, base = base.removesuffix("+dt"), "gru" + ("+dt" if base.endswith("+dt") else "")
+    return {"encoder": base.removesuffix("+dt"), "algo": algo or "sac", "use_env_dt": base.endswith("+dt")}
+
+
+CAMPAIGN_PLOTS = sorted((ROOT / "docs" / "results").glob("*/plot_*.yaml"))
+
+
+def test_the_campaigns_have_their_plot_configs():
+    assert {p.stem for p in CAMPAIGN_PLOTS} == {"plot_classic", "plot_irregular", "plot_meta"}
+
+
+@pytest.mark.parametrize("path", CAMPAIGN_PLOTS, ids=lambda p: p.stem)
+def test_each_results_plot_config_runs_on_runs_of_its_variants(path, tmp_path):
+    """docs/results/<family>/plot_*.yaml (the tables and figures of the result issues) on fake
+    runs of every task and variant it names: every variant gets its row, every pair its
+    comparison, before any real run of the campaign has finished."""
+    cfg = yaml.safe_load(path.read_text())
+    assert cfg["labels"] and cfg["tasks"] and cfg["compare"], "a campaign's config names its variants"
+    frames = list(range(1000, 6000, 1000))
+    for i, variant in enumerate(cfg["labels"]):
+        for task in cfg["tasks"]:
+            for seed in range(2):
+                returns = [(-1000.0 if "Pendulum" in task else 100.0) + 50 * k + 7 * i + seed
+                           for k in range(len(frames))]  # fmt: skip
+                write_fake_run(tmp_path / "runs" / task / variant / f"seed{seed}", task=task,
+                               seed=seed, frames=frames, returns=returns,
+                               irregular=task.endswith("-irregular"), **_fake_variant(variant))  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "recipes" / "plot.py"), "--config-dir", str(path.parent),
+         "--config-name", path.stem, f"runs={tmp_path / 'runs'}", f"out_dir={tmp_path / 'out'}",
+         "n_boot=200"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=180,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    rows = list(csv.DictReader(open(tmp_path / "out" / "results.csv")))
+    assert {(r["task"], r["variant"]) for r in rows} >= {(t, v) for t in cfg["tasks"] for v in cfg["labels"]}
+    pairs = {(r["task"], r["a"], r["b"]) for r in csv.DictReader(open(tmp_path / "out" / "comparisons.csv"))}
+    assert pairs >= {(t, a, b) for t in cfg["tasks"] for a, b in cfg["compare"]}
+    stems = {"bars"} if cfg.get("mode") == "bars" else set()
+    assert {p.stem for p in (tmp_path / "out").glob("*.png")} == {"curves"} | stems

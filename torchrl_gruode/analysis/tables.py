@@ -8,6 +8,8 @@
   its bootstrap 95% CI and Welch's p, for each metric;
 * :func:`at_frames_table`: the eval return at given frames, per seed and mean ± std,
   and the mean over a window of evaluations;
+* :func:`latent_table`: the latent probes' held-out R² over seeds, the context and its
+  controls;
 * :func:`results_markdown` puts the first two together with the notes that say what
   each number is; the ``*_csv`` writers give the same numbers to programs.
 
@@ -32,7 +34,7 @@ from typing import Any
 
 from torchrl_gruode.analysis.curves import variant_name
 from torchrl_gruode.analysis.runs import order_tasks, order_variants
-from torchrl_gruode.analysis.statistics import METRICS, compare
+from torchrl_gruode.analysis.statistics import METRICS, compare, describe
 
 __all__ = [
     "DEFAULT_PAIRS",
@@ -42,6 +44,7 @@ __all__ = [
     "comparisons",
     "comparisons_csv",
     "commit_text",
+    "latent_table",
     "results_csv",
     "results_markdown",
     "results_table",
@@ -438,3 +441,50 @@ def at_frames_csv(table: Mapping[tuple[str, str], Mapping[str, Any]], path: str 
                 writer.writerow([task, variant, label, s["mean"], s["std"], s["n"], seeds,
                                  " ".join(map(str, s["per_seed"]))])  # fmt: skip
     return path
+
+
+def latent_table(summaries: Sequence[Mapping[str, Any]], *, precision: int = 3) -> str:
+    """Markdown of the latent probes of several runs (``recipes/latent.py``'s json): one row per
+    (task, encoder) and features (the context ``z_t``, then each control), a column per probed
+    quantity, each ``mean ± std`` (ddof=1) of the held-out R² over the runs (seeds).
+
+    The controls are fit on the same held-out split of each run's own episodes; the
+    memoryless-context control is the ``z_t`` row of an ``mlp`` run.
+
+    Examples:
+        >>> runs = [{"task": "Pendulum-P", "encoder": "gru", "seed": s, "test_episodes": list(range(21)),
+        ...          "r2": {"theta_dot": 0.9 + s / 100},
+        ...          "controls": {"o_t": {"theta_dot": 0.1}}} for s in (0, 1)]
+        >>> print(latent_table(runs))
+        | Task | Encoder | Features | Seeds | Held-out episodes | theta_dot |
+        |---|---|---|---|---:|---:|
+        | Pendulum-P | GRU | z_t | 0, 1 | 21, 21 | 0.905 ± 0.007 |
+        | Pendulum-P | GRU | o_t | 0, 1 | 21, 21 | 0.100 ± 0.000 |
+    """
+    if not summaries:
+        return "(no runs)"
+    groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    for s in summaries:
+        groups.setdefault((str(s["task"]), str(s["encoder"])), []).append(s)
+    quantities = list(dict.fromkeys(q for s in summaries for q in s["r2"]))
+    lines = ["| Task | Encoder | Features | Seeds | Held-out episodes | " + " | ".join(quantities) + " |",
+             "|---|---|---|---|---:|" + "---:|" * len(quantities)]  # fmt: skip
+    for (task, encoder), runs in groups.items():
+        seeds = ", ".join(str(r["seed"]) for r in runs)
+        held = ", ".join(str(len(r["test_episodes"])) for r in runs)  # episode indices
+        controls = list(dict.fromkeys(c for r in runs for c in (r.get("controls") or {})))
+        for features in ["z_t", *controls]:
+            cells = []
+            for q in quantities:
+                values = [(r["r2"] if features == "z_t" else (r.get("controls") or {}).get(features, {})).get(q)
+                          for r in runs]  # fmt: skip
+                values = [v for v in values if v is not None]
+                if not values:
+                    cells.append("-")
+                    continue
+                d = describe(values)
+                spread = f" ± {_fmt(d['std'], precision)}" if d["n"] > 1 else ""
+                cells.append(_fmt(d["mean"], precision) + spread)
+            lines.append(f"| {task} | {variant_name(encoder)} | {features} | {seeds} | {held} | "
+                         + " | ".join(cells) + " |")  # fmt: skip
+    return "\n".join(lines)

@@ -9,6 +9,7 @@ defaults:
 runs: docs/results/meta/runs
 out_dir: docs/results/meta
 tasks: [SemiCircle, Wind, HalfCheetahDir]
+labels: [gruode, gru, pearl, gru-varibad, gru-rl2, gru-varibad_ppo, oracle]
 compare:
   - ["gruode", "gru"]
   - ["gruode", "pearl"]
