@@ -110,8 +110,9 @@ irregular() {  # $1: task
 # (32 windows of 64 steps) 194.2, 132.2, 108.4, 72.0, 294.8, 321.8. Updates alone, 5 seeds,
 # in hours of both cores: at the defaults comparison_classic about 55, comparison_irregular
 # about 70, comparison_model_based about 140 (a 15k-frame Pendulum run is 2.6 h of one core
-# for gruode, 0.9 h for mlp, 4.6 h for VRM or SLAC); at the authors' budgets (CartPole
-# 100k) about 180, 240 and 480. Each task runs seed by seed (every arm of seed 0, then of
+# for gruode, 0.9 h for mlp, 4.6 h for VRM or SLAC); at 50k Pendulum and 100k CartPole
+# frames about 180, 240 and 480 (the authors' 1M CartPole frames would add several times
+# that). Each task runs seed by seed (every arm of seed 0, then of
 # seed 1, ...), so a partial set compares the arms on the same seeds.
 comparison_budget() {  # $1: task; the overrides of its budget and cadence (words, unquoted)
   # an evaluation (10 deterministic episodes) and a checkpoint every 1000 frames: 15 points on
