@@ -15,7 +15,9 @@ repeat (a drift in the machine's load hits all alike), on the same batch:
   random-action frames of the task, and cloned before each update;
 * arms (``--arms``): ``gruode``, ``gru``, ``lstm`` and ``mlp`` (SAC), ``vrm`` and ``slac`` past their
   model pre-training (``algo.pretrain_updates=0``), ``vrm-pretrain`` (an update of VRM's
-  first phase, which trains the first-impression model only).
+  first phase, which trains the first-impression model only), and ``gruode-bf16``,
+  ``gru-bf16``, ``mlp-bf16`` (``precision=bf16``: what the precision setting saves at the
+  task's settings).
 
 The last line printed is ``<arm>_over_gruode=<ratio>`` for every other arm timed (medians;
 ``vrm_pretrain`` for ``vrm-pretrain``). Run it with nothing else busy (see update_speed.py)::
@@ -59,6 +61,11 @@ ARMS = {
     "vrm": ["algo=vrm", "algo.pretrain_updates=0"],
     "vrm-pretrain": ["algo=vrm"],
     "slac": ["algo=slac", "encoder=gru", "algo.pretrain_updates=0"],
+    # the same agents with bf16 matrix products (the precision setting; falls back to fp32,
+    # with a warning, where the machine has no bf16 units)
+    "gruode-bf16": ["encoder=gruode", "precision=bf16"],
+    "gru-bf16": ["encoder=gru", "precision=bf16"],
+    "mlp-bf16": ["encoder=mlp", "precision=bf16"],
 }
 TINY = [
     "buffer.num_slices=4", "buffer.slice_len=8", "encoder.hidden_size=16",

@@ -24,7 +24,8 @@ SEP = "\x1f"
 
 
 def run_lines(target: str, tmp_path: Path, **env: str) -> list[tuple[str, str, tuple[str, ...]]]:
-    """(experiment, seeds, overrides) of every ``run`` the target calls, with ``run`` stubbed."""
+    """(experiment, seeds, overrides) of every ``run`` the target calls, with ``run`` stubbed;
+    the overrides start with the run's folder (``family/label``)."""
     stub = SCRIPT.read_text().replace(
         "\nrun() {", f'\nrun() {{ local IFS="{SEP}"; echo "${{EXPERIMENT:-cpu_classic}}{SEP}$SEEDS{SEP}$*"; return; }}\n_run() {{', 1
     )
@@ -37,26 +38,43 @@ def run_lines(target: str, tmp_path: Path, **env: str) -> list[tuple[str, str, t
     assert out.returncode == 0, out.stderr
     lines = []
     for line in out.stdout.splitlines():
-        experiment, seeds, _family, _label, *overrides = line.split(SEP)
-        lines.append((experiment, seeds, tuple(overrides)))
+        experiment, seeds, family, label, *overrides = line.split(SEP)
+        lines.append((experiment, seeds, (f"{family}/{label}", *overrides)))
     return lines
 
 
 def test_the_comparisons_run_seed_by_seed_at_the_stated_budgets(tmp_path):
     lines = run_lines("comparison_classic", tmp_path)
     assert len(lines) == 4 * 4 * 5
-    first_task = lines[:20]
-    assert [s for _, s, _ in first_task] == [str(k) for k in range(5) for _ in range(4)]
+    # the headline pair on every task first, seed by seed: Pendulum-V's gruode and gru of
+    # seed 0, then of seed 1, ...
+    first = lines[:10]
+    assert [s for _, s, _ in first] == [str(k) for k in range(5) for _ in range(2)]
+    assert [ov[2] for _, _, ov in first] == ["encoder=gruode", "encoder=gru"] * 5
+    assert {ov[2] for _, _, ov in lines[:40]} == {"encoder=gruode", "encoder=gru"}
     assert {o for _, _, ov in lines for o in ov if o.startswith("frames.total=")} == {
         "frames.total=15000", "frames.total=30000"}  # fmt: skip
     lines = run_lines("comparison_classic", tmp_path, PENDULUM_FRAMES="50000", SEEDS_COMPARISON="7")
     assert len(lines) == 16 and {s for _, s, _ in lines} == {"7"}
-    assert "frames.total=50000" in lines[0][2]
+    assert "frames.total=50000" in lines[0][2] and lines[0][2][0] == "comparison/Pendulum-V/gruode"
+
+
+def test_the_precision_checks_fp32_arm_is_the_comparisons_own_run(tmp_path):
+    """precision pairs each bf16 run with comparison_classic's fp32 GRU-ODE run of the same
+    seed: the same folder and overrides, so it is run once and shared."""
+    classic = {(e, s, ov) for e, s, ov in run_lines("comparison_classic", tmp_path)}
+    lines = run_lines("precision", tmp_path)
+    assert len(lines) == 2 * 5 * 2
+    fp32, bf16 = lines[0::2], lines[1::2]
+    assert all(line in classic for line in fp32)
+    assert {ov[0] for _, _, ov in bf16} == {"precision/Pendulum-V/gruode-bf16", "precision/CartPole-V/gruode-bf16"}
+    assert all(ov[1:3] == f[2][1:3] and ov[3] == "precision=bf16" and ov[4:] == f[2][3:]
+               for (_, _, ov), f in zip(bf16, fp32))
 
 
 @pytest.mark.parametrize("target", TARGETS)
 def test_every_run_line_composes_and_passes_the_recipes_checks(target, tmp_path):
-    lines = {(e, ov) for e, _, ov in run_lines(target, tmp_path)}  # seeds aside
+    lines = {(e, ov[1:]) for e, _, ov in run_lines(target, tmp_path)}  # seeds and folders aside
     assert lines
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         for experiment, overrides in sorted(lines):

@@ -17,7 +17,7 @@
 #   bash docs/results/reproduce.sh comparison_classic    # the comparisons issue: 4 tasks x gruode, gru, lstm, mlp, 5 seeds, faithful settings
 #   bash docs/results/reproduce.sh comparison_irregular  # the 4 irregular tasks x 4 arms (with the constant-dt GRU-ODE control), 5 seeds
 #   bash docs/results/reproduce.sh comparison_model_based  # VRM and SLAC (issue 17) on those 8 tasks, 5 seeds, in the same tables
-#   bash docs/results/reproduce.sh precision   # Pendulum-V, CartPole-V gruode: bf16 vs fp32 updates, 5 seeds
+#   bash docs/results/reproduce.sh precision   # Pendulum-V, CartPole-V gruode: bf16 against comparison_classic's fp32 runs, 5 seeds
 #   bash docs/results/reproduce.sh meta        # meta-RL (issue 16): SemiCircle, Wind, HalfCheetahDir x the paper's baselines, 5 seeds
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
 #
@@ -123,31 +123,38 @@ comparison_budget() {  # $1: task; the overrides of its budget and cadence (word
     *) echo "frames.total=${PENDULUM_FRAMES:-15000} $cadence" ;;
   esac
 }
-comparison_classic() {
-  local EXPERIMENT=classic task seed enc
-  for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
-    for seed in ${SEEDS_COMPARISON:-0 1 2 3 4}; do
-      for enc in gruode gru lstm mlp; do
-        SEEDS=$seed run comparison "$task/$enc" env="$task" encoder="$enc" $(comparison_budget "$task")
+comparison_classic() {  # first the headline pair (gruode, gru) on every task, then lstm and mlp
+  local EXPERIMENT=classic pass task seed enc
+  for pass in "gruode gru" "lstm mlp"; do
+    for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
+      for seed in ${SEEDS_COMPARISON:-0 1 2 3 4}; do
+        for enc in $pass; do
+          SEEDS=$seed run comparison "$task/$enc" env="$task" encoder="$enc" $(comparison_budget "$task")
+        done
       done
     done
   done
 }
-comparison_irregular() {
-  local EXPERIMENT=irregular task seed budget unscaled=+env.options.prev_reward=unscaled
-  for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
-    budget=$(comparison_budget "$task")
-    for seed in ${SEEDS_COMPARISON:-0 1 2 3 4}; do
-      SEEDS=$seed run comparison "$task-irregular/gruode+dt" env="$task-irregular" encoder=gruode \
-        encoder.use_env_dt=true $unscaled $budget
-      SEEDS=$seed run comparison "$task-irregular/gruode-constant-dt" env="$task-irregular" encoder=gruode \
-        encoder.use_env_dt=false $unscaled $budget
-      SEEDS=$seed run comparison "$task-irregular/gru+dt" env="$task-irregular" encoder=gru encoder.inputs=oard \
-        encoder.use_env_dt=false $unscaled $budget
-      SEEDS=$seed run comparison "$task-irregular/gru" env="$task-irregular" encoder=gru \
-        encoder.use_env_dt=false $unscaled $budget
+comparison_irregular() {  # first gruode with the env's dt and its constant-dt control, then the GRUs
+  local EXPERIMENT=irregular pass task seed arm unscaled=+env.options.prev_reward=unscaled
+  for pass in "gruode+dt gruode-constant-dt" "gru+dt gru"; do
+    for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
+      for seed in ${SEEDS_COMPARISON:-0 1 2 3 4}; do
+        for arm in $pass; do
+          SEEDS=$seed run comparison "$task-irregular/$arm" env="$task-irregular" \
+            $(irregular_arm "$arm") $unscaled $(comparison_budget "$task")
+        done
+      done
     done
   done
+}
+irregular_arm() {  # $1: an arm of comparison_irregular; its encoder overrides
+  case $1 in
+    gruode+dt) echo "encoder=gruode encoder.use_env_dt=true" ;;
+    gruode-constant-dt) echo "encoder=gruode encoder.use_env_dt=false" ;;
+    gru+dt) echo "encoder=gru encoder.inputs=oard encoder.use_env_dt=false" ;;
+    gru) echo "encoder=gru encoder.use_env_dt=false" ;;
+  esac
 }
 
 # The model-based baselines (issue 17) in the same folders, so that their rows join the
@@ -170,13 +177,20 @@ comparison_model_based() {
   done
 }
 
-precision() {  # the bf16 issue's learning check: bf16 against fp32 updates, at the cpu preset
-  local seed
+# The bf16 issue's learning check (14) at the faithful settings: GRU-ODE with bf16 matrix
+# products (precision=bf16) against the fp32 GRU-ODE runs of comparison_classic (the same
+# commit, settings, budget, cadence and seeds; run here too where comparison_classic has not
+# yet), Pendulum-V and CartPole-V, 5 seeds, pair by pair. At these settings one bf16 update
+# costs 0.93 (Pendulum-V) and 0.90 (CartPole-V) of an fp32 one (baseline_speed.py, one run:
+# 690.3 / 741.0 and 273.5 / 305.0 ms), so the bf16 arm adds about 13 h of both cores. The first
+# 4 runs of this check, at the cpu preset, are in docs/results/precision/cpu_preset.
+precision() {
+  local EXPERIMENT=classic task seed
   for task in Pendulum-V CartPole-V; do
-    for seed in ${SEEDS_PRECISION:-0 1 2 3 4}; do  # pairs first, so a partial set is balanced
-      for prec in fp32 bf16; do
-        SEEDS=$seed run precision "$task/gruode-$prec" env="$task" encoder=gruode precision="$prec"
-      done
+    for seed in ${SEEDS_PRECISION:-0 1 2 3 4}; do
+      SEEDS=$seed run comparison "$task/gruode" env="$task" encoder=gruode $(comparison_budget "$task")
+      SEEDS=$seed run precision "$task/gruode-bf16" env="$task" encoder=gruode precision=bf16 \
+        $(comparison_budget "$task")
     done
   done
 }
@@ -355,6 +369,8 @@ case "${1:-all}" in
     [ -d docs/results/comparison/runs/Pendulum-V-irregular ] &&
       python recipes/plot.py --config-dir docs/results/comparison --config-name plot_irregular
     [ -d docs/results/meta/runs ] && python recipes/plot.py --config-dir docs/results/meta --config-name plot_meta
+    [ -d docs/results/precision/runs ] &&
+      python recipes/plot.py --config-dir docs/results/precision --config-name plot_precision
     # the latent figures (Fig. 3) of the comparison runs on Pendulum-P: the contexts of GRU-ODE,
     # GRU and the memoryless encoder (the control), velocity and position panels on the paper's
     # logarithmic colour scale, 70 episodes (21 held out) per seed, and the probe table over

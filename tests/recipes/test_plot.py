@@ -170,18 +170,22 @@ def test_fixture_made_what_these_tests_assume(tiny_runs):
 
 
 def _fake_variant(variant: str) -> dict:
-    """write_fake_run's encoder, algo and use_env_dt of a variant name the analysis gives."""
-    base, _, algo = variant.partition("-")
+    """write_fake_run's encoder, algo, use_env_dt and config keys of a variant name the analysis
+    gives (``gru+dt-slac``, ``pearl``, ``gruode precision=bf16``)."""
+    name, *keys = variant.split(" ")
+    base, _, algo = name.partition("-")
     if base.removesuffix("+dt") in ("vrm", "pearl"):  # named after the algorithm
         algo, base = base.removesuffix("+dt"), "gru" + ("+dt" if base.endswith("+dt") else "")
-    return {"encoder": base.removesuffix("+dt"), "algo": algo or "sac", "use_env_dt": base.endswith("+dt")}
+    config = dict(k.split("=", 1) for k in keys)
+    return {"encoder": base.removesuffix("+dt"), "algo": algo or "sac", "use_env_dt": base.endswith("+dt"),
+            "config": config}  # fmt: skip
 
 
 CAMPAIGN_PLOTS = sorted((ROOT / "docs" / "results").glob("*/plot_*.yaml"))
 
 
 def test_the_campaigns_have_their_plot_configs():
-    assert {p.stem for p in CAMPAIGN_PLOTS} == {"plot_classic", "plot_irregular", "plot_meta"}
+    assert {p.stem for p in CAMPAIGN_PLOTS} == {"plot_classic", "plot_irregular", "plot_meta", "plot_precision"}
 
 
 @pytest.mark.parametrize("path", CAMPAIGN_PLOTS, ids=lambda p: p.stem)
@@ -202,7 +206,7 @@ def test_each_results_plot_config_runs_on_runs_of_its_variants(path, tmp_path):
                                irregular=task.endswith("-irregular"), **_fake_variant(variant))  # fmt: skip
     out = subprocess.run(
         [sys.executable, str(ROOT / "recipes" / "plot.py"), "--config-dir", str(path.parent),
-         "--config-name", path.stem, f"runs={tmp_path / 'runs'}", f"out_dir={tmp_path / 'out'}",
+         "--config-name", path.stem, f"runs=[{tmp_path / 'runs'}]", f"out_dir={tmp_path / 'out'}",
          "n_boot=200"],
         cwd=tmp_path, capture_output=True, text=True, timeout=180,
     )  # fmt: skip

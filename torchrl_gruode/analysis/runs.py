@@ -30,7 +30,7 @@ import csv
 import functools
 import json
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -474,15 +474,22 @@ def write_fake_run(
     use_env_dt: bool = False,
     commit: str | None = None,
     irregular: bool = False,
+    config: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write a minimal run folder (``run_info.json`` + eval CSV), for examples and tests.
+
+    ``config``: more keys of the recorded config, dotted (``{"precision": "bf16"}``,
+    ``{"loss.target_encoders": False}``).
 
     Examples:
         >>> import tempfile
         >>> run = write_fake_run(Path(tempfile.mkdtemp()) / "r", task="CartPole-V",
-        ...                      encoder="mlp", seed=1, frames=[1000], returns=[50.0])
+        ...                      encoder="mlp", seed=1, frames=[1000], returns=[50.0],
+        ...                      config={"loss.kl_weight": 0.0})
         >>> (run / RETURN_CSV).read_text()
         '1000,50.0\\n'
+        >>> json.loads((run / "run_info.json").read_text())["config"]["loss"]
+        {'kl_weight': 0.0}
     """
     if len(frames) != len(returns):
         raise ValueError(
@@ -491,13 +498,19 @@ def write_fake_run(
     run_dir = Path(run_dir)
     (run_dir / RETURN_CSV).parent.mkdir(parents=True, exist_ok=True)
     options = {"dt_sampling": "uniform", "delta": 0.05} if irregular else {}
-    config = {
+    recorded: dict[str, Any] = {
         "seed": seed,
         "env": {"name": task, "options": options},
         "algo": {"name": algo},
         "encoder": {"name": encoder, "inputs": "oar", "use_env_dt": use_env_dt},
     }
-    info: dict[str, Any] = {"config": config}
+    for dotted, value in (config or {}).items():
+        *parents, leaf = dotted.split(".")
+        node = recorded
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    info: dict[str, Any] = {"config": recorded}
     if commit is not None:
         info["git"] = {"commit": commit, "dirty": False}
     (run_dir / "run_info.json").write_text(json.dumps(info))
