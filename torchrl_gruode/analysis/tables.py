@@ -474,11 +474,11 @@ def latent_table(summaries: Sequence[Mapping[str, Any]], *, precision: int = 3) 
         held = ", ".join(str(len(r["test_episodes"])) for r in runs)  # episode indices
         controls = list(dict.fromkeys(c for r in runs for c in (r.get("controls") or {})))
         for features in ["z_t", *controls]:
+            scores = [r["r2"] if features == "z_t" else (r.get("controls") or {}).get(features, {})
+                      for r in runs]  # fmt: skip
             cells = []
             for q in quantities:
-                values = [(r["r2"] if features == "z_t" else (r.get("controls") or {}).get(features, {})).get(q)
-                          for r in runs]  # fmt: skip
-                values = [v for v in values if v is not None]
+                values = [score[q] for score in scores if score.get(q) is not None]
                 if not values:
                     cells.append("-")
                     continue
