@@ -30,6 +30,10 @@
 # go to runs/repro/ (not committed); the logs, summary.json, run_info.json and the
 # Hydra config of each finished run are copied to docs/results/<family>/runs/ and
 # committed at once, so a session that ends loses nothing.
+# A campaign longer than a session, on machines that do not outlive it: `bash
+# docs/results/park.sh park` at a session's end commits each unfinished run's latest
+# checkpoint (parked/), and `bash docs/results/park.sh unpark` at the next one's start puts
+# it back, in a worktree at the run's commit; the run then resumes from it (resume=auto).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 export OMP_NUM_THREADS=1
