@@ -42,6 +42,7 @@ from update_speed import time_unit  # benchmarks/: one update's seconds (a TD3 c
 from torchrl_gruode.agents import make_agent
 from torchrl_gruode.envs import env_info
 from torchrl_gruode.training import Updater, make_optimizer, make_replay_buffer, stored_keys
+from torchrl_gruode.training.allocator import configure_allocator
 from torchrl_gruode.training.builders import make_task_env
 from torchrl_gruode.training.config import (
     agent_kwargs,
@@ -129,6 +130,7 @@ def main() -> None:
         torch.set_num_threads(args.threads)
 
     configs = {arm: arm_config(args.task, arm, args.tiny) for arm in arms}
+    configure_allocator(configs[arms[0]].allocator)  # the recipe's (allocator_speed.py: what it saves)
     built = {arm: build(cfg, args.seed) for arm, cfg in configs.items()}
     # one batch for all, from the first arm's buffer settings (the task family's, shared by
     # every arm): the keys every arm stores (VRM and SLAC read no more than the encoders)

@@ -35,6 +35,7 @@ from torchrl_gruode.training import (
     make_task_env,
     on_policy,
 )
+from torchrl_gruode.training.allocator import configure_allocator
 from torchrl_gruode.training.builders import make_replay_buffer, stored_keys
 from torchrl_gruode.training.config import (
     agent_kwargs,
@@ -72,6 +73,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
     if get_algorithm(cfg.algo.name).training == "on_policy_rollouts":  # fresh rollouts, PPO epochs
         return on_policy.train(cfg, run_dir)
     validate_config(cfg)  # ranges, before anything is built (keys and types: at composition)
+    configure_allocator(cfg.allocator)  # freed memory kept for reuse (training/allocator.py)
     run = loop.TrainingRun(cfg, Path(run_dir))
     (env_name, env_options), (eval_name, eval_options) = env_spec(cfg), env_spec(cfg, evaluation=True)
     run.buffer = make_replay_buffer(**buffer_kwargs(cfg))

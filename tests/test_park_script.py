@@ -21,7 +21,9 @@ pytestmark = pytest.mark.skipif(shutil.which("git") is None, reason="git is not 
 
 
 def sh(*args: str, cwd: Path) -> str:
-    out = subprocess.run(args, cwd=cwd, capture_output=True, text=True, env={**os.environ, **GIT_ENV})
+    out = subprocess.run(
+        args, cwd=cwd, capture_output=True, text=True, env={**os.environ, **GIT_ENV}
+    )
     assert out.returncode == 0, out.stderr
     return out.stdout
 
@@ -59,7 +61,9 @@ def park(main: Path, *args: str) -> str:
     return sh("bash", "docs/results/park.sh", *args, cwd=main)
 
 
-def test_park_commits_the_unfinished_runs_and_unpark_restores_them_on_a_fresh_worktree(repo, tmp_path):
+def test_park_commits_the_unfinished_runs_and_unpark_restores_them_on_a_fresh_worktree(
+    repo, tmp_path
+):
     main, commit = repo
     wt = tmp_path / "frozen"
     sh("git", "worktree", "add", "-q", "--detach", str(wt), commit, cwd=main)
@@ -70,10 +74,17 @@ def test_park_commits_the_unfinished_runs_and_unpark_restores_them_on_a_fresh_wo
     assert "at 7000 frames" in out
     parked = main / "parked" / commit / "runs/repro/peer/Pendulum-V/gruode-sac"
     assert sorted(p.name for p in parked.iterdir()) == ["seed0"]
-    assert sorted(p.name for p in (parked / "seed0" / "checkpoints").iterdir()) == ["latest", "step_0000007000"]
+    assert sorted(p.name for p in (parked / "seed0" / "checkpoints").iterdir()) == [
+        "latest",
+        "step_0000007000",
+    ]
     assert sh("git", "status", "--porcelain", cwd=main) == ""  # committed
     assert "park: 1 unfinished runs" in sh("git", "log", "-1", "--format=%s", cwd=main)
-    assert park(main, "list").split() == [commit, "runs/repro/peer/Pendulum-V/gruode-sac/seed0", "7000"]
+    assert park(main, "list").split() == [
+        commit,
+        "runs/repro/peer/Pendulum-V/gruode-sac/seed0",
+        "7000",
+    ]
 
     # a fresh machine: the worktree and its runs are gone; unpark brings them back
     shutil.rmtree(wt)
@@ -106,7 +117,9 @@ def test_park_commits_the_unfinished_runs_and_unpark_restores_them_on_a_fresh_wo
     assert sh("git", "status", "--porcelain", cwd=main) == ""
 
 
-def test_park_keys_each_run_by_the_commit_it_records_and_reads_every_worktree_by_default(repo, tmp_path):
+def test_park_keys_each_run_by_the_commit_it_records_and_reads_every_worktree_by_default(
+    repo, tmp_path
+):
     main, commit = repo
     other = "0" * 40  # a run started from another commit of the same checkout
     fake_run(main, "runs/repro/comparison/Pendulum-V/gruode/seed0", commit, 2000)
@@ -119,5 +132,7 @@ def test_park_keys_each_run_by_the_commit_it_records_and_reads_every_worktree_by
 
 def test_park_refuses_an_unknown_verb(repo):
     main, _ = repo
-    out = subprocess.run(["bash", "docs/results/park.sh", "parc"], cwd=main, capture_output=True, text=True)
+    out = subprocess.run(
+        ["bash", "docs/results/park.sh", "parc"], cwd=main, capture_output=True, text=True
+    )
     assert out.returncode == 2 and "usage" in out.stderr

@@ -39,6 +39,7 @@ BAD = [
     (["optim.gamma=0"], "optim.gamma", "0.0"),
     (["init=xavier"], "init", "'xavier'"),
     (["precision=fp16"], "precision", "'fp16'"),
+    (["allocator=jemalloc"], "allocator", "'jemalloc'"),
     (["frames.random_actions=uniform"], "frames.random_actions", "'uniform'"),
     (["optim.gamma=1.5"], "optim.gamma", "1.5"),
     (["optim.gamma=-0.9"], "optim.gamma", "-0.9"),

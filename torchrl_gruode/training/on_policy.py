@@ -64,6 +64,7 @@ from torchrl_gruode.agents import Agent, make_agent
 from torchrl_gruode.algorithms import get_algorithm
 from torchrl_gruode.envs import env_info, make_env
 from torchrl_gruode.training import loop
+from torchrl_gruode.training.allocator import configure_allocator
 from torchrl_gruode.training.builders import Updater, make_optimizer, trim_padding
 from torchrl_gruode.training.config import agent_kwargs, env_spec, logger_kwargs
 from torchrl_gruode.training.guard import NonFiniteGuard
@@ -303,6 +304,7 @@ def train(cfg, run_dir: str | Path) -> dict:
         4
     """
     validate_config(cfg)
+    configure_allocator(cfg.allocator)
     run = loop.TrainingRun(cfg, Path(run_dir))
     (env_name, env_options), (eval_name, eval_options) = env_spec(cfg), env_spec(cfg, evaluation=True)
     kwargs = agent_kwargs(cfg)

@@ -42,6 +42,7 @@ __all__ = [
 MAY_CHANGE = (
     "frames.total", "eval", "logger", "progress", "checkpoint", "log_every_updates", "resume",
     "guard", "optim.lr", "optim.encoder_lr", "optim.alpha_lr", "optim.decoder_lr", "device", "compile",
+    "allocator",
 )  # fmt: skip
 
 #: What a training checkpoint's ``state.pt`` must hold.
@@ -157,7 +158,7 @@ def check_resumed_config(saved: dict, current: dict) -> list[str]:
         ValueError: cannot resume: the config differs from the checkpoint's in keys a resumed run must keep:
           encoder.hidden_size: 8 (saved) -> 16 (now)
           seed: 0 (saved) -> 1 (now)
-        (only frames.total, eval, logger, progress, checkpoint, log_every_updates, resume, guard, optim.lr, optim.encoder_lr, optim.alpha_lr, optim.decoder_lr, device, compile may change)
+        (only frames.total, eval, logger, progress, checkpoint, log_every_updates, resume, guard, optim.lr, optim.encoder_lr, optim.alpha_lr, optim.decoder_lr, device, compile, allocator may change)
     """
     diffs = config_differences(saved, current)
     bad = [d for d in diffs if not _may_change(d.split(":", 1)[0])]

@@ -281,6 +281,7 @@ class TrainConfig:
     compile: bool = False  # torch.compile the encoders' scans (eager is as fast on CPU: see Updater)
     init: str = _agent("torch")  # network initialisation: torch | pomdp_baselines
     precision: str = "fp32"  # fp32, or bf16: the update's matrix products in bf16
+    allocator: str = "retain"  # retain: glibc keeps freed memory (no page faults per update); system
     progress: bool = True  # progress bar
     updates_per_frame: float = 1.0  # gradient updates per collected frame (after init_random)
     log_every_updates: int = 100

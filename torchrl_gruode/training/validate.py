@@ -108,6 +108,7 @@ TRAIN_RULES: tuple[Rule, ...] = (
     int_at_least("seed", 0),
     one_of("resume", [False, True, "auto"]),
     one_of("precision", ["fp32", "bf16"]),
+    one_of("allocator", ["retain", "system"]),
     one_of("init", ["torch", "pomdp_baselines"]),
     int_at_least("frames.total", 1),
     int_at_least("frames.per_batch", 1),
