@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
+from torchrl_gruode.training.builders import bf16_supported
 from torchrl_gruode.training.config import agent_kwargs, buffer_kwargs, env_spec
 from torchrl_gruode.training.validate import validate_config
 
@@ -28,7 +29,7 @@ def run_lines(target: str, tmp_path: Path, **env: str) -> list[tuple[str, str, t
     the overrides start with the run's folder (``family/label``)."""
     stub = SCRIPT.read_text().replace(
         "\nrun() {", f'\nrun() {{ local IFS="{SEP}"; echo "${{EXPERIMENT:-cpu_classic}}{SEP}$SEEDS{SEP}$*"; return; }}\n_run() {{', 1
-    )
+    ).replace("\nrequire_bf16() {", "\nrequire_bf16() { return; }\n_require_bf16() {", 1)  # the lines, on any CPU
     script = tmp_path / "docs" / "results" / "reproduce.sh"  # its cd goes to tmp_path
     script.parent.mkdir(parents=True, exist_ok=True)
     script.write_text(stub)
@@ -70,6 +71,21 @@ def test_the_precision_checks_fp32_arm_is_the_comparisons_own_run(tmp_path):
     assert {ov[0] for _, _, ov in bf16} == {"precision/Pendulum-V/gruode-bf16", "precision/CartPole-V/gruode-bf16"}
     assert all(ov[1:3] == f[2][1:3] and ov[3] == "precision=bf16" and ov[4:] == f[2][3:]
                for (_, _, ov), f in zip(bf16, fp32))
+
+
+def test_the_precision_check_refuses_a_cpu_whose_bf16_arm_would_run_in_fp32(tmp_path):
+    """precision=bf16 falls back to fp32 (with a warning) without bf16 units; the campaign
+    stops before its first run there rather than commit fp32 runs labelled bf16."""
+    stub = SCRIPT.read_text().replace("\nrun() {", "\nrun() { echo RUN; return; }\n_run() {", 1)
+    script = tmp_path / "docs" / "results" / "reproduce.sh"
+    script.parent.mkdir(parents=True, exist_ok=True)
+    script.write_text(stub)
+    out = subprocess.run(["bash", str(script), "precision"], capture_output=True, text=True)
+    if bf16_supported("cpu"):
+        assert out.returncode == 0 and out.stdout.count("RUN") == 20, out.stderr
+    else:
+        assert out.returncode == 1 and "RUN" not in out.stdout
+        assert "no bf16 matrix units" in out.stderr
 
 
 @pytest.mark.parametrize("target", TARGETS)

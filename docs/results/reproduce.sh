@@ -188,8 +188,15 @@ comparison_model_based() {
 # costs 0.93 (Pendulum-V) and 0.90 (CartPole-V) of an fp32 one (baseline_speed.py, one run:
 # 690.3 / 741.0 and 273.5 / 305.0 ms), so the bf16 arm adds about 13 h of both cores. The first
 # 4 runs of this check, at the cpu preset, are in docs/results/precision/cpu_preset.
+require_bf16() {  # the bf16 arm only where it is bf16: elsewhere precision=bf16 falls back to fp32
+  python -c 'import sys; from torchrl_gruode.training.builders import bf16_supported
+sys.exit(0 if bf16_supported("cpu") else 1)' && return 0
+  echo "precision: this CPU has no bf16 matrix units (AVX512-BF16 or AMX): its bf16 arm would run in fp32; run it on one that has them" >&2
+  exit 1
+}
 precision() {
   local EXPERIMENT=classic task seed
+  require_bf16
   for task in Pendulum-V CartPole-V; do
     for seed in ${SEEDS_PRECISION:-0 1 2 3 4}; do
       SEEDS=$seed run comparison "$task/gruode" env="$task" encoder=gruode $(comparison_budget "$task")

@@ -7,10 +7,12 @@ once it exceeds the trim threshold. Either way the next tensor of that size star
 pages, and its first write takes a page fault per 4 KiB page (the kernel zeroes each page).
 An update at the task families' settings on Pendulum (32 whole episodes of 200 steps)
 allocates many tensors of 1-10 MiB (``[200, 32, 128]`` states and gradients, the Euler
-sub-steps' ``[200, 3, 32, 128]``), and measured here (one thread, GRU-ODE SAC, the
-recipe's agent and batch) it took about 50,000 minor page faults per update: ``fill_``,
-``copy_`` and ``cat`` into fresh buffers ran at 1-2 GB/s. With the settings below, 400, and
-the update 19% faster (benchmarks/baseline_speed.py's ``--allocator``).
+sub-steps' ``[200, 3, 32, 128]``). Measured with benchmarks/allocator_speed.py (the
+recipe's agents and batch, one thread, nothing else running; an AMD EPYC with AVX2, medians
+of 15 updates in 3 alternating rounds): glibc's defaults took 44,754 minor page faults per
+GRU-ODE SAC update (``fill_``, ``copy_`` and ``cat`` into fresh buffers ran at 1-2 GB/s),
+with the settings below 0; the update went from 1345.1 to 1182.6 ms (0.879), GRU's from
+770.9 to 719.9 (0.934), the memoryless agent's 398.6 to 404.7 (level); peak RSS unchanged.
 
 :func:`retain_freed_memory` sets glibc's ``M_MMAP_THRESHOLD`` (to its 32 MiB maximum),
 ``M_TRIM_THRESHOLD`` and ``M_TOP_PAD`` through ``mallopt``, as the environment variables
