@@ -143,6 +143,9 @@ class GRUODEEulerScan(torch.autograd.Function):
         xw, h0, keep, add, valid, hs, steps, w_hh, b_hh, w1, b1, w2, b2 = inputs
         out, gh_all, rz_all, n_all, ys, us, hp_all = output
         ctx.mark_non_differentiable(gh_all, rz_all, n_all, ys, us, hp_all)
+        # their gradients (always zero) arrive as None rather than as zero-filled tensors:
+        # ys and us alone are [T, steps, B, H] each, memset on every backward otherwise
+        ctx.set_materialize_grads(False)
         scalar_h = not isinstance(hs, Tensor)
         ctx.steps = steps
         ctx.hs = hs if scalar_h else None
@@ -203,6 +206,8 @@ class GRUODEEulerScan(torch.autograd.Function):
         # First order only (the hand-written steps record no graph). Under torch.func
         # transforms (vmap of grad) the backward is itself a function with a vmap rule.
         saved = ctx.saved_tensors
+        if grad_out is None:  # (grads are not materialised) only the side outputs had one
+            grad_out = torch.zeros_like(saved[1])
         if torch._C._are_functorch_transforms_active():
             grads = _ScanBackward.apply(ctx.steps, ctx.hs, ctx.grad_add, grad_out, *saved)
         else:
