@@ -102,16 +102,6 @@ def test_baseline_speed_times_every_arm_and_prints_the_ratios_to_gruode_last():
         assert abs(float(ratio) - expected) <= 0.01 * expected + 1e-3, (arm, ratio, expected)
 
 
-def test_allocator_speed_times_both_allocators_in_their_own_processes_and_prints_the_ratio_last():
-    out = run_benchmark("allocator_speed.py", "--tiny", "--arms", "mlp", "--rounds", "1", "--updates", "2",
-                        "--warmup", "1")  # fmt: skip
-    med = {a: number_after(rf"  mlp +{a} +", out) for a in ("system", "retain")}
-    last = dict(item.split("=") for item in out.strip().splitlines()[-1].split())
-    assert set(last) == {"mlp_retain_over_system"}
-    expected = med["retain"] / med["system"]
-    assert abs(float(last["mlp_retain_over_system"]) - expected) <= 0.01 * expected + 1e-3
-
-
 def test_allocator_retain_removes_the_page_faults_of_the_recipes_gruode_update_on_pendulum():
     # the task family's settings (32 whole episodes of 200 steps): glibc's defaults give tens of
     # thousands of minor faults per update (fresh pages for the [200, 32, 128] buffers), retain ~0
@@ -121,3 +111,9 @@ def test_allocator_retain_removes_the_page_faults_of_the_recipes_gruode_update_o
     faults = {a: float(re.search(rf"  gruode +{a} +[0-9.]+ +([0-9.]+)", out).group(1)) for a in ("system", "retain")}
     assert faults["system"] > 5000, out
     assert faults["retain"] < faults["system"] / 5, out
+    # the last line is the ratio of the printed medians
+    med = {a: number_after(rf"  gruode +{a} +", out) for a in ("system", "retain")}
+    last = dict(item.split("=") for item in out.strip().splitlines()[-1].split())
+    assert set(last) == {"gruode_retain_over_system"}
+    expected = med["retain"] / med["system"]
+    assert abs(float(last["gruode_retain_over_system"]) - expected) <= 0.01 * expected + 1e-3
