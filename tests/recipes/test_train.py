@@ -204,3 +204,11 @@ def test_slice_start_and_stability_options_train(tmp_path, overrides):
     if "optim.grad_clip=1.0" in overrides:
         state = torch.load(next((tmp_path / "checkpoints").glob("step_*")) / "state.pt", weights_only=True)
         assert [g["lr"] for g in state["optimizer"]["param_groups"] if g["name"] == "encoders"] == [1e-4]
+
+
+@pytest.mark.parametrize("allocator", ["retain", "system"])
+def test_the_recipe_sets_the_configs_allocator_before_training(tmp_path, monkeypatch, allocator):
+    calls = []
+    monkeypatch.setattr(train_recipe, "configure_allocator", lambda value: calls.append(value))
+    summary, _ = run(tmp_path, f"allocator={allocator}", "frames.total=200")
+    assert calls == [allocator] and summary["frames"] == 200
