@@ -102,15 +102,15 @@ def test_baseline_speed_times_every_arm_and_prints_the_ratios_to_gruode_last():
         assert abs(float(ratio) - expected) <= 0.01 * expected + 1e-3, (arm, ratio, expected)
 
 
-def test_allocator_retain_removes_the_page_faults_of_the_recipes_gruode_update_on_pendulum():
-    # the task family's settings (32 whole episodes of 200 steps): glibc's defaults give tens of
-    # thousands of minor faults per update (fresh pages for the [200, 32, 128] buffers), retain ~0
+def test_allocator_retain_leaves_the_recipes_gruode_update_on_pendulum_almost_without_page_faults():
+    # the task family's settings (32 whole episodes of 200 steps, fresh [200, 32, 128] buffers)
     # (two warm-up updates: with retain the heap still grows during the second)
     out = run_benchmark("allocator_speed.py", "--arms", "gruode", "--rounds", "1", "--updates", "1",
                         "--warmup", "2")  # fmt: skip
+    # glibc's own defaults are not deterministic here: 30,000-46,000 faults per update in most
+    # processes measured, 0 in one; retain gave at most a few hundred after two warm-ups
     faults = {a: float(re.search(rf"  gruode +{a} +[0-9.]+ +([0-9.]+)", out).group(1)) for a in ("system", "retain")}
-    assert faults["system"] > 5000, out
-    assert faults["retain"] < faults["system"] / 5, out
+    assert faults["retain"] < 2000, out
     # the last line is the ratio of the printed medians
     med = {a: number_after(rf"  gruode +{a} +", out) for a in ("system", "retain")}
     last = dict(item.split("=") for item in out.strip().splitlines()[-1].split())
