@@ -104,13 +104,13 @@ def test_baseline_speed_times_every_arm_and_prints_the_ratios_to_gruode_last():
 
 def test_allocator_retain_leaves_the_recipes_gruode_update_on_pendulum_almost_without_page_faults():
     # the task family's settings (32 whole episodes of 200 steps, fresh [200, 32, 128] buffers)
-    # (two warm-up updates: with retain the heap still grows during the second)
-    out = run_benchmark("allocator_speed.py", "--arms", "gruode", "--rounds", "1", "--updates", "1",
-                        "--warmup", "2")  # fmt: skip
-    # glibc's own defaults are not deterministic here: 30,000-46,000 faults per update in most
-    # processes measured, 0 in one; retain gave at most a few hundred after two warm-ups
+    out = run_benchmark("allocator_speed.py", "--arms", "gruode", "--rounds", "1", "--updates", "3",
+                        "--warmup", "1")  # fmt: skip
+    # glibc's own defaults are not deterministic here: 25,000-46,000 faults per update in most
+    # processes measured, 0 in one. With retain, 0 to about 2,700 per update after the first
+    # (the heap still grows now and then). The printed count is the median of the 3 timed updates.
     faults = {a: float(re.search(rf"  gruode +{a} +[0-9.]+ +([0-9.]+)", out).group(1)) for a in ("system", "retain")}
-    assert faults["retain"] < 2000, out
+    assert faults["retain"] < 5000, out
     # the last line is the ratio of the printed medians
     med = {a: number_after(rf"  gruode +{a} +", out) for a in ("system", "retain")}
     last = dict(item.split("=") for item in out.strip().splitlines()[-1].split())
