@@ -91,8 +91,17 @@ by `bash docs/results/park.sh park` at a session's end and restored by
 `bash docs/results/park.sh unpark` at the next one's start. Not results: a run's results are
 committed under docs/results when it finishes, and it leaves this folder at the next park.
 EOF
-  git add "$PARKED"
-  git commit -q -m "park: $n unfinished runs of reproduce.sh" -- "$PARKED" || echo "park: nothing changed"
+  local try
+  for try in 1 2 3 4 5; do  # another git process (reproduce.sh committing a run) may hold the index
+    if git add "$PARKED"; then
+      if git diff --cached --quiet -- "$PARKED"; then echo "park: nothing changed"; return 0; fi
+      git commit -q -m "park: $n unfinished runs of reproduce.sh" -- "$PARKED" && return 0
+    fi
+    echo "park: git is busy; again ($try)" >&2
+    sleep 5
+  done
+  echo "park: could not commit $PARKED" >&2
+  return 1
 }
 
 unpark() {  # $1: the folder the worktrees go in
