@@ -24,9 +24,9 @@ import resource
 import statistics
 import subprocess
 import sys
-from pathlib import Path
 
-ALLOCATORS = ("system", "retain")
+#: The library's allocators (training/allocator.py), in the order each round runs them: the default first.
+ORDER = ("system", "retain")
 
 
 def child(arm: str, allocator: str, args) -> dict:
@@ -73,18 +73,14 @@ def main() -> None:
     if args.child:
         print(json.dumps(child(*args.child, args)))
         return
-    arms = [a for a in args.arms.split(",") if a]
-    sys.path.insert(0, str(Path(__file__).parent))
-    from baseline_speed import ARMS
+    from baseline_speed import parse_arms  # benchmarks/ (this script's folder is on sys.path)
 
-    unknown = sorted(set(arms) - set(ARMS))
-    if unknown:
-        raise SystemExit(f"unknown arms {unknown}; choose from {sorted(ARMS)}")
+    arms = parse_arms(args.arms)
     common = ["--task", args.task, "--updates", str(args.updates), "--warmup", str(args.warmup),
               "--threads", str(args.threads)] + (["--tiny"] if args.tiny else [])  # fmt: skip
-    results = {(arm, a): [] for arm in arms for a in ALLOCATORS}
+    results = {(arm, a): [] for arm in arms for a in ORDER}
     for _ in range(args.rounds):
-        for allocator in ALLOCATORS:
+        for allocator in ORDER:
             for arm in arms:
                 out = subprocess.run([sys.executable, __file__, "--child", arm, allocator, *common],
                                      capture_output=True, text=True, check=True)  # fmt: skip

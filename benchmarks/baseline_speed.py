@@ -112,6 +112,15 @@ def sample_batch(cfg, keys: list, *, seed: int, frames: int):
     return buffer.sample()
 
 
+def parse_arms(text: str) -> list[str]:
+    """The comma-separated ``--arms`` value as a list; an unknown arm stops the benchmark."""
+    arms = [a for a in text.split(",") if a]
+    unknown = sorted(set(arms) - set(ARMS))
+    if unknown:
+        raise SystemExit(f"unknown arms {unknown}; choose from {sorted(ARMS)}")
+    return arms
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="Pendulum-V")
@@ -122,10 +131,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--tiny", action="store_true", help="tiny sizes (tests)")
     args = parser.parse_args()
-    arms = [a for a in args.arms.split(",") if a]
-    unknown = sorted(set(arms) - set(ARMS))
-    if unknown:
-        raise SystemExit(f"unknown arms {unknown}; choose from {sorted(ARMS)}")
+    arms = parse_arms(args.arms)
     if args.threads > 0:
         torch.set_num_threads(args.threads)
 

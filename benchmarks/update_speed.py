@@ -68,7 +68,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl_gruode.agents import make_agent
 from torchrl_gruode.envs import make_env
 from torchrl_gruode.training import Updater, make_optimizer, make_replay_buffer, stored_keys
-from torchrl_gruode.training.allocator import configure_allocator
+from torchrl_gruode.training.allocator import ALLOCATORS, configure_allocator
 from torchrl_gruode.training.builders import resolve_precision
 
 #: The paper's agent sizes (Table 2/3), shared by every encoder core.
@@ -325,7 +325,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--encoders", default="gruode,gru,lstm,mlp")
     parser.add_argument("--algos", default="sac,td3")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--allocator", default="retain", choices=["retain", "system"],
+    parser.add_argument("--allocator", default="retain", choices=ALLOCATORS,
                         help="glibc's malloc: keep freed memory (the recipe's default) or its defaults")
     parser.add_argument(
         "--threads", type=int, default=0, help="torch intra-op threads (0: torch's default)"

@@ -107,8 +107,9 @@ def test_allocator_retain_leaves_the_recipes_gruode_update_on_pendulum_almost_wi
     out = run_benchmark("allocator_speed.py", "--arms", "gruode", "--rounds", "1", "--updates", "3",
                         "--warmup", "1")  # fmt: skip
     # glibc's own defaults are not deterministic here: 18,736-46,334 faults per update in 9 of
-    # the 10 processes whose counts were printed, 0 in one. With retain, 0 to about 2,700 per update after the first
-    # (the heap still grows now and then). The printed count is the median of the 3 timed updates.
+    # the 10 processes whose counts were printed, 0 in one. With retain, 0 to about 5,000 per
+    # update after the first (the heap still grows now and then). The printed count is the
+    # median of the 3 timed updates.
     faults = {a: float(re.search(rf"  gruode +{a} +[0-9.]+ +([0-9.]+)", out).group(1)) for a in ("system", "retain")}
     assert faults["retain"] < 5000, out
     # the last line is the ratio of the printed medians

@@ -24,15 +24,21 @@ TARGETS = ["comparison_classic", "comparison_irregular", "comparison_model_based
 SEP = "\x1f"
 
 
+def write_script(tmp_path: Path, text: str) -> Path:
+    """``text`` as tmp_path's docs/results/reproduce.sh (its cd goes to tmp_path)."""
+    script = tmp_path / "docs" / "results" / "reproduce.sh"
+    script.parent.mkdir(parents=True, exist_ok=True)
+    script.write_text(text)
+    return script
+
+
 def run_lines(target: str, tmp_path: Path, **env: str) -> list[tuple[str, str, tuple[str, ...]]]:
     """(experiment, seeds, overrides) of every ``run`` the target calls, with ``run`` stubbed;
     the overrides start with the run's folder (``family/label``)."""
     stub = SCRIPT.read_text().replace(
         "\nrun() {", f'\nrun() {{ local IFS="{SEP}"; echo "${{EXPERIMENT:-cpu_classic}}{SEP}$SEEDS{SEP}$*"; return; }}\n_run() {{', 1
     ).replace("\nrequire_bf16() {", "\nrequire_bf16() { return; }\n_require_bf16() {", 1)  # the lines, on any CPU
-    script = tmp_path / "docs" / "results" / "reproduce.sh"  # its cd goes to tmp_path
-    script.parent.mkdir(parents=True, exist_ok=True)
-    script.write_text(stub)
+    script = write_script(tmp_path, stub)
     clean = {k: v for k, v in os.environ.items() if not k.endswith(("_FRAMES", "SEEDS", "_COMPARISON", "_PRECISION"))}
     out = subprocess.run(["bash", str(script), target], capture_output=True, text=True,
                          env={**clean, **env})  # fmt: skip
@@ -77,9 +83,7 @@ def test_the_precision_check_refuses_a_cpu_whose_bf16_arm_would_run_in_fp32(tmp_
     """precision=bf16 falls back to fp32 (with a warning) without bf16 units; the campaign
     stops before its first run there rather than commit fp32 runs labelled bf16."""
     stub = SCRIPT.read_text().replace("\nrun() {", "\nrun() { echo RUN; return; }\n_run() {", 1)
-    script = tmp_path / "docs" / "results" / "reproduce.sh"
-    script.parent.mkdir(parents=True, exist_ok=True)
-    script.write_text(stub)
+    script = write_script(tmp_path, stub)
     out = subprocess.run(["bash", str(script), "precision"], capture_output=True, text=True)
     if bf16_supported("cpu"):
         assert out.returncode == 0 and out.stdout.count("RUN") == 20, out.stderr

@@ -98,12 +98,11 @@ def retain_freed_memory(
     libc = _glibc()
     if libc is None:
         return False
-    ok = all(
+    return all(
         libc.mallopt(option, ctypes.c_int(min(value, 2**31 - 1))) == 1
         for option, value in ((_M_MMAP_THRESHOLD, mmap_threshold), (_M_TRIM_THRESHOLD, trim_threshold),
                               (_M_TOP_PAD, top_pad))
     )  # fmt: skip
-    return ok
 
 
 def configure_allocator(allocator: str) -> bool:

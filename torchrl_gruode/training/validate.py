@@ -19,6 +19,8 @@ from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from torchrl_gruode.training.allocator import ALLOCATORS
+
 __all__ = [
     "Rule", "TRAIN_RULES", "EVALUATE_RULES", "validate_config",
     "positive", "non_negative", "int_at_least", "in_unit_interval", "one_of",
@@ -108,7 +110,7 @@ TRAIN_RULES: tuple[Rule, ...] = (
     int_at_least("seed", 0),
     one_of("resume", [False, True, "auto"]),
     one_of("precision", ["fp32", "bf16"]),
-    one_of("allocator", ["retain", "system"]),
+    one_of("allocator", ALLOCATORS),
     one_of("init", ["torch", "pomdp_baselines"]),
     int_at_least("frames.total", 1),
     int_at_least("frames.per_batch", 1),
