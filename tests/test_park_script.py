@@ -136,3 +136,28 @@ def test_park_refuses_an_unknown_verb(repo):
         ["bash", "docs/results/park.sh", "parc"], cwd=main, capture_output=True, text=True
     )
     assert out.returncode == 2 and "usage" in out.stderr
+
+
+def test_unpark_uses_a_worktree_already_at_the_commit_and_names_its_dead_locks(repo, tmp_path):
+    """On the machine that parked, the runs go back into the worktree they ran in (no second
+    copy in a new one), and a lock folder no live instance holds is named, since a worktree
+    at an older commit runs a reproduce.sh that skips every lock."""
+    main, commit = repo
+    wt = tmp_path / "arms-wt"
+    sh("git", "worktree", "add", "-q", "--detach", str(wt), commit, cwd=main)
+    run = fake_run(wt, "runs/repro/peer/Pendulum-V/gruode-sac/seed0", commit, 7000)
+    park(main, "park")
+    shutil.rmtree(run)  # e.g. removed by hand; the worktree itself is still there
+    locks = wt / "runs" / "repro" / "locks"
+    (locks / "runs_repro_peer_Pendulum-V_gruode-sac_seed0").mkdir(parents=True)  # no PID
+    (locks / "runs_repro_peer_Pendulum-V_gruode-sac_seed1").mkdir()
+    (locks / "runs_repro_peer_Pendulum-V_gruode-sac_seed1" / "pid").write_text(f"{os.getpid()}\n")
+    out = subprocess.run(["bash", "docs/results/park.sh", "unpark", str(tmp_path / "next")],
+                         cwd=main, capture_output=True, text=True, env={**os.environ, **GIT_ENV})  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert f"worktree {wt} at {commit} (already there)" in out.stdout
+    assert not (tmp_path / "next").exists()
+    assert (run / "checkpoints" / "latest").read_text() == "step_0000007000"
+    # neither lock has a live reproduce.sh: one holds no PID, the other pytest's own
+    assert "gruode-sac_seed0 has no live instance (PID none)" in out.stderr
+    assert f"gruode-sac_seed1 has no live instance (PID {os.getpid()})" in out.stderr

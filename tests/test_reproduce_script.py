@@ -104,3 +104,37 @@ def test_every_run_line_composes_and_passes_the_recipes_checks(target, tmp_path)
                 warnings.simplefilter("ignore")  # e.g. an irregular task's arm without dt
                 assert agent_kwargs(cfg) and buffer_kwargs(cfg)
             assert env_spec(cfg)[0] == cfg.env.name or "-F" in env_spec(cfg)[0]
+
+
+def test_a_lock_held_by_a_live_instance_is_skipped_and_a_stale_one_taken_over(tmp_path):
+    """Runs side by side share runs/repro/locks: a run whose lock names a live instance is
+    skipped, one whose instance is gone (or whose PID now belongs to another program) is
+    taken over, and a lock without a PID is skipped; each skip says why."""
+    stub = SCRIPT.read_text().replace(
+        '\n    python recipes/train.py experiment="${EXPERIMENT:-cpu_classic}"',
+        '\n    echo "TRAIN $dir"; continue\n    : ', 1)  # fmt: skip
+    script = write_script(tmp_path, stub)
+    locks = tmp_path / "runs" / "repro" / "locks"
+    name = "runs_repro_peer_diagnostic_Pendulum-V_lstm-td3-notebook_seed{}"
+    instance = subprocess.Popen(["bash", "-c", "sleep 60; true", "reproduce.sh"])  # a live instance
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    try:
+        for seed, pid in [(0, instance.pid), (1, gone.pid), (2, None), (3, os.getpid())]:
+            (locks / name.format(seed)).mkdir(parents=True)
+            if pid is not None:
+                (locks / name.format(seed) / "pid").write_text(f"{pid}\n")
+        out = subprocess.run(["bash", str(script), "peer_notebook"], capture_output=True, text=True,
+                             env={**os.environ, "SEEDS_PEER": "0 1 2 3 4"})  # fmt: skip
+    finally:
+        instance.kill()
+        instance.wait()
+    assert out.returncode == 0, out.stderr
+    trained = [line.rsplit("seed", 1)[1] for line in out.stdout.splitlines() if line.startswith("TRAIN")]
+    assert trained == ["1", "3", "4"]
+    assert f"PID {instance.pid} runs it" in out.stderr
+    assert f"taking over the stale lock of PID {gone.pid}" in out.stderr
+    assert f"taking over the stale lock of PID {os.getpid()}" in out.stderr  # pytest: not an instance
+    assert f"{name.format(2)}: it holds no PID" in out.stderr
+    assert (locks / name.format(0) / "pid").read_text().strip() == str(instance.pid)
+    assert (locks / name.format(1) / "pid").read_text().strip() not in ("", str(gone.pid))

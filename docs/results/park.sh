@@ -16,9 +16,11 @@
 # A GRU-ODE run's checkpoint is about 5 MB (weights, targets and Adam state of both
 # encoders and heads): git's history grows by that much per parked run and park.
 #
-# `unpark` creates, for each parked commit, the worktree DIR/wt-<first 7 hex> (DIR: this
-# checkout's parent folder by default) at that commit if it is missing, and copies the parked
-# runs into it, except a run whose folder there already has a checkpoint at least as far on.
+# `unpark` takes, for each parked commit, a worktree of this repository at that commit where
+# one exists (the same machine as the park), else creates DIR/wt-<first 7 hex> (DIR: this
+# checkout's parent folder by default), and copies the parked runs into it, except a run
+# whose folder there already has a checkpoint at least as far on. It names the lock folders
+# there that no live instance holds (a run with one is skipped until it is removed).
 # Then start reproduce.sh from that worktree as before (RESULTS_REPO=<this checkout>): each
 # run takes up from its checkpoint (resume=auto).
 #
@@ -109,10 +111,15 @@ unpark() {  # $1: the folder the worktrees go in
   [ -d "$PARKED" ] || { echo "unpark: nothing is parked"; return 0; }
   for commit in "$PARKED"/*/; do
     commit=$(basename "$commit")
-    wt="$dir/wt-${commit:0:7}"
-    if [ ! -e "$wt" ]; then
-      git worktree add -q --detach "$wt" "$commit"
-      echo "worktree $wt at $commit"
+    wt=$(worktree_at "$commit")
+    if [ -n "$wt" ]; then
+      echo "worktree $wt at $commit (already there)"
+    else
+      wt="$dir/wt-${commit:0:7}"
+      if [ ! -e "$wt" ]; then
+        git worktree add -q --detach "$wt" "$commit"
+        echo "worktree $wt at $commit"
+      fi
     fi
     [ "$(git -C "$wt" rev-parse HEAD)" = "$commit" ] || { echo "unpark: $wt is not at $commit" >&2; return 1; }
     while IFS= read -r latest; do
@@ -127,6 +134,28 @@ unpark() {  # $1: the folder the worktrees go in
       cp -r "$run" "$wt/$rel"
       echo "unparked $wt/$rel at $(step_of "$run") frames"
     done < <(find "$PARKED/$commit" -path '*/checkpoints/latest' | sort)
+    stale_locks "$wt"
+  done
+}
+
+worktree_at() {  # $1: commit; a worktree of this repository (not this checkout) at it, if any
+  git worktree list --porcelain | awk -v c="$1" -v self="$REPO" '
+    /^worktree / { wt = substr($0, 10) }
+    /^HEAD / && $2 == c && wt != self { print wt; exit }'
+}
+
+stale_locks() {  # $1: worktree; name the locks there that no live instance holds
+  # reproduce.sh skips a run whose lock folder exists; since the PID rule it takes over a
+  # lock whose instance is gone, but a worktree at an older commit runs the older script,
+  # which skips every lock, and a lock without a PID is never taken over
+  local lock pid
+  for lock in "$1"/runs/repro/locks/*/; do
+    [ -d "$lock" ] || continue
+    pid=$(cat "$lock/pid" 2>/dev/null || true)
+    # live: a process with that PID that is reproduce.sh (reproduce.sh's instance_alive)
+    if [ -z "$pid" ] || ! { kill -0 "$pid" 2>/dev/null && tr '\0' ' ' < "/proc/$pid/cmdline" 2>/dev/null | grep -q reproduce.sh; }; then
+      echo "unpark: lock ${lock%/} has no live instance (PID ${pid:-none}); its run is skipped until it is removed: rm -r ${lock%/}" >&2
+    fi
   done
 }
 

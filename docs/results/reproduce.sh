@@ -24,7 +24,8 @@
 # Several instances may run side by side: each run takes a lock folder in runs/repro/locks
 # holding the instance's PID. A lock whose instance is gone is taken over by the next
 # instance, which resumes the run from its last checkpoint (resume=auto); a lock without a
-# PID (from before this rule) is removed by hand.
+# PID (from before this rule) is removed by hand. Each skipped run is named on stderr, with
+# the reason.
 # Budgets: conf/experiment/cpu_classic.yaml (about 13 minutes per run with one torch
 # thread; the paper's full budgets are for a GPU). Full runs (checkpoints, buffers)
 # go to runs/repro/ (not committed); the logs, summary.json, run_info.json and the
@@ -55,6 +56,12 @@ commit_run() {  # $1: run folder, $2: destination folder (relative to the reposi
   echo "could not commit $2" >&2
 }
 
+instance_alive() {  # $1: PID; whether an instance of this script runs as it (not a reused PID)
+  kill -0 "$1" 2>/dev/null || return 1
+  [ -r "/proc/$1/cmdline" ] || return 0  # no /proc: a live PID is taken as the instance
+  tr '\0' ' ' < "/proc/$1/cmdline" | grep -q reproduce.sh
+}
+
 take_lock() {  # $1: lock folder; succeeds if this instance now holds it
   # A lock holds its instance's PID. One whose instance is gone (a killed or ended session)
   # is stale: it is taken over, and the run goes on from its last checkpoint (resume=auto).
@@ -62,8 +69,14 @@ take_lock() {  # $1: lock folder; succeeds if this instance now holds it
   mkdir -p "$(dirname "$lock")"
   if ! mkdir "$lock" 2>/dev/null; then
     pid=$(cat "$lock/pid" 2>/dev/null || true)
-    [ -n "$pid" ] || return 1                # no PID yet (being taken) or an old-style lock
-    kill -0 "$pid" 2>/dev/null && return 1   # its instance is still running
+    if [ -z "$pid" ]; then                   # no PID yet (being taken) or an old-style lock
+      echo "skipping $lock: it holds no PID (being taken, or an old lock: remove it if no instance runs it)" >&2
+      return 1
+    fi
+    if instance_alive "$pid"; then
+      echo "skipping $lock: PID $pid runs it" >&2
+      return 1
+    fi
     mv "$lock" "$lock.stale.$$" 2>/dev/null || return 1  # another instance took it first
     rm -rf "$lock.stale.$$"
     mkdir "$lock" 2>/dev/null || return 1
