@@ -103,3 +103,23 @@ def test_bars_one_panel_per_task_with_the_seeds_as_dots(tmp_path):
                                      for v in ("gruode", "gru")])  # fmt: skip
     with pytest.raises(ValueError, match="metric must be one of"):
         C.bars_figure(summary, metric="median")
+
+
+@pytest.mark.parametrize("tasks", [["Pendulum-V"], ["Pendulum-V", "Pendulum-P", "CartPole-V", "CartPole-P"]])
+def test_the_legend_fits_the_figure_below_the_panels(tmp_path, tasks):
+    """Long labels on one panel once made the legend three times the panel's width; it now
+    stays inside the figure and under every panel (its title and axis labels included)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    variants = ["gruode-td3", "gru-td3", "lstm-td3", "peer_lstm-td3"]
+    runs = fake_runs(tmp_path, tasks, variants, seeds=2)
+    names = {v: f"{v}, a label as long as the peer figure's (HEAD, v1)" for v in variants}
+    ref = {"task": "Pendulum-V", "frames": [2000], "returns": [-1689.0], "label": "published"}
+    fig = C.curves_figure(runs, names=names, reference=[ref])
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    legend = fig.legends[0].get_window_extent(renderer)
+    assert legend.x0 >= 0 and legend.x1 <= fig.bbox.width and legend.y0 >= 0
+    assert all(legend.y1 <= ax.get_tightbbox(renderer).y0 + 1 for ax in fig.axes)
+    assert len({C.variant_color(v) for v in variants}) == len(variants)

@@ -65,6 +65,7 @@ PALETTE: dict[str, str] = {
     "gruode-td3": "#9467bd",  # purple
     "gru-td3": "#e377c2",  # pink
     "lstm-td3": "#2ca02c",
+    "peer_lstm-td3": "#393b79",  # indigo: pomdp-baselines' own LSTM-TD3, run here
     "mlp-td3": "#c7c7c7",
     # the paper's baselines (their algorithm on the encoder they read, or their own)
     "pearl": "#d6616b",  # rose
@@ -267,7 +268,12 @@ def curves_figure(
                           f"the tasks drawn are {tasks}", stacklevel=2)  # fmt: skip
     colors = _colors(variants)
     nrows, ncols = _grid(len(tasks))
-    fig = _new_figure(4.2 * ncols, 3.3 * nrows + 0.6)
+    # the legend below the panels, at most one column per panel column (long labels would
+    # widen a figure of one panel past it), and the height it takes added to the figure's
+    n_labels = len(variants) + len({r["label"] for r in reference if r["task"] in tasks})
+    legend_cols = max(1, min(n_labels, ncols, 4))
+    legend_h = 0.2 * -(-n_labels // legend_cols) + 0.15
+    fig = _new_figure(4.2 * ncols, 3.3 * nrows + 0.3 + legend_h)
     handles: dict[str, Any] = {}
     for i, task in enumerate(tasks):
         ax = fig.add_subplot(nrows, ncols, i + 1)
@@ -305,12 +311,25 @@ def curves_figure(
         f"{'' if counts[k] == [1] else 's'})" if not k.startswith("ref:") else k[4:]
         for k in handles
     ]  # fmt: skip
-    fig.legend(list(handles.values()), labels, loc="lower center", ncol=min(len(labels), 4),
+    fig.legend(list(handles.values()), labels, loc="lower center", ncol=legend_cols,
                fontsize=8, frameon=False)  # fmt: skip
     band = f"{round(level * 100)}% bootstrap CI of the mean" if len(runs) > 1 else ""
     fig.suptitle(f"mean over seeds (thick), seeds (thin), {band}".rstrip(", "), fontsize=9)
-    fig.tight_layout(rect=(0, 0.06 / nrows + 0.03, 1, 0.97))
+    _fit_legend(fig, legend_h)
     return fig
+
+
+def _fit_legend(fig, legend_h: float) -> None:
+    """Widen ``fig`` to its legend where the labels are longer than the panels are wide,
+    then lay the panels out above the legend's ``legend_h`` inches."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    width, height = fig.get_size_inches()
+    needed = fig.legends[0].get_window_extent(renderer).width / fig.dpi + 0.3
+    if needed > width:
+        fig.set_size_inches(needed, height)
+    fig.tight_layout(rect=(0, legend_h / height, 1, 1 - 0.3 / height))
 
 
 def bars_figure(
