@@ -1,0 +1,193 @@
+hydra:
+  run:
+    dir: runs/repro/peer/Pendulum-V/gruode-sac/seed4
+  sweep:
+    dir: multirun/${now:%Y%m%d-%H%M%S}
+    subdir: ${hydra.job.num}_${env.name}_${encoder.name}-${algo.name}_seed${seed}
+  launcher:
+    _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
+  sweeper:
+    _target_: hydra._internal.core_plugins.basic_sweeper.BasicSweeper
+    max_batch_size: null
+    params: null
+  help:
+    app_name: ${hydra.job.name}
+    header: '${hydra.help.app_name} is powered by Hydra.
+
+      '
+    footer: 'Powered by Hydra (https://hydra.cc)
+
+      Use --hydra-help to view Hydra specific help
+
+      '
+    template: '${hydra.help.header}
+
+      == Configuration groups ==
+
+      Compose your configuration from those groups (group=option)
+
+
+      $APP_CONFIG_GROUPS
+
+
+      == Config ==
+
+      Override anything in the config (foo.bar=value)
+
+
+      $CONFIG
+
+
+      ${hydra.help.footer}
+
+      '
+  hydra_help:
+    template: 'Hydra (${hydra.runtime.version})
+
+      See https://hydra.cc for more info.
+
+
+      == Flags ==
+
+      $FLAGS_HELP
+
+
+      == Configuration groups ==
+
+      Compose your configuration from those groups (For example, append hydra/job_logging=disabled
+      to command line)
+
+
+      $HYDRA_CONFIG_GROUPS
+
+
+      Use ''--cfg hydra'' to Show the Hydra config.
+
+      '
+    hydra_help: ???
+  hydra_logging:
+    version: 1
+    formatters:
+      simple:
+        format: '[%(asctime)s][HYDRA] %(message)s'
+    handlers:
+      console:
+        class: logging.StreamHandler
+        formatter: simple
+        stream: ext://sys.stdout
+    root:
+      level: INFO
+      handlers:
+      - console
+    loggers:
+      logging_example:
+        level: DEBUG
+    disable_existing_loggers: false
+  job_logging:
+    version: 1
+    formatters:
+      simple:
+        format: '[%(asctime)s][%(name)s][%(levelname)s] - %(message)s'
+    handlers:
+      console:
+        class: logging.StreamHandler
+        formatter: simple
+        stream: ext://sys.stdout
+      file:
+        class: logging.FileHandler
+        formatter: simple
+        filename: ${hydra.runtime.output_dir}/${hydra.job.name}.log
+    root:
+      level: INFO
+      handlers:
+      - console
+      - file
+    disable_existing_loggers: false
+  env: {}
+  mode: RUN
+  searchpath: []
+  callbacks: {}
+  output_subdir: .hydra
+  overrides:
+    hydra:
+    - hydra.run.dir=runs/repro/peer/Pendulum-V/gruode-sac/seed4
+    - hydra.mode=RUN
+    task:
+    - experiment=classic
+    - env=Pendulum-V
+    - encoder=gruode
+    - encoder.steps=3
+    - algo=sac
+    - frames.random_actions=native
+    - frames.init_updates=false
+    - init=pomdp_baselines
+    - optim.sequential=true
+    - optim.head_shortcut=true
+    - buffer.inside_episodes=true
+    - buffer.zero_first_inputs=true
+    - frames.total=15000
+    - frames.init_random=1000
+    - frames.per_batch=200
+    - updates_per_frame=1.0
+    - buffer.num_slices=32
+    - buffer.slice_len=64
+    - optim.gamma=0.9
+    - optim.num_cells=[128,128]
+    - encoder.hidden_size=128
+    - encoder.observation_embedding=32
+    - encoder.action_embedding=8
+    - encoder.reward_embedding=8
+    - eval.every_frames=1000
+    - eval.episodes=10
+    - checkpoint.every_frames=5000
+    - log_every_updates=200
+    - progress=false
+    - checkpoint.every_frames=1000
+    - seed=4
+    - resume=auto
+  job:
+    name: train
+    chdir: null
+    override_dirname: algo=sac,buffer.inside_episodes=true,buffer.num_slices=32,buffer.slice_len=64,buffer.zero_first_inputs=true,checkpoint.every_frames=1000,checkpoint.every_frames=5000,encoder.action_embedding=8,encoder.hidden_size=128,encoder.observation_embedding=32,encoder.reward_embedding=8,encoder.steps=3,encoder=gruode,env=Pendulum-V,eval.episodes=10,eval.every_frames=1000,experiment=classic,frames.init_random=1000,frames.init_updates=false,frames.per_batch=200,frames.random_actions=native,frames.total=15000,init=pomdp_baselines,log_every_updates=200,optim.gamma=0.9,optim.head_shortcut=true,optim.num_cells=[128,128],optim.sequential=true,progress=false,resume=auto,seed=4,updates_per_frame=1.0
+    id: ???
+    num: ???
+    config_name: train
+    env_set: {}
+    env_copy: []
+    config:
+      override_dirname:
+        kv_sep: '='
+        item_sep: ','
+        exclude_keys: []
+  runtime:
+    version: 1.3.8
+    version_base: '1.3'
+    cwd: /work/arms-wt
+    config_sources:
+    - path: hydra.conf
+      schema: pkg
+      provider: hydra
+    - path: /work/arms-wt/conf
+      schema: file
+      provider: main
+    - path: ''
+      schema: structured
+      provider: schema
+    output_dir: /work/arms-wt/runs/repro/peer/Pendulum-V/gruode-sac/seed4
+    choices:
+      experiment: classic
+      env: Pendulum-V
+      task_family@env.task_family: pendulum
+      logger: csv
+      encoder: gruode
+      algo: sac
+      hydra/env: default
+      hydra/callbacks: null
+      hydra/job_logging: default
+      hydra/hydra_logging: default
+      hydra/hydra_help: default
+      hydra/help: default
+      hydra/sweeper: basic
+      hydra/launcher: basic
+      hydra/output: default
+  verbose: false
