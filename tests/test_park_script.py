@@ -49,7 +49,8 @@ def fake_run(root: Path, rel: str, commit: str, step: int, finished: bool = Fals
 def repo(tmp_path: Path) -> tuple[Path, str]:
     main = tmp_path / "main"
     (main / "docs" / "results").mkdir(parents=True)
-    shutil.copy(ROOT / "docs" / "results" / "park.sh", main / "docs" / "results" / "park.sh")
+    for name in ("park.sh", "common.sh"):
+        shutil.copy(ROOT / "docs" / "results" / name, main / "docs" / "results" / name)
     (main / ".gitignore").write_text("/runs/\n")
     sh("git", "init", "-q", "-b", "main", cwd=main)
     sh("git", "add", ".", cwd=main)

@@ -25,10 +25,12 @@ SEP = "\x1f"
 
 
 def write_script(tmp_path: Path, text: str) -> Path:
-    """``text`` as tmp_path's docs/results/reproduce.sh (its cd goes to tmp_path)."""
+    """``text`` as tmp_path's docs/results/reproduce.sh (its cd goes to tmp_path), beside the
+    helpers it sources."""
     script = tmp_path / "docs" / "results" / "reproduce.sh"
     script.parent.mkdir(parents=True, exist_ok=True)
     script.write_text(text)
+    (script.parent / "common.sh").write_text((SCRIPT.parent / "common.sh").read_text())
     return script
 
 

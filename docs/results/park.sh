@@ -28,6 +28,7 @@
 # a checkpoint written during the copy is retried, but a paused run cannot move on meanwhile.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+. docs/results/common.sh  # instance_alive, commit_retrying
 REPO=$(pwd)
 PARKED=parked
 
@@ -93,17 +94,7 @@ by `bash docs/results/park.sh park` at a session's end and restored by
 `bash docs/results/park.sh unpark` at the next one's start. Not results: a run's results are
 committed under docs/results when it finishes, and it leaves this folder at the next park.
 EOF
-  local try
-  for try in 1 2 3 4 5; do  # another git process (reproduce.sh committing a run) may hold the index
-    if git add "$PARKED"; then
-      if git diff --cached --quiet -- "$PARKED"; then echo "park: nothing changed"; return 0; fi
-      git commit -q -m "park: $n unfinished runs of reproduce.sh" -- "$PARKED" && return 0
-    fi
-    echo "park: git is busy; again ($try)" >&2
-    sleep 5
-  done
-  echo "park: could not commit $PARKED" >&2
-  return 1
+  commit_retrying . "park: $n unfinished runs of reproduce.sh" "$PARKED"
 }
 
 unpark() {  # $1: the folder the worktrees go in
@@ -152,8 +143,7 @@ stale_locks() {  # $1: worktree; name the locks there that no live instance hold
   for lock in "$1"/runs/repro/locks/*/; do
     [ -d "$lock" ] || continue
     pid=$(cat "$lock/pid" 2>/dev/null || true)
-    # live: a process with that PID that is reproduce.sh (reproduce.sh's instance_alive)
-    if [ -z "$pid" ] || ! { kill -0 "$pid" 2>/dev/null && tr '\0' ' ' < "/proc/$pid/cmdline" 2>/dev/null | grep -q reproduce.sh; }; then
+    if [ -z "$pid" ] || ! instance_alive "$pid"; then
       echo "unpark: lock ${lock%/} has no live instance (PID ${pid:-none}); its run is skipped until it is removed: rm -r ${lock%/}" >&2
     fi
   done

@@ -37,6 +37,7 @@
 # it back, in a worktree at the run's commit; the run then resumes from it (resume=auto).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+. docs/results/common.sh  # instance_alive, commit_retrying
 export OMP_NUM_THREADS=1
 SEEDS=${SEEDS:-"0 1 2"}
 
@@ -48,18 +49,7 @@ commit_run() {  # $1: run folder, $2: destination folder (relative to the reposi
   mkdir -p "$dest"
   cp -r "$1/logs" "$1/summary.json" "$1/run_info.json" "$dest/"
   cp "$1/.hydra/config.yaml" "$dest/config.yaml"
-  for _ in 1 2 3 4 5; do
-    git -C "$RESULTS_REPO" add "$2" &&
-      git -C "$RESULTS_REPO" commit -q -m "results: ${2#docs/results/}" -- "$2" && return 0
-    sleep 5  # another git process holds the index
-  done
-  echo "could not commit $2" >&2
-}
-
-instance_alive() {  # $1: PID; whether an instance of this script runs as it (not a reused PID)
-  kill -0 "$1" 2>/dev/null || return 1
-  [ -r "/proc/$1/cmdline" ] || return 0  # no /proc: a live PID is taken as the instance
-  tr '\0' ' ' < "/proc/$1/cmdline" | grep -q reproduce.sh
+  commit_retrying "$RESULTS_REPO" "results: ${2#docs/results/}" "$2" || true  # the campaign goes on
 }
 
 take_lock() {  # $1: lock folder; succeeds if this instance now holds it

@@ -14,8 +14,9 @@ GRU-ODE SAC update (``fill_``, ``copy_`` and ``cat`` into fresh buffers ran at 1
 with the settings below 0; the update went from 1345.1 to 1182.6 ms (0.879), GRU's from
 770.9 to 719.9 (0.934), the memoryless agent's 398.6 to 404.7 (level); peak RSS unchanged.
 glibc's defaults do not behave the same in every process (18,736-46,334 faults per update
-in 9 of the 10 processes whose counts were printed, 0 in one); with these settings it is 0 to a few thousand per update after the
-first (while the heap still grows now and then), mostly 0.
+in 9 of the 10 processes whose counts were printed, 0 in one); with these settings it is 0
+to a few thousand per update after the first (while the heap still grows now and then),
+mostly 0.
 
 :func:`retain_freed_memory` sets glibc's ``M_MMAP_THRESHOLD`` (to its 32 MiB maximum),
 ``M_TRIM_THRESHOLD`` and ``M_TOP_PAD`` through ``mallopt``, as the environment variables
