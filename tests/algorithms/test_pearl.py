@@ -255,8 +255,8 @@ def test_the_agent_acts_through_the_env_with_its_primers():
     from torchrl_gruode.training import make_task_env
 
     torch.manual_seed(0)
-    agent = make_agent(2, 2, algo="pearl", latent_size=LATENT, encoder_layers=(8,), num_cells=(8,))
-    env = make_task_env("SemiCircle", seed=0, agent=agent)
+    agent = make_agent(3, 2, algo="pearl", latent_size=LATENT, encoder_layers=(8,), num_cells=(8,))
+    env = make_task_env("SemiCircle", seed=0, agent=agent)  # (x, y, rollout flag)
     with set_exploration_type(ExplorationType.RANDOM):
         rollout = env.rollout(5, agent.exploration_policy)
     assert rollout["action"].shape == (5, 2) and (rollout["action"].abs() <= 1).all()

@@ -26,9 +26,9 @@ from torchrl_gruode.training.restore import find_checkpoint, load_agent
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _agent(**kw):
+def _agent(obs_dim=2, **kw):
     kw = {"encoder": "gru", "hidden_size": 6, "context_size": 2, "num_cells": (8,), **kw}
-    return make_agent(2, 2, algo="rl2", **kw)
+    return make_agent(obs_dim, 2, algo="rl2", **kw)
 
 
 def _trials(n=3, t=5, seed=0):
@@ -143,7 +143,7 @@ def test_gae_treats_the_trial_end_as_terminal_and_bootstraps_a_cut_trial():
 def test_state_is_carried_across_the_episodes_of_a_trial_and_reset_between_trials():
     torch.manual_seed(0)
     env = make_trial_env("SemiCircle", seed=3, episodes_per_trial=2, expose_state=True)
-    agent = _agent(action_embedding=0, reward_embedding=4)
+    agent = _agent(3, action_embedding=0, reward_embedding=4)  # SemiCircle: (x, y, rollout flag)
     for primer in agent.primers:
         env.append_transform(primer.clone())
     collector = Collector(env, agent.exploration_policy, frames_per_batch=480, total_frames=480,
@@ -153,7 +153,7 @@ def test_state_is_carried_across_the_episodes_of_a_trial_and_reset_between_trial
     steps = 120  # one SemiCircle episode: 2 rollouts of 60 steps of one goal
     is_init = data["is_init"].flatten()
     assert is_init.nonzero().flatten().tolist() == [0, 2 * steps]  # resets at trial starts only
-    goal = data["state"][:, 2:]
+    goal = data["state"][:, 3:]
     assert (goal[: 2 * steps] == goal[0]).all() and (goal[2 * steps :] == goal[2 * steps]).all()
     assert not torch.equal(goal[0], goal[2 * steps])  # a new task for the new trial
     state, next_state = data["actor_state"], data["next", "actor_state"]

@@ -29,11 +29,11 @@ RL_TERMS = ("loss_objective", "loss_critic", "loss_entropy")
 ELBO_TERMS = ("loss_reward_reconstruction", "loss_kl_belief")
 
 
-def tiny_agent(**kwargs):
+def tiny_agent(obs_dim=OBS, **kwargs):
     options = dict(encoder="gru", hidden_size=6, context_size=2, num_cells=(8,), reward_decoder_layers=(5,),
                    observation_embedding=4, action_embedding=3, reward_embedding=3)  # fmt: skip
     options.update(kwargs)
-    return make_agent(OBS, ACT, algo="varibad_ppo", **options)
+    return make_agent(obs_dim, ACT, algo="varibad_ppo", **options)
 
 
 def trials(n=3, t=5, *, seed=0):
@@ -142,7 +142,7 @@ def test_ppo_reads_the_belief_the_policy_acted_on_while_the_elbo_moves_the_encod
 def test_advantages_store_the_collected_batchs_belief():
     from torchrl_gruode.algorithms.varibad_ppo import BELIEF_AT_COLLECTION
 
-    agent = tiny_agent()
+    agent = tiny_agent(3)  # SemiCircle: (x, y, rollout flag)
     env = make_trial_env("SemiCircle", seed=0, agent=agent, episodes_per_trial=1)
     with torch.no_grad():
         data = env.rollout(12, agent.exploration_policy)
@@ -179,7 +179,7 @@ def test_no_rl_gradient_reaches_encoder_or_decoders_the_elbos_reaches_both(encod
 def test_belief_is_carried_across_the_episodes_of_a_trial_and_reset_between_trials():
     torch.manual_seed(0)
     env = make_trial_env("SemiCircle", seed=3, episodes_per_trial=2, expose_state=True)
-    agent = tiny_agent(action_embedding=0)
+    agent = tiny_agent(3, action_embedding=0)
     for primer in agent.primers:
         env.append_transform(primer.clone())
     collector = Collector(env, agent.exploration_policy, frames_per_batch=480, total_frames=480,
@@ -188,7 +188,7 @@ def test_belief_is_carried_across_the_episodes_of_a_trial_and_reset_between_tria
     collector.shutdown()
     steps = 120  # one SemiCircle episode: 2 rollouts of 60 steps of one goal; a trial is 2 episodes
     assert data["is_init"].flatten().nonzero().flatten().tolist() == [0, 2 * steps]
-    goal = data["state"][:, 2:]
+    goal = data["state"][:, 3:]
     assert (goal[: 2 * steps] == goal[0]).all() and not torch.equal(goal[0], goal[2 * steps])
     state, next_state = data["actor_state"], data["next", "actor_state"]
     for t in (60, steps, steps + 60):  # a new rollout, a new episode of the same trial

@@ -61,9 +61,9 @@ def episodes(td):
 @pytest.mark.parametrize(
     ("name", "episode_len", "task_slice"),
     [
-        ("SemiCircle", 120, slice(2, 4)),
-        ("Wind", 75, slice(2, 4)),
-        ("HalfCheetahDir", 400, slice(17, 18)),
+        ("SemiCircle", 120, slice(3, 5)),  # (x, y, rollout flag, goal)
+        ("Wind", 75, slice(2, 4)),  # one rollout: no flag
+        ("HalfCheetahDir", 400, slice(18, 19)),
     ],
 )
 def test_task_fixed_within_episode_and_redrawn_across(name, episode_len, task_slice):
@@ -89,7 +89,7 @@ def test_task_index_pins_the_task_for_evaluation_sweeps():
         env = make_env("SemiCircle-F", seed=index, task_set="eval", task_index=index)
         td = env.rollout(240, break_when_any_done=False)
         np.testing.assert_allclose(
-            td["observation"][:, 2:].numpy(), np.broadcast_to(held_out[index], (240, 2)), atol=1e-6
+            td["observation"][:, 3:].numpy(), np.broadcast_to(held_out[index], (240, 2)), atol=1e-6
         )
         env.close()
 
@@ -98,7 +98,7 @@ def test_different_seeds_draw_different_task_sequences():
     def first_tasks(seed):
         env = make_env("SemiCircle-F", seed=seed)
         td = env.rollout(120 * 3, break_when_any_done=False)
-        return [tuple(ep["observation"][0, 2:].tolist()) for ep in episodes(td)]
+        return [tuple(ep["observation"][0, 3:].tolist()) for ep in episodes(td)]
 
     assert first_tasks(0) == first_tasks(0)
     assert first_tasks(0) != first_tasks(1)
@@ -109,14 +109,17 @@ def test_robot_is_put_back_between_rollouts():
     actions = iter(torch.tensor([[1.0, 0.5]]).expand(120, 2))
     td = env.rollout(120, lambda td: td.set("action", next(actions)))
     env.close()
-    pos = td["observation"]
+    pos, flag = td["observation"][:, :2], td["observation"][:, 2]
     # a step moves by 0.1 * action: after k steps the robot is at k * (0.1, 0.05)
     np.testing.assert_allclose(pos[59].numpy(), [5.9, 2.95], rtol=1e-5)
-    # the step that ends rollout 1 returns the start of rollout 2, the task is kept
-    np.testing.assert_array_equal(td["next", "observation"][59].numpy(), [0.0, 0.0])
+    # the step that ends rollout 1 returns the start of rollout 2 with the rollout flag
+    # (pomdp-baselines' done_mdp), the task is kept
+    np.testing.assert_array_equal(td["next", "observation"][59].numpy(), [0.0, 0.0, 1.0])
     np.testing.assert_array_equal(pos[60].numpy(), [0.0, 0.0])
     np.testing.assert_allclose(pos[119].numpy(), [5.9, 2.95], rtol=1e-5)
-    assert torch.equal(td["state"][0, 2:], td["state"][-1, 2:])
+    assert flag.nonzero().squeeze(-1).tolist() == [60]  # the reset's flag is 0, so is every other step's
+    assert td["next", "observation"][:, 2].nonzero().squeeze(-1).tolist() == [59, 119]  # the rollouts' ends
+    assert torch.equal(td["state"][0, 3:], td["state"][-1, 3:])
     assert not td["is_init"][1:].any()  # one episode
 
 
@@ -128,7 +131,7 @@ def test_semicircle_starts_each_rollout_uniformly_in_the_box_of_the_code_the_pap
         tds = [env.rollout(120, lambda td: td.set("action", torch.zeros(2))) for _ in range(2)]
         env.close()
         assert all(torch.equal(td["observation"][59], td["observation"][0]) for td in tds)
-        return torch.cat([td["observation"][::60] for td in tds])
+        return torch.cat([td["observation"][::60, :2] for td in tds])
 
     first = starts(0)
     assert first.shape == (4, 2) and len({tuple(x.tolist()) for x in first}) == 4  # one per rollout
@@ -192,14 +195,16 @@ def test_half_cheetah_dir_reward_and_rollouts():
     for index, direction in [(0, -1.0), (1, 1.0)]:
         env = HalfCheetahDirEnv(task_index=index)
         obs, _ = env.reset(seed=0)
-        assert obs.shape == (18,) and obs[-1] == direction
+        assert obs.shape == (19,) and obs[-1] == direction and obs[-2] == 0.0  # ..., flag, d
         action = np.full(6, 0.5, np.float32)
         x_before = env.cheetah.data.qpos[0]
         obs, reward, *_ = env.step(action)
         velocity = (env.cheetah.data.qpos[0] - x_before) / env.cheetah.dt
         assert reward == pytest.approx(direction * velocity - 0.05 * 6 * 0.25)
         for _ in range(199):
+            assert obs[-2] == 0.0
             obs, *_ = env.step(action)
+        assert obs[-2] == 1.0  # the rollout flag on the observation that starts rollout 2
         # rollout 2 starts from the cheetah's reset pose (x back near 0)
         assert abs(env.cheetah.data.qpos[0]) < 0.2
         env.close()
@@ -226,7 +231,7 @@ def test_the_recipes_evaluation_visits_each_held_out_task_once(name, n_eval, ste
     held_out = {tuple(np.float32(t).tolist()) for t in TASK_SETS[name]("eval")}
     for seed in (3, 4):  # each evaluation reseeds the env: the sweep starts again
         env.set_seed(seed)
-        tasks = [tuple(env.rollout(steps, lambda td: td.set("action", torch.zeros(2)))["state"][0, 2:].tolist())
+        tasks = [tuple(env.rollout(steps, lambda td: td.set("action", torch.zeros(2)))["state"][0, -2:].tolist())
                  for _ in range(n_eval)]  # fmt: skip
         assert set(tasks) == held_out and len(tasks) == len(set(tasks))
     env.close()

@@ -84,9 +84,9 @@ def test_mujoco_split_is_qpos_vs_qvel(system, qpos_start, nq_obs, vel_clip):
 def test_meta_partial_hides_the_task():
     env = make_env("SemiCircle", seed=0, expose_state=True)
     td = env.rollout(3)
-    assert td["observation"].shape[-1] == 2
-    assert torch.equal(td["observation"], td["state"][:, :2])  # position only
-    assert not torch.equal(td["state"][:, 2:], torch.zeros(3, 2))  # goal is in the state
+    assert td["observation"].shape[-1] == 3
+    assert torch.equal(td["observation"], td["state"][:, :3])  # position and rollout flag only
+    assert not torch.equal(td["state"][:, 3:], torch.zeros(3, 2))  # goal is in the state
 
 
 def test_partial_observation_wrapper_validation():

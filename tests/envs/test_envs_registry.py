@@ -45,12 +45,12 @@ EXPECTED = {
     "HalfCheetah-P": (8, 6, 1000, "mujoco"),
     "HalfCheetah-V": (9, 6, 1000, "mujoco"),
     "HalfCheetah-F": (17, 6, 1000, "mujoco"),
-    "SemiCircle": (2, 2, 120, "meta"),
-    "SemiCircle-F": (4, 2, 120, "meta"),
+    "SemiCircle": (3, 2, 120, "meta"),  # (x, y) and the rollout flag (pomdp-baselines' done_mdp)
+    "SemiCircle-F": (5, 2, 120, "meta"),
     "Wind": (2, 2, 75, "meta"),
     "Wind-F": (4, 2, 75, "meta"),
-    "HalfCheetahDir": (17, 6, 400, "meta"),
-    "HalfCheetahDir-F": (18, 6, 400, "meta"),
+    "HalfCheetahDir": (18, 6, 400, "meta"),
+    "HalfCheetahDir-F": (19, 6, 400, "meta"),
 }
 
 # REFERENCE.md section 2, verbatim.

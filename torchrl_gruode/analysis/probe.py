@@ -47,6 +47,8 @@ __all__ = [
 STATE_NAMES: dict[str, tuple[str, ...]] = {
     "Pendulum": ("cos_theta", "sin_theta", "theta_dot"),
     "CartPole": ("x", "x_dot", "theta", "theta_dot"),
+    "SemiCircle": ("x", "y", "rollout_flag", "goal_x", "goal_y"),
+    "Wind": ("x", "y", "wind_x", "wind_y"),
 }
 
 
@@ -344,7 +346,9 @@ def state_names(task: str) -> list[str]:
         >>> state_names("Pendulum-P")
         ['cos_theta', 'sin_theta', 'theta_dot']
         >>> state_names("SemiCircle")
-        ['s0', 's1', 's2', 's3']
+        ['x', 'y', 'rollout_flag', 'goal_x', 'goal_y']
+        >>> len(state_names("HalfCheetahDir"))  # 17 of the cheetah, the flag, the direction
+        19
     """
     from torchrl_gruode.envs import env_info
 

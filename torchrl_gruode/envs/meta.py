@@ -10,12 +10,22 @@ independent of the env seed) and split into train and eval tasks; an episode's t
 is drawn from the chosen set with the env's own seeded generator, or pinned with
 ``task_index`` so an evaluation can sweep every held-out task.
 
+A task of several rollouts (SemiCircle, HalfCheetahDir) appends to the robot's
+observation a **rollout flag**: 1.0 on the observation returned by a step that ends a
+rollout, else 0.0 (the reset's included). The code the paper runs (pomdp-baselines'
+``VariBadWrapper``, from VariBAD, with ``add_done_info`` whenever a task has more than one
+rollout) appends the same ``done_mdp`` flag, so a policy without memory of the step count
+still learns where the robot was put back. One difference: there, the observation with
+flag 1 is the rollout's last state and the next step starts from the reset state the agent
+never sees; here it is the reset state itself (the observation an agent acts on next), as
+the paragraph above says. Wind (one rollout) has no flag, as there.
+
 The point robots also report whether a step reached the goal (``info["goal_reached"]``;
 :data:`~torchrl_gruode.keys.GOAL_REACHED` in the TorchRL env): the off-policy losses take
 such a step as terminal for its value target while the episode goes on, as the code the
 paper runs (pomdp-baselines' ``term = is_goal_state()``, after VariBAD's practice).
 
-The envs here always append the task parameters to the robot's observation (so the
+The envs here always append the task parameters to the robot's observation and flag (so the
 last entries are the task); the registry hides them with
 :class:`~.observation.PartialObservation` except in the ``-F`` (Oracle) variant.
 
@@ -111,7 +121,8 @@ class MetaTaskEnv(gym.Env):
 
     Subclasses implement ``_reset_robot() -> obs`` and ``_robot_step(action) ->
     (obs, reward)``, with the current task in ``self.task``. The observation is the
-    robot's, followed by the task parameters.
+    robot's, then (when ``num_rollouts > 1``: :attr:`rollout_flag`) 1.0 if the step ended a
+    rollout else 0.0, then the task parameters.
 
     Args:
         tasks: ``[num_tasks, task_dim]`` task parameters.
@@ -136,6 +147,10 @@ class MetaTaskEnv(gym.Env):
         >>> env.set_task_order("cycle")
         >>> [env.reset(seed=0 if k == 0 else None)[1]["task_id"] for k in range(3)]
         [0, 1, 2]
+        >>> obs, _ = env.reset(seed=0)  # (x, y, flag, goal_x, goal_y)
+        >>> flags = [env.step(np.zeros(2, np.float32))[0][2] for _ in range(env.max_steps)]
+        >>> [t + 1 for t, f in enumerate(flags) if f == 1.0], float(obs[2])  # the rollouts' ends
+        ([60, 120], 0.0)
     """
 
     metadata: dict[str, Any] = {"render_modes": []}
@@ -159,7 +174,7 @@ class MetaTaskEnv(gym.Env):
         self.task_id = 0 if task_index is None else self.task_index
         self.task = self.tasks[self.task_id]
         self._t = 0
-        dim = robot_obs_dim + self.tasks.shape[1]
+        dim = robot_obs_dim + int(self.rollout_flag) + self.tasks.shape[1]
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
 
     def set_task_order(self, order: str) -> None:
@@ -169,12 +184,18 @@ class MetaTaskEnv(gym.Env):
         self.task_order = order
 
     @property
+    def rollout_flag(self) -> bool:
+        """Whether the observation carries the rollout flag: tasks of several rollouts."""
+        return self.num_rollouts > 1
+
+    @property
     def max_steps(self) -> int:
         """Steps per episode: ``num_rollouts * rollout_len``."""
         return self.num_rollouts * self.rollout_len
 
-    def _observe(self, robot_obs: np.ndarray) -> np.ndarray:
-        return np.concatenate([robot_obs, self.task]).astype(np.float32)
+    def _observe(self, robot_obs: np.ndarray, rollout_ended: bool = False) -> np.ndarray:
+        flag = [float(rollout_ended)] if self.rollout_flag else []
+        return np.concatenate([robot_obs, flag, self.task]).astype(np.float32)
 
     def _reset_robot(self, seed: int | None = None) -> np.ndarray:
         raise NotImplementedError
@@ -206,9 +227,10 @@ class MetaTaskEnv(gym.Env):
         if self.has_goal:  # where the step took the robot, before a rollout's reset
             info["goal_reached"] = np.array([self.goal_reached()], dtype=bool)
         self._t += 1
-        if self._t % self.rollout_len == 0 and self._t < self.max_steps:
+        ended = self._t % self.rollout_len == 0
+        if ended and self._t < self.max_steps:
             obs = self._reset_robot()  # next rollout of the same task
-        return self._observe(obs), reward, False, False, info
+        return self._observe(obs, ended), reward, False, False, info
 
     def goal_reached(self) -> bool:
         """Whether the robot is at the task's goal now (tasks with ``has_goal``)."""
@@ -282,7 +304,7 @@ class _PointRobotEnv(MetaTaskEnv):
 class SemiCircleEnv(_PointRobotEnv):
     """Semi-circle: reach a goal on the upper unit half circle, sparse reward within 0.2.
 
-    Observation ``(x, y, goal_x, goal_y)``; action in ``[-1, 1]^2`` (times 0.1 per step).
+    Observation ``(x, y, flag, goal_x, goal_y)`` (flag: the step ended a rollout); action in ``[-1, 1]^2`` (times 0.1 per step).
     Each rollout starts at a point drawn uniformly from ``[-1.5, 1.5] x [-0.5, 1.5]``, as the
     code the paper runs (pomdp-baselines' ``SparsePointEnv``); VariBAD's starts at ``(0, 0)``
     (``start="origin"``).
@@ -295,7 +317,7 @@ class SemiCircleEnv(_PointRobotEnv):
     Examples:
         >>> env = SemiCircleEnv(task_set="eval", task_index=0)
         >>> obs, info = env.reset(seed=0)
-        >>> bool(-1.5 <= obs[0] <= 1.5 and -0.5 <= obs[1] <= 1.5), bool(np.allclose(obs[2:], semicircle_task_set("eval")[0]))
+        >>> bool(-1.5 <= obs[0] <= 1.5 and -0.5 <= obs[1] <= 1.5), bool(np.allclose(obs[3:], semicircle_task_set("eval")[0]))
         (True, True)
         >>> SemiCircleEnv(start="origin").reset(seed=0)[0][:2].tolist()
         [0.0, 0.0]
@@ -356,7 +378,7 @@ class WindEnv(_PointRobotEnv):
 class HalfCheetahDirEnv(MetaTaskEnv):
     """Cheetah-Dir: run forward (``d = +1``) or backward (``d = -1``).
 
-    Observation: the 17 entries of ``HalfCheetah-v5`` followed by ``d``; reward
+    Observation: the 17 entries of ``HalfCheetah-v5``, the rollout flag, then ``d``; reward
     ``d * x_velocity - 0.05 * |a|^2``; 2 rollouts of 200 steps; the cheetah is reset
     (with the env's seeded noise) between rollouts.
 
@@ -368,7 +390,7 @@ class HalfCheetahDirEnv(MetaTaskEnv):
         >>> env = HalfCheetahDirEnv(task_index=1)
         >>> obs, info = env.reset(seed=0)
         >>> obs.shape, float(obs[-1])
-        ((18,), 1.0)
+        ((19,), 1.0)
     """
 
     rollout_len = 200

@@ -139,12 +139,13 @@ _SYSTEMS: dict[str, _System] = {
         "mujoco", _mujoco("half_cheetah_v5", "HalfCheetahEnv"), 17, 6, 1000, 0.05
     ),
     # the point robot has no physical time: one control step counts as 1.0
-    "SemiCircle": _System("meta", _meta(SemiCircleEnv), 4, 2, 120, 1.0, robot_dim=2,
+    # robot_dim: the robot's observation and, with several rollouts, the rollout flag
+    "SemiCircle": _System("meta", _meta(SemiCircleEnv), 5, 2, 120, 1.0, robot_dim=3,
                           rollout_len=SemiCircleEnv.rollout_len),
     "Wind": _System("meta", _meta(WindEnv), 4, 2, 75, 1.0, robot_dim=2,
                     rollout_len=WindEnv.rollout_len),
-    "HalfCheetahDir": _System("meta", _meta(HalfCheetahDirEnv), 18, 6, 400, 0.05,
-                              robot_dim=17, rollout_len=HalfCheetahDirEnv.rollout_len),
+    "HalfCheetahDir": _System("meta", _meta(HalfCheetahDirEnv), 19, 6, 400, 0.05,
+                              robot_dim=18, rollout_len=HalfCheetahDirEnv.rollout_len),
 }
 
 
@@ -226,8 +227,8 @@ def env_info(name: str) -> dict[str, Any]:
         (2, 1, 200, 'classic', 0.05)
         >>> env_info("HopperBLT-V")["observed_indices"]
         (3, 4, 5, 9, 11, 13)
-        >>> env_info("SemiCircle-F")["obs_dim"], env_info("SemiCircle")["state_dim"]
-        (4, 4)
+        >>> env_info("SemiCircle-F")["obs_dim"], env_info("SemiCircle")["state_dim"]  # (x, y, flag[, goal])
+        (5, 5)
         >>> env_info("SemiCircle")["max_steps"], env_info("SemiCircle")["rollout_len"], env_info("Pendulum-V")["rollout_len"]
         (120, 60, 200)
     """
