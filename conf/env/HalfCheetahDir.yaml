@@ -1,4 +1,4 @@
-# HalfCheetahDir: meta task, observation 17, action 6, 400 steps
+# HalfCheetahDir: meta task, observation 21 (17, torso position, rollout flag), action 6, 400 steps
 defaults:
   - /task_family: cheetah_dir   # gamma, sizes, batch, budget of this family
   - _self_

@@ -1,4 +1,4 @@
-# SemiCircle-F: meta task, observation 4, action 2, 120 steps
+# SemiCircle-F: meta task, observation 5, action 2, 120 steps
 defaults:
   - /task_family: semicircle   # gamma, sizes, batch, budget of this family
   - _self_

@@ -1,4 +1,4 @@
-# SemiCircle: meta task, observation 2, action 2, 120 steps
+# SemiCircle: meta task, observation 3 (x, y, rollout flag), action 2, 120 steps
 defaults:
   - /task_family: semicircle   # gamma, sizes, batch, budget of this family
   - _self_

@@ -63,7 +63,7 @@ def episodes(td):
     [
         ("SemiCircle", 120, slice(3, 5)),  # (x, y, rollout flag, goal)
         ("Wind", 75, slice(2, 4)),  # one rollout: no flag
-        ("HalfCheetahDir", 400, slice(18, 19)),
+        ("HalfCheetahDir", 400, slice(21, 22)),
     ],
 )
 def test_task_fixed_within_episode_and_redrawn_across(name, episode_len, task_slice):
@@ -195,7 +195,9 @@ def test_half_cheetah_dir_reward_and_rollouts():
     for index, direction in [(0, -1.0), (1, 1.0)]:
         env = HalfCheetahDirEnv(task_index=index)
         obs, _ = env.reset(seed=0)
-        assert obs.shape == (19,) and obs[-1] == direction and obs[-2] == 0.0  # ..., flag, d
+        assert obs.shape == (22,) and obs[-1] == direction and obs[-2] == 0.0  # ..., flag, d
+        np.testing.assert_allclose(obs[17:20], env.cheetah.data.body("torso").xpos, rtol=1e-6)  # get_body_com
+        assert obs[17] == pytest.approx(env.cheetah.data.qpos[0], abs=1e-6)  # its x: the root's slide
         action = np.full(6, 0.5, np.float32)
         x_before = env.cheetah.data.qpos[0]
         obs, reward, *_ = env.step(action)

@@ -49,8 +49,8 @@ EXPECTED = {
     "SemiCircle-F": (5, 2, 120, "meta"),
     "Wind": (2, 2, 75, "meta"),
     "Wind-F": (4, 2, 75, "meta"),
-    "HalfCheetahDir": (18, 6, 400, "meta"),
-    "HalfCheetahDir-F": (19, 6, 400, "meta"),
+    "HalfCheetahDir": (21, 6, 400, "meta"),  # 17, torso (x, y, z) as pomdp-baselines', the flag
+    "HalfCheetahDir-F": (22, 6, 400, "meta"),
 }
 
 # REFERENCE.md section 2, verbatim.

@@ -347,8 +347,8 @@ def state_names(task: str) -> list[str]:
         ['cos_theta', 'sin_theta', 'theta_dot']
         >>> state_names("SemiCircle")
         ['x', 'y', 'rollout_flag', 'goal_x', 'goal_y']
-        >>> len(state_names("HalfCheetahDir"))  # 17 of the cheetah, the flag, the direction
-        19
+        >>> len(state_names("HalfCheetahDir"))  # 17 + the torso's (x, y, z), the flag, the direction
+        22
     """
     from torchrl_gruode.envs import env_info
 

@@ -39,9 +39,10 @@ last entries are the task); the registry hides them with
 * **Wind**: same robot, starting at ``(0, 0)``, goal fixed at ``(0, 1)``, success radius 0.03; a wind
   ``U(-0.08, 0.08)^2`` drawn per task is added to every step; 1 rollout of 75 steps;
   60 tasks, 40 train and 20 eval. Task parameters: the wind ``(wx, wy)``.
-* **HalfCheetahDir**: gymnasium's ``HalfCheetah-v5`` with a direction ``d in {-1, +1}``;
-  reward ``d * forward velocity - 0.05 * |a|^2``; 2 rollouts of 200 steps. There are
-  only two tasks, so the train and eval sets are the same ``(-1, +1)``.
+* **HalfCheetahDir**: gymnasium's ``HalfCheetah-v5`` with a direction ``d in {-1, +1}``,
+  observing its 17 entries and the torso's position ``get_body_com("torso")`` (20, as
+  pomdp-baselines' ``HalfCheetahEnv._get_obs``); reward ``d * forward velocity - 0.05 *
+  |a|^2``; 2 rollouts of 200 steps. There are only two tasks, so the train and eval sets are the same ``(-1, +1)``.
   Task parameter: ``d``.
 """
 
@@ -378,7 +379,9 @@ class WindEnv(_PointRobotEnv):
 class HalfCheetahDirEnv(MetaTaskEnv):
     """Cheetah-Dir: run forward (``d = +1``) or backward (``d = -1``).
 
-    Observation: the 17 entries of ``HalfCheetah-v5``, the rollout flag, then ``d``; reward
+    Observation: the 17 entries of ``HalfCheetah-v5`` (``qpos[1:]``, ``qvel``), the torso's
+    position ``get_body_com("torso")`` (3, world frame: its ``x`` tells the distance run; the
+    20 entries of pomdp-baselines' cheetah), the rollout flag, then ``d``; reward
     ``d * x_velocity - 0.05 * |a|^2``; 2 rollouts of 200 steps; the cheetah is reset
     (with the env's seeded noise) between rollouts.
 
@@ -390,7 +393,7 @@ class HalfCheetahDirEnv(MetaTaskEnv):
         >>> env = HalfCheetahDirEnv(task_index=1)
         >>> obs, info = env.reset(seed=0)
         >>> obs.shape, float(obs[-1])
-        ((19,), 1.0)
+        ((22,), 1.0)
     """
 
     rollout_len = 200
@@ -404,21 +407,24 @@ class HalfCheetahDirEnv(MetaTaskEnv):
         super().__init__(
             half_cheetah_dir_task_set(task_set),
             task_index=task_index,
-            robot_obs_dim=self.cheetah.observation_space.shape[0],
+            robot_obs_dim=self.cheetah.observation_space.shape[0] + 3,
         )
         self.action_space = self.cheetah.action_space
         self.dt = self.cheetah.dt
 
+    def _with_torso(self, obs: np.ndarray) -> np.ndarray:
+        return np.concatenate([obs, self.cheetah.get_body_com("torso")])
+
     def _reset_robot(self, seed: int | None = None) -> np.ndarray:
         obs, _ = self.cheetah.reset(seed=seed)
-        return obs
+        return self._with_torso(obs)
 
     def _robot_step(self, action: np.ndarray) -> tuple[np.ndarray, float]:
         obs, _, _, _, info = self.cheetah.step(action)
         reward = self.task[0] * info["x_velocity"] - self.ctrl_cost_weight * float(
             np.sum(action**2)
         )
-        return obs, float(reward)
+        return self._with_torso(obs), float(reward)
 
     def close(self) -> None:
         self.cheetah.close()

@@ -144,8 +144,9 @@ _SYSTEMS: dict[str, _System] = {
                           rollout_len=SemiCircleEnv.rollout_len),
     "Wind": _System("meta", _meta(WindEnv), 4, 2, 75, 1.0, robot_dim=2,
                     rollout_len=WindEnv.rollout_len),
-    "HalfCheetahDir": _System("meta", _meta(HalfCheetahDirEnv), 19, 6, 400, 0.05,
-                              robot_dim=18, rollout_len=HalfCheetahDirEnv.rollout_len),
+    # HalfCheetahDir: gymnasium's 17 entries, the torso's position (3), the flag, d
+    "HalfCheetahDir": _System("meta", _meta(HalfCheetahDirEnv), 22, 6, 400, 0.05,
+                              robot_dim=21, rollout_len=HalfCheetahDirEnv.rollout_len),
 }
 
 
