@@ -41,6 +41,22 @@ def test_task_set_distributions():
     assert half_cheetah_dir_task_set("train").ravel().tolist() == [-1.0, 1.0]
 
 
+def test_wind_tasks_are_those_of_the_code_the_paper_runs():
+    """pomdp-baselines' WindEnv: np.random.seed(1337), 60 winds drawn one pair at a time; its
+    learner: np.random.permutation of the task indices, the first 40 train, the last 20 eval.
+    Replayed here with numpy's global generator, as there (its state is restored after)."""
+    saved = np.random.get_state()
+    try:
+        np.random.seed(1337)
+        winds = [[np.random.uniform(-0.08, 0.08), np.random.uniform(-0.08, 0.08)] for _ in range(60)]
+        shuffled = np.random.permutation(range(len(winds)))
+    finally:
+        np.random.set_state(saved)
+    winds = np.array(winds)
+    np.testing.assert_array_equal(wind_task_set("train"), winds[shuffled[:40]])
+    np.testing.assert_array_equal(wind_task_set("eval"), winds[shuffled[-20:]])
+
+
 def test_task_sets_do_not_depend_on_the_env_seed():
     tasks = set()
     for seed in range(3):

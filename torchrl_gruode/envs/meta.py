@@ -6,7 +6,8 @@ back at its start, the task stays. The observation returned by the step that end
 rollout is the first observation of the next one.
 
 The task sets are drawn once from a fixed generator (seed :data:`TASK_SET_SEED`,
-independent of the env seed) and split into train and eval tasks; an episode's task
+independent of the env seed) and split into train and eval tasks (Wind's are
+pomdp-baselines' own: :func:`wind_task_set`); an episode's task
 is drawn from the chosen set with the env's own seeded generator, or pinned with
 ``task_index`` so an evaluation can sweep every held-out task.
 
@@ -96,14 +97,22 @@ def semicircle_task_set(task_set: TaskSet = "train") -> np.ndarray:
 def wind_task_set(task_set: TaskSet = "train") -> np.ndarray:
     """Wind drifts of the Wind tasks, ``[40, 2]`` (train) or ``[20, 2]`` (eval).
 
+    The winds and their split are those of the code the paper runs: pomdp-baselines'
+    ``WindEnv`` seeds numpy's global generator with 1337 and draws 60 winds ``(U(-0.08,
+    0.08), U(-0.08, 0.08))`` one after the other; its learner then permutes the 60 task
+    indices with the same generator and takes the first 40 as train tasks, the last 20 as
+    eval tasks. Here, numpy's legacy ``RandomState(1337)`` makes the same draws.
+
     Examples:
         >>> winds = wind_task_set("eval")
         >>> winds.shape, bool((np.abs(winds) <= 0.08).all())
         ((20, 2), True)
     """
     _check_split(task_set)
-    winds = np.random.default_rng(TASK_SET_SEED + 1).uniform(-0.08, 0.08, size=(60, 2))
-    return winds[:40] if task_set == "train" else winds[40:]
+    legacy = np.random.RandomState(TASK_SET_SEED)  # pomdp-baselines' np.random.seed(1337)
+    winds = np.array([[legacy.uniform(-0.08, 0.08), legacy.uniform(-0.08, 0.08)] for _ in range(60)])
+    order = legacy.permutation(60)
+    return winds[order[:40]] if task_set == "train" else winds[order[-20:]]
 
 
 def half_cheetah_dir_task_set(task_set: TaskSet = "train") -> np.ndarray:
