@@ -99,6 +99,37 @@ def test_ppo_loss_equals_the_hand_computed_clipped_objective(normalize):
     assert "loss_kl_actor" not in out.keys()
 
 
+def test_huber_and_clipped_value_loss_as_varibads_ppo():
+    """critic_loss="smooth_l1", clip_value=c: critic_coef * mean(max(huber(V, R), huber(V_old +
+    clamp(V - V_old, -c, c), R))), VariBAD's ppo_use_huberloss with ppo_use_clipped_value_loss."""
+    torch.manual_seed(0)
+    agent = _agent(critic_coef=0.25, critic_loss="smooth_l1", clip_value=0.1)
+    batch = _trials()
+    mask = batch["collector", "mask"]
+    with set_recurrent_mode(True):
+        critic_td = agent.critic_encoder(batch.clone())
+    obs = batch["observation"][mask]
+    value = agent.critic_head.module(torch.cat([obs, critic_td["critic_context"][mask]], -1)).squeeze(-1)
+    target = batch["value_target"][mask].squeeze(-1)
+    old = value.detach() + torch.linspace(-0.5, 0.5, int(mask.sum()))  # some within 0.1 of V, most not
+    collected = batch["state_value"].clone()
+    collected[mask] = old.unsqueeze(-1)
+    batch["state_value"] = collected
+    huber = torch.nn.functional.smooth_l1_loss
+    unclipped = huber(value, target, reduction="none")
+    clipped = huber(old + (value - old).clamp(-0.1, 0.1), target, reduction="none")
+    assert (clipped > unclipped).any() and (clipped < unclipped).any()  # both branches of the max
+    expected = 0.25 * torch.maximum(unclipped, clipped).mean()
+    torch.testing.assert_close(agent.loss.losses(batch)["loss_critic"], expected, rtol=1e-5, atol=1e-6)
+    torch.manual_seed(0)  # the same weights, no clip: V_old plays no part
+    plain = _agent(critic_coef=0.25, critic_loss="smooth_l1")
+    torch.testing.assert_close(plain.loss.losses(batch)["loss_critic"], 0.25 * unclipped.mean(), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match=r"clip_value must be None or a number > 0, got clip_value=0"):
+        _agent(clip_value=0)
+    with pytest.raises(ValueError, match=r"critic_loss='huber' is not supported; expected one of \('l2', 'smooth_l1'\)"):
+        _agent(critic_loss="huber")
+
+
 def test_kl_terms_and_gradients_reach_every_group():
     agent = _agent(kl_weight=0.5)
     out = agent.loss.losses(_trials())
@@ -248,6 +279,8 @@ def test_the_policy_changes_after_an_update():
         ("algo.num_envs=0", "num_envs must be an int >= 1, got num_envs=0"),
         ("algo.entropy_coef=-1", "entropy_coef must be >= 0, got entropy_coef=-1.0"),
         ("algo.num_envs=7", "frames.per_batch=240 must be a multiple of algo.num_envs=7"),
+        ("algo.critic_loss=l1", r"critic_loss='l1' is not supported; expected one of \('l2', 'smooth_l1'\)"),
+        ("algo.clip_value=-0.1", "clip_value must be None or a number > 0, got clip_value=-0.1"),
     ],
 )
 def test_bad_config_values_raise_clear_errors(tmp_path, override, message):

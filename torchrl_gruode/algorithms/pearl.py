@@ -25,9 +25,10 @@ rollout of 75 steps every episode acts on a prior draw, as PEARL's first traject
 task does). The
 evaluation policy draws ``z`` the same way and acts deterministically
 (``tanh(loc)``), as PEARL's evaluation samples ``z`` and takes the policy's mean.
-The library does not mark the rollouts of an episode, so the transition that ends a
-rollout has the next rollout's first observation as its ``o'`` (the robot's reset
-position), in training and acting alike.
+The transition that ends a rollout has the next rollout's first observation as its
+``o'`` (the robot's reset position), in training and acting alike; on a task of several
+rollouts that observation carries the rollout flag (:mod:`torchrl_gruode.envs.meta`), so
+the encoder can tell it from a move.
 
 What the encoder options of the recipes (``encoder.*``: core, sizes, embeddings) and the
 context KL options (``loss.kl_weight``, ``kl_prior``, ``kl_reduction``,

@@ -38,6 +38,7 @@ import inspect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Optional  # noqa: UP035 (OmegaConf reads it at runtime)
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -58,13 +59,15 @@ from torchrl_gruode.modules.encoders import ContextEncoder, EncoderOutput
 from torchrl_gruode.objectives.context_kl import ContextKLLoss
 from torchrl_gruode.objectives.recurrent import ACTOR_CONTEXT, CRITIC_CONTEXT, slice_mask
 
-__all__ = ["LOG_PROB_KEY", "RL2", "RL2ActingPolicy", "RL2Config", "RL2Loss"]
+__all__ = ["CRITIC_LOSSES", "LOG_PROB_KEY", "RL2", "RL2ActingPolicy", "RL2Config", "RL2Loss"]
 
 #: Where the collection policy writes ``log pi(a | history)`` (TorchRL's default name).
 LOG_PROB_KEY = "action_log_prob"
 STATE_VALUE = "state_value"
 ADVANTAGE = "advantage"
 VALUE_TARGET = "value_target"
+#: The value errors of PPO's critic (``ClipPPOLoss``'s ``loss_critic_type``): squared, or Huber.
+CRITIC_LOSSES = ("l2", "smooth_l1")
 
 
 def _check(value, name: str, rule: str, ok: bool):
@@ -93,7 +96,12 @@ class RL2Loss(LossModule):
 
     Keyword Args:
         clip_epsilon, entropy_coef, critic_coef, normalize_advantage: ``ClipPPOLoss``'s
-            (``loss_critic_type="l2"``: ``critic_coef * (V - target)^2``).
+            (with ``critic_loss="l2"``: ``critic_coef * (V - target)^2``).
+        critic_loss: ``ClipPPOLoss``'s ``loss_critic_type``: ``"l2"`` or ``"smooth_l1"`` (Huber,
+            VariBAD's ``ppo_use_huberloss``).
+        clip_value: None, or keep ``V`` within ``clip_value`` of the collected value
+            (``ClipPPOLoss``'s ``clip_value``: the larger of the clipped and unclipped errors,
+            VariBAD's ``ppo_use_clipped_value_loss`` with its ``ppo_clip_param``).
         gamma, gae_lambda: ``GAE``'s.
         kl_weight, kl_prior, kl_reduction: the context KL terms
             (:class:`~torchrl_gruode.objectives.ContextKLLoss`).
@@ -120,6 +128,8 @@ class RL2Loss(LossModule):
         entropy_coef: float = 0.01,
         critic_coef: float = 0.5,
         normalize_advantage: bool = True,
+        critic_loss: str = "l2",
+        clip_value: float | None = None,
         gamma: float = 0.99,
         gae_lambda: float = 0.95,
         kl_weight: float = 0.0,
@@ -132,7 +142,8 @@ class RL2Loss(LossModule):
         self.critic_encoder = actor_encoder if self.shared_encoder else critic_encoder
         self.ppo = ClipPPOLoss(
             actor_head, value_head, clip_epsilon=clip_epsilon, entropy_coeff=entropy_coef,
-            critic_coeff=critic_coef, loss_critic_type="l2", normalize_advantage=normalize_advantage,
+            critic_coeff=critic_coef, loss_critic_type=critic_loss, normalize_advantage=normalize_advantage,
+            clip_value=clip_value,
         )  # fmt: skip
         self.ppo.set_keys(sample_log_prob=LOG_PROB_KEY, value=STATE_VALUE)
         self.gae = GAE(gamma=gamma, lmbda=gae_lambda, value_network=None)
@@ -322,7 +333,12 @@ class RL2(Algorithm):
     Keyword Args:
         clip_epsilon: PPO's clipping range (> 0).
         entropy_coef: weight of the entropy bonus (>= 0).
-        critic_coef: weight of the squared value error (>= 0).
+        critic_coef: weight of the value error (>= 0).
+        critic_loss: the value error, one of :data:`CRITIC_LOSSES`: ``"l2"`` (squared) or
+            ``"smooth_l1"`` (Huber, as VariBAD's PPO).
+        clip_value: None (default), or a number > 0: the value error is the larger of the
+            unclipped one and that of ``V`` kept within ``clip_value`` of its value at
+            collection (VariBAD's clipped value loss, with ``clip_epsilon``'s value there).
         gae_lambda: GAE's lambda, in [0, 1].
         normalize_advantage: standardise the advantages of each minibatch.
         ppo_epochs: passes over each collected batch (>= 1).
@@ -346,6 +362,10 @@ class RL2(Algorithm):
         Traceback (most recent call last):
         ...
         ValueError: episodes_per_trial must be an int >= 1, got episodes_per_trial=0
+        >>> RL2(critic_loss="l1")
+        Traceback (most recent call last):
+        ...
+        ValueError: critic_loss='l1' is not supported; expected one of ('l2', 'smooth_l1')
     """
 
     training = "on_policy_rollouts"
@@ -358,6 +378,8 @@ class RL2(Algorithm):
         clip_epsilon: float = 0.2,
         entropy_coef: float = 0.01,
         critic_coef: float = 0.5,
+        critic_loss: str = "l2",
+        clip_value: float | None = None,
         gae_lambda: float = 0.95,
         normalize_advantage: bool = True,
         ppo_epochs: int = 2,
@@ -369,6 +391,13 @@ class RL2(Algorithm):
         self.clip_epsilon = float(_check(clip_epsilon, "clip_epsilon", "> 0", clip_epsilon > 0))
         self.entropy_coef = float(_check(entropy_coef, "entropy_coef", ">= 0", entropy_coef >= 0))
         self.critic_coef = float(_check(critic_coef, "critic_coef", ">= 0", critic_coef >= 0))
+        if critic_loss not in CRITIC_LOSSES:
+            raise ValueError(f"critic_loss={critic_loss!r} is not supported; expected one of {CRITIC_LOSSES}")
+        self.critic_loss = critic_loss
+        if clip_value is not None:
+            number = isinstance(clip_value, int | float) and not isinstance(clip_value, bool)
+            clip_value = float(_check(clip_value, "clip_value", "None or a number > 0", number and clip_value > 0))
+        self.clip_value = clip_value
         self.gae_lambda = float(_check(gae_lambda, "gae_lambda", "in [0, 1]", 0 <= gae_lambda <= 1))
         self.normalize_advantage = bool(normalize_advantage)
         self.ppo_epochs = _positive_int(ppo_epochs, "ppo_epochs")
@@ -440,6 +469,7 @@ class RL2(Algorithm):
         return dict(
             clip_epsilon=self.clip_epsilon, entropy_coef=self.entropy_coef,
             critic_coef=self.critic_coef, normalize_advantage=self.normalize_advantage,
+            critic_loss=self.critic_loss, clip_value=self.clip_value,
             gamma=loss_options["gamma"], gae_lambda=self.gae_lambda,
             kl_weight=loss_options.get("kl_weight", 0.0), kl_prior=loss_options.get("kl_prior", "previous"),
             kl_reduction=loss_options.get("kl_reduction", "sum"),
@@ -492,6 +522,8 @@ class RL2Config(AlgoConfig):
     clip_epsilon: float = _option("clip_epsilon")
     entropy_coef: float = _option("entropy_coef")
     critic_coef: float = _option("critic_coef")
+    critic_loss: str = _option("critic_loss")  # l2 | smooth_l1 (VariBAD's Huber)
+    clip_value: Optional[float] = _option("clip_value")  # noqa: UP045 (null: no value clipping)
     gae_lambda: float = _option("gae_lambda")
     normalize_advantage: bool = _option("normalize_advantage")
     ppo_epochs: int = _option("ppo_epochs")
