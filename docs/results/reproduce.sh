@@ -242,13 +242,16 @@ meta_budget() {  # $1: task; frames, evaluation and checkpoint cadence
 }
 # VariBAD's own settings where the task family's differ: off-policy (BOReL's point robot,
 # online_config/args_point_robot_sparse.py) KL weight 0.1 and a 5-dimensional belief; on-policy
-# on HalfCheetahDir (VariBAD's config/mujoco/args_cheetah_dir_varibad.py) KL weight 0.1, belief 5,
+# on HalfCheetahDir (VariBAD's config/mujoco/args_cheetah_dir_varibad.py) KL weight 0.1 as its
+# vae.py applies it (the KL of the 50 subsampled ELBO terms of 401, summed over its batch of 10
+# trajectories, against reconstructions averaged over them: 0.1 x 10 x 50 / 400 = 0.125 on the
+# library's KL of all 400 beliefs averaged over trials), belief 5,
 # the reward decoder on (s_t, a_t) too, 50 ELBO terms and 50 decodes subsampled, PPO clip 0.1,
 # GAE lambda 0.9, gamma 0.97, 16 epochs of 4 minibatches, its Huber value loss clipped at 0.1
 # (ppo_use_huberloss, ppo_use_clipped_value_loss) weighted 0.5 x its value_loss_coef 0.5 (not its
 # reward normalisation, which the library does not have).
 BOREL="loss.kl_weight=0.1 encoder.context_size=5"
-VARIBAD_CHEETAH="loss.kl_weight=0.1 encoder.context_size=5 algo.input_prev_state=true algo.input_action=true \
+VARIBAD_CHEETAH="loss.kl_weight=0.125 encoder.context_size=5 algo.input_prev_state=true algo.input_action=true \
 algo.subsample_elbos=50 algo.subsample_decodes=50 algo.clip_epsilon=0.1 algo.gae_lambda=0.9 optim.gamma=0.97 \
 algo.ppo_epochs=16 algo.num_minibatches=4 algo.critic_loss=smooth_l1 algo.clip_value=0.1 algo.critic_coef=0.25"
 # shellcheck disable=SC2086

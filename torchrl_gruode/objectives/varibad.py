@@ -32,7 +32,11 @@ are summed over decoded transitions and over beliefs, the KL over steps, then
 both are averaged over sequences (``kl_reduction="mean"``: averaged over the
 valid beliefs instead, for both), as BOReL's ``update_vae``. VariBAD's on-policy code
 (``vae.py``) sums the KL over the batch's trajectories instead, which weighs it by their
-count (10 on its HalfCheetahDir, 15 on its point robot) against the averaged reconstruction.
+count (10 on its HalfCheetahDir, 15 on its point robot) against the averaged reconstruction,
+and takes it, like the reconstruction, at the ``subsample_elbos`` beliefs only, where the
+KL here is that of every belief: ``kl_weight * count * subsample_elbos / beliefs`` here is
+its ``kl_weight`` in expectation (``reproduce.sh meta``: 0.1 x 10 x 50 / 400 = 0.125 on
+HalfCheetahDir).
 """
 
 from __future__ import annotations
