@@ -248,12 +248,20 @@ meta_budget() {  # $1: task; frames, evaluation and checkpoint cadence
 # library's KL of all 400 beliefs averaged over trials), belief 5,
 # the reward decoder on (s_t, a_t) too, 50 ELBO terms and 50 decodes subsampled, PPO clip 0.1,
 # GAE lambda 0.9, gamma 0.97, 16 epochs of 4 minibatches, its Huber value loss clipped at 0.1
-# (ppo_use_huberloss, ppo_use_clipped_value_loss) weighted 0.5 x its value_loss_coef 0.5 (not its
-# reward normalisation, which the library does not have).
+# (ppo_use_huberloss, ppo_use_clipped_value_loss) weighted 0.5 x its value_loss_coef 0.5, its
+# rewards for the policy over the running std of the return (norm_rew_for_policy), its learning
+# rates (policy 7e-4, VAE 1e-3) and its policy gradient clip 0.5 (here per parameter group; VariBAD's
+# clips the policy jointly, the VAE at 1.0). RL2 on HalfCheetahDir as VariBAD's
+# config/mujoco/args_cheetah_dir_rl2.py: the same PPO value loss, clip, GAE, gamma, reward
+# normalisation and rate, 2 epochs of 4 minibatches, policy layers [128], no decoder, no KL.
 BOREL="loss.kl_weight=0.1 encoder.context_size=5"
 VARIBAD_CHEETAH="loss.kl_weight=0.125 encoder.context_size=5 algo.input_prev_state=true algo.input_action=true \
 algo.subsample_elbos=50 algo.subsample_decodes=50 algo.clip_epsilon=0.1 algo.gae_lambda=0.9 optim.gamma=0.97 \
-algo.ppo_epochs=16 algo.num_minibatches=4 algo.critic_loss=smooth_l1 algo.clip_value=0.1 algo.critic_coef=0.25"
+algo.ppo_epochs=16 algo.num_minibatches=4 algo.critic_loss=smooth_l1 algo.clip_value=0.1 algo.critic_coef=0.25 \
+algo.normalize_reward=true optim.lr=7e-4 optim.encoder_lr=1e-3 optim.decoder_lr=1e-3 optim.grad_clip=0.5"
+RL2_CHEETAH="loss.kl_weight=0 algo.clip_epsilon=0.1 algo.gae_lambda=0.9 optim.gamma=0.97 algo.ppo_epochs=2 \
+algo.num_minibatches=4 algo.critic_loss=smooth_l1 algo.clip_value=0.1 algo.critic_coef=0.25 algo.normalize_reward=true \
+optim.lr=7e-4 optim.grad_clip=0.5 optim.num_cells=[128]"
 # shellcheck disable=SC2086
 meta() {
   local EXPERIMENT=meta task seed budget
@@ -268,7 +276,7 @@ meta() {
     done
     budget=$(meta_budget HalfCheetahDir)
     SEEDS=$seed run meta HalfCheetahDir/gruode env=HalfCheetahDir encoder=gruode $budget
-    SEEDS=$seed run meta HalfCheetahDir/rl2 env=HalfCheetahDir algo=rl2 encoder=gru loss.kl_weight=0 $budget
+    SEEDS=$seed run meta HalfCheetahDir/rl2 env=HalfCheetahDir algo=rl2 encoder=gru $RL2_CHEETAH $budget
     SEEDS=$seed run meta HalfCheetahDir/varibad-ppo env=HalfCheetahDir algo=varibad_ppo encoder=gru $VARIBAD_CHEETAH $budget
     SEEDS=$seed run meta HalfCheetahDir/oracle env=HalfCheetahDir encoder=oracle loss.kl_weight=0 $budget
   done

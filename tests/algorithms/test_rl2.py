@@ -171,6 +171,59 @@ def test_gae_treats_the_trial_end_as_terminal_and_bootstraps_a_cut_trial():
     torch.testing.assert_close(out["advantage"][0, 2, 0], r[2] - v[2])  # no bootstrap at a trial end
 
 
+def test_reward_normalisation_divides_by_the_running_std_of_the_discounted_return():
+    """normalize_reward (VariBAD's norm_rew_for_policy): r / sqrt(var(R) + 1e-8), clipped to
+    [-10, 10], var over every discounted return R_t of the batches so far, R restarting at
+    each trial start; GAE reads the scaled rewards, the encoders the raw ones."""
+    torch.manual_seed(0)
+    agent = _agent(normalize_reward=True, gamma=0.9)
+    loss = agent.loss
+
+    def returns(reward, is_init):  # the discounted return, step by step
+        out, running = [], torch.zeros(reward.shape[0])
+        for t in range(reward.shape[1]):
+            running = torch.where(is_init[:, t, 0], 0.0, running) * 0.9 + reward[:, t, 0]
+            out.append(running.clone())
+        return torch.stack(out, 1)
+
+    seen = []
+    for seed in (1, 2):
+        g = torch.Generator().manual_seed(seed)
+        reward = torch.randn(2, 7, 1, generator=g) * 3 + 1
+        is_init = torch.zeros(2, 7, 1, dtype=torch.bool)
+        is_init[:, 0] = True
+        is_init[0, 4] = True  # a second trial in row 0
+        seen.append(returns(reward, is_init).flatten())
+        scaled = loss.normalized_reward(reward, is_init)
+        var = torch.cat(seen).double().var(unbiased=False)  # the prior's count 1e-4 is negligible
+        torch.testing.assert_close(loss.return_var, var, rtol=1e-4, atol=0)
+        torch.testing.assert_close(scaled, reward / (var + 1e-8).sqrt().float(), rtol=1e-4, atol=1e-6)
+    assert {"return_mean", "return_var", "return_count"} <= set(loss.state_dict())  # checkpointed
+    sparse = torch.zeros(1, 200, 1)
+    sparse[0, -1] = 1.0  # returns: 199 zeros and one 1, std 0.07: the reward scales to 14, clipped
+    fresh = _agent(normalize_reward=True).loss
+    assert fresh.normalized_reward(sparse, torch.zeros(1, 200, 1, dtype=torch.bool))[0, -1, 0] == 10.0
+    assert "return_var" not in _agent().loss.state_dict()  # off by default: old checkpoints load
+    # GAE reads the scaled rewards: the same weights without the option, fed the scaled rewards
+    t = 6
+    row = _trials(n=1, t=t).exclude("advantage", "value_target", "state_value", LOG_PROB_KEY)
+    done = torch.zeros(1, t, 1, dtype=torch.bool)
+    row["next"] = TensorDict(
+        {"observation": torch.randn(1, t, 2), "prev_action": torch.zeros(1, t, 2),
+         "prev_reward": torch.randn(1, t, 1), "reward": torch.randn(1, t, 1) * 4, "done": done,
+         "terminated": done.clone()}, [1, t],
+    )  # fmt: skip
+    torch.manual_seed(3)
+    scaled_agent = _agent(normalize_reward=True, gamma=0.9)
+    torch.manual_seed(3)
+    plain_agent = _agent(gamma=0.9)
+    out = scaled_agent.loss.advantages(row.clone())
+    by_hand = row.clone()
+    by_hand["next", "reward"] = row["next", "reward"] / (scaled_agent.loss.return_var + 1e-8).sqrt().float()
+    torch.testing.assert_close(out["advantage"], plain_agent.loss.advantages(by_hand)["advantage"])
+    torch.testing.assert_close(out["next", "reward"], row["next", "reward"])  # the batch keeps the raw ones
+
+
 def test_state_is_carried_across_the_episodes_of_a_trial_and_reset_between_trials():
     torch.manual_seed(0)
     env = make_trial_env("SemiCircle", seed=3, episodes_per_trial=2, expose_state=True)

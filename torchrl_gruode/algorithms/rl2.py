@@ -102,6 +102,12 @@ class RL2Loss(LossModule):
         clip_value: None, or keep ``V`` within ``clip_value`` of the collected value
             (``ClipPPOLoss``'s ``clip_value``: the larger of the clipped and unclipped errors,
             VariBAD's ``ppo_use_clipped_value_loss`` with its ``ppo_clip_param``).
+        normalize_reward: GAE (and so the value targets) reads each reward divided by the
+            running standard deviation of the discounted return (all steps of every
+            collected batch so far; the return restarts at each trial start) and clipped to
+            ``[-10, 10]``: VariBAD's ``norm_rew_for_policy`` (OpenAI baselines'
+            ``VecNormalize``). The encoders still read the raw rewards, as VariBAD's. The
+            running moments are buffers of the loss: checkpoints keep them.
         gamma, gae_lambda: ``GAE``'s.
         kl_weight, kl_prior, kl_reduction: the context KL terms
             (:class:`~torchrl_gruode.objectives.ContextKLLoss`).
@@ -130,6 +136,7 @@ class RL2Loss(LossModule):
         normalize_advantage: bool = True,
         critic_loss: str = "l2",
         clip_value: float | None = None,
+        normalize_reward: bool = False,
         gamma: float = 0.99,
         gae_lambda: float = 0.95,
         kl_weight: float = 0.0,
@@ -137,6 +144,12 @@ class RL2Loss(LossModule):
         kl_reduction: str = "sum",
     ):
         super().__init__()
+        self.normalize_reward = bool(normalize_reward)
+        self.gamma = float(gamma)
+        if self.normalize_reward:  # baselines' RunningMeanStd of the discounted return
+            self.register_buffer("return_mean", torch.zeros((), dtype=torch.float64))
+            self.register_buffer("return_var", torch.ones((), dtype=torch.float64))
+            self.register_buffer("return_count", torch.tensor(1e-4, dtype=torch.float64))
         self.shared_encoder = critic_encoder is None or critic_encoder is actor_encoder
         self.actor_encoder = actor_encoder
         self.critic_encoder = actor_encoder if self.shared_encoder else critic_encoder
@@ -192,11 +205,14 @@ class RL2Loss(LossModule):
         rows.set(STATE_VALUE, values[:, :-1])
         rows.set(("next", STATE_VALUE), values[:, 1:])
         done = rows.get(("next", keys.DONE))
+        reward = rows.get(("next", keys.REWARD))
+        if self.normalize_reward:
+            reward = self.normalized_reward(reward, rows.get(keys.IS_INIT))
         est = TensorDict(
             {
                 STATE_VALUE: values[:, :-1],
                 "next": {
-                    STATE_VALUE: values[:, 1:], keys.REWARD: rows.get(("next", keys.REWARD)),
+                    STATE_VALUE: values[:, 1:], keys.REWARD: reward,
                     keys.DONE: done, keys.TERMINATED: done,  # the trial's end is its horizon
                 },
             },
@@ -206,6 +222,32 @@ class RL2Loss(LossModule):
         rows.set(ADVANTAGE, est.get(ADVANTAGE))
         rows.set(VALUE_TARGET, est.get(VALUE_TARGET))
         return rows
+
+    @torch.no_grad()
+    def normalized_reward(self, reward: Tensor, is_init: Tensor) -> Tensor:
+        """``reward`` (``[rows, time, 1]``) over the running std of the discounted return, clipped.
+
+        The return ``R_t = gamma * R_{t-1} + r_t`` restarts at each trial start
+        (``is_init``); the running moments take every ``R_t`` of the batch (Chan et al.'s
+        parallel update, as baselines' ``RunningMeanStd.update``), then each reward is divided by
+        ``sqrt(var + 1e-8)`` and clipped to ``[-10, 10]``. Baselines updates the moments
+        step by step before scaling each step's reward; here the batch's update comes
+        first, then the whole batch is scaled.
+        """
+        returns = torch.empty_like(reward, dtype=torch.float64)
+        running = torch.zeros_like(reward[:, 0], dtype=torch.float64)
+        start = is_init.reshape(reward.shape).bool()
+        for t in range(reward.shape[1]):
+            running = torch.where(start[:, t], 0.0, running) * self.gamma + reward[:, t].double()
+            returns[:, t] = running
+        batch_mean, batch_var, n = returns.mean(), returns.var(unbiased=False), returns.numel()
+        total = self.return_count + n
+        delta = batch_mean - self.return_mean
+        m2 = self.return_var * self.return_count + batch_var * n + delta.pow(2) * self.return_count * n / total
+        self.return_mean.add_(delta * n / total)
+        self.return_var.copy_(m2 / total)
+        self.return_count.copy_(total)
+        return (reward / (self.return_var + 1e-8).sqrt().to(reward.dtype)).clamp(-10.0, 10.0)
 
     def keep_collected_features(self, rows: TensorDictBase, features: Tensor) -> None:
         """A hook of :meth:`advantages`: ``features`` are the critic encoder's over ``rows``
@@ -339,6 +381,9 @@ class RL2(Algorithm):
         clip_value: None (default), or a number > 0: the value error is the larger of the
             unclipped one and that of ``V`` kept within ``clip_value`` of its value at
             collection (VariBAD's clipped value loss, with ``clip_epsilon``'s value there).
+        normalize_reward: scale the rewards GAE reads by the running std of the discounted
+            return, clipped to ``[-10, 10]`` (VariBAD's ``norm_rew_for_policy``; see
+            :class:`RL2Loss`).
         gae_lambda: GAE's lambda, in [0, 1].
         normalize_advantage: standardise the advantages of each minibatch.
         ppo_epochs: passes over each collected batch (>= 1).
@@ -380,6 +425,7 @@ class RL2(Algorithm):
         critic_coef: float = 0.5,
         critic_loss: str = "l2",
         clip_value: float | None = None,
+        normalize_reward: bool = False,
         gae_lambda: float = 0.95,
         normalize_advantage: bool = True,
         ppo_epochs: int = 2,
@@ -398,6 +444,7 @@ class RL2(Algorithm):
             number = isinstance(clip_value, int | float) and not isinstance(clip_value, bool)
             clip_value = float(_check(clip_value, "clip_value", "None or a number > 0", number and clip_value > 0))
         self.clip_value = clip_value
+        self.normalize_reward = bool(normalize_reward)
         self.gae_lambda = float(_check(gae_lambda, "gae_lambda", "in [0, 1]", 0 <= gae_lambda <= 1))
         self.normalize_advantage = bool(normalize_advantage)
         self.ppo_epochs = _positive_int(ppo_epochs, "ppo_epochs")
@@ -469,7 +516,7 @@ class RL2(Algorithm):
         return dict(
             clip_epsilon=self.clip_epsilon, entropy_coef=self.entropy_coef,
             critic_coef=self.critic_coef, normalize_advantage=self.normalize_advantage,
-            critic_loss=self.critic_loss, clip_value=self.clip_value,
+            critic_loss=self.critic_loss, clip_value=self.clip_value, normalize_reward=self.normalize_reward,
             gamma=loss_options["gamma"], gae_lambda=self.gae_lambda,
             kl_weight=loss_options.get("kl_weight", 0.0), kl_prior=loss_options.get("kl_prior", "previous"),
             kl_reduction=loss_options.get("kl_reduction", "sum"),
@@ -524,6 +571,7 @@ class RL2Config(AlgoConfig):
     critic_coef: float = _option("critic_coef")
     critic_loss: str = _option("critic_loss")  # l2 | smooth_l1 (VariBAD's Huber)
     clip_value: Optional[float] = _option("clip_value")  # noqa: UP045 (null: no value clipping)
+    normalize_reward: bool = _option("normalize_reward")  # GAE on rewards / std of the return
     gae_lambda: float = _option("gae_lambda")
     normalize_advantage: bool = _option("normalize_advantage")
     ppo_epochs: int = _option("ppo_epochs")

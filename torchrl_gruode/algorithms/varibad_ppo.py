@@ -207,6 +207,7 @@ class VariBADPPO(RL2):
         critic_coef: float = _RL2["critic_coef"].default,
         critic_loss: str = _RL2["critic_loss"].default,
         clip_value: float | None = _RL2["clip_value"].default,
+        normalize_reward: bool = _RL2["normalize_reward"].default,
         gae_lambda: float = _RL2["gae_lambda"].default,
         normalize_advantage: bool = _RL2["normalize_advantage"].default,
         ppo_epochs: int = _RL2["ppo_epochs"].default,
@@ -230,7 +231,8 @@ class VariBADPPO(RL2):
     ):
         super().__init__(
             clip_epsilon=clip_epsilon, entropy_coef=entropy_coef, critic_coef=critic_coef,
-            critic_loss=critic_loss, clip_value=clip_value, gae_lambda=gae_lambda,
+            critic_loss=critic_loss, clip_value=clip_value, normalize_reward=normalize_reward,
+            gae_lambda=gae_lambda,
             normalize_advantage=normalize_advantage, ppo_epochs=ppo_epochs, num_minibatches=num_minibatches, episodes_per_trial=episodes_per_trial, num_envs=num_envs,
             parallel_envs=parallel_envs,
         )  # fmt: skip
