@@ -198,7 +198,7 @@ def make_agent(
     num_cells: tuple[int, ...] = (256, 256),
     head_shortcut: bool = False,
     gamma: float = 0.99,
-    kl_weight: float = 0.5,
+    kl_weight: float | None = None,
     kl_prior: str = "previous",
     kl_reduction: str = "sum",
     target_encoders: bool = True,
@@ -239,7 +239,9 @@ def make_agent(
             embedding) do; False (default): the raw ``o_t`` (and ``a_t``). Ignored by the
             algorithms with heads of their own design (``Algorithm.head_shortcut`` False:
             PEARL, VariBAD, SLAC, VRM, RL2).
-        gamma, kl_weight, kl_prior, kl_reduction, target_encoders: loss options.
+        gamma, kl_weight, kl_prior, kl_reduction, target_encoders: loss options
+            (``kl_weight=None``: the algorithm's ``default_kl_weight``, the paper's 0.5 for
+            SAC and TD3, 0 for RL2 and SLAC).
         alpha_init, exploration_noise, policy_noise, noise_clip: algorithm options
             (SAC's initial entropy coefficient; TD3's noises): each goes to the
             algorithm that takes it and is ignored by the others; None keeps the
@@ -331,7 +333,8 @@ def make_agent(
     policy = TensorDictSequential(*collect_encoders, actor_head)
     loss = algorithm.make_loss(
         actor_head, critic_head, actor_encoder, None if shared_encoder else critic_encoder,
-        action_spec=spec, gamma=gamma, kl_weight=kl_weight, kl_prior=kl_prior,
+        action_spec=spec, gamma=gamma,
+        kl_weight=algorithm.default_kl_weight if kl_weight is None else kl_weight, kl_prior=kl_prior,
         kl_reduction=kl_reduction, target_encoders=target_encoders, burn_in=burn_in,
     )  # fmt: skip
     exploration_policy = algorithm.make_exploration_policy(

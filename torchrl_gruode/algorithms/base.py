@@ -72,6 +72,9 @@ class Algorithm:
             observation (and action) next to the context. True for SAC and TD3; the
             baselines with heads of their own papers' design (PEARL, VariBAD, SLAC, VRM,
             RL2) keep them and ignore the option.
+        default_kl_weight: the weight of the encoders' context KL when ``make_agent`` is given
+            none (``kl_weight=None``, the recipes' ``loss.kl_weight: null``): the paper's 0.5;
+            0 for the baselines whose papers have no such term (RL2, SLAC).
 
     Examples:
         >>> from torchrl_gruode.algorithms import get_algorithm
@@ -80,6 +83,8 @@ class Algorithm:
         ('sac', 'off_policy_slices', True, {'alpha_init': 0.1})
         >>> get_algorithm("td3").option_names()
         ('exploration_noise', 'policy_noise', 'noise_clip', 'actor_q')
+        >>> get_algorithm("sac").default_kl_weight, get_algorithm("rl2").default_kl_weight
+        (0.5, 0.0)
     """
 
     name: ClassVar[str] = ""
@@ -87,6 +92,7 @@ class Algorithm:
     has_targets: ClassVar[bool] = True
     log_prob_key: ClassVar[NestedKey | None] = None
     head_shortcut: ClassVar[bool] = False
+    default_kl_weight: ClassVar[float] = 0.5
 
     # ---------------------------------------------------------------- options
     @classmethod

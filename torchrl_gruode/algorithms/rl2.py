@@ -29,7 +29,8 @@ Pieces, all TorchRL's where TorchRL has them:
   from the value of its next step, whose state continues the trial.
 
 The context KL term of the library (``loss.kl_weight``) is added for the actor and
-critic encoders as in every algorithm here (``loss.kl_weight=0`` for Duan et al.'s RL2).
+critic encoders when its weight is > 0; by default (``loss.kl_weight: null``) it is 0, as
+Duan et al.'s RL2 has none (:attr:`RL2.default_kl_weight`).
 """
 
 from __future__ import annotations
@@ -416,6 +417,7 @@ class RL2(Algorithm):
     training = "on_policy_rollouts"
     has_targets = False
     log_prob_key = LOG_PROB_KEY
+    default_kl_weight = 0.0  # Duan et al. have no context KL
 
     def __init__(
         self,

@@ -102,6 +102,8 @@ class SLAC(SAC):
 
     #: One encoder: the actor's history (the critic reads the model's latents).
     single_encoder: ClassVar[bool] = True
+    #: SLAC's actor encoder has no context KL (the model's ELBO has its own: ``model_kl_weight``)
+    default_kl_weight: ClassVar[float] = 0.0
     head_shortcut: ClassVar[bool] = False  # its paper's heads (raw inputs)
 
     def __init__(

@@ -198,6 +198,8 @@ class VariBADPPO(RL2):
 
     #: One encoder for actor and critic: the belief (``make_agent`` then shares it).
     single_encoder: ClassVar[bool] = True
+    #: the ELBO's KL weight by default (RL2's is 0: VariBAD's KL is part of its ELBO)
+    default_kl_weight: ClassVar[float] = 0.5
 
     def __init__(
         self,

@@ -49,6 +49,7 @@ from torchrl_gruode.ode import DEFAULT_DT
 
 __all__ = [
     "ALGO_CONFIGS",
+    "algo_kl_weight",
     "LOGGER_CONFIGS",
     "RENAMED",
     "AlgoConfig",
@@ -191,7 +192,9 @@ class EncoderConfig:
 class LossConfig:
     """The context KL term added to the algorithm's loss, and the target encoders."""
 
-    kl_weight: float = _agent(0.5)  # lambda; 0: no KL term
+    # lambda; 0: no KL term; by default the algorithm's (Algorithm.default_kl_weight: the
+    # paper's 0.5 for SAC, TD3 and the others; 0 for RL2 and SLAC, whose papers have none)
+    kl_weight: float = _agent("${algo_kl_weight:${algo.name}}")
     kl_prior: str = _agent("previous")  # previous | standard
     kl_reduction: str = _agent("sum")  # sum over time | mean
     target_encoders: bool = _agent(True)  # target critic (TD3: and actor) keep a Polyak copy
@@ -449,4 +452,17 @@ def agent_fields(node: DictConfig, prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def algo_kl_weight(name: str) -> float:
+    """The ``${algo_kl_weight:<algo>}`` resolver, ``loss.kl_weight``'s default: that algorithm's
+    ``default_kl_weight`` (registered on import, with the schemas).
+
+    Examples:
+        >>> algo_kl_weight("sac"), algo_kl_weight("rl2")
+        (0.5, 0.0)
+    """
+    return float(get_algorithm(name).default_kl_weight)
+
+
+if not OmegaConf.has_resolver("algo_kl_weight"):
+    OmegaConf.register_new_resolver("algo_kl_weight", algo_kl_weight)
 register_schemas()
