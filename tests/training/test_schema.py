@@ -281,3 +281,17 @@ def test_an_irregular_task_with_an_encoder_that_ignores_dt_warns():
         warnings.simplefilter("error")  # no warning once the encoder reads dt, or on a regular task
         assert agent_kwargs(config("env=Pendulum-V-irregular", "experiment=irregular"))["dt_key"] == "dt"
         assert agent_kwargs(config("env=Pendulum-V"))["dt_key"] is None
+
+
+@pytest.mark.parametrize(("algo", "expected"), [("sac", 0.5), ("td3", 0.5), ("rl2", 0.0), ("slac", 0.0)])
+def test_the_kl_weight_defaults_to_the_algorithms(algo, expected):
+    """loss.kl_weight's default is the algorithm's default_kl_weight (the paper's 0.5; none in
+    Duan et al.'s RL2 or in SLAC); an explicit value wins; the recorded config holds the number."""
+    cfg = config(f"algo={algo}")
+    assert cfg.loss.kl_weight == expected == get_algorithm(algo).default_kl_weight
+    assert OmegaConf.to_container(cfg, resolve=True)["loss"]["kl_weight"] == expected
+    assert agent_kwargs(cfg)["kl_weight"] == expected
+    assert config(f"algo={algo}", "loss.kl_weight=0.25").loss.kl_weight == 0.25
+    agent = make_agent(2, 1, algo=algo, encoder="gru", hidden_size=4, num_cells=(4,))  # kl_weight=None
+    weights = {float(m.weight) for m in agent.loss.modules() if type(m).__name__ == "ContextKLLoss"}
+    assert weights == {expected}
