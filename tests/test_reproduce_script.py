@@ -104,7 +104,7 @@ def test_the_model_based_baselines_run_as_their_code(tmp_path):
         if "slac" in folder:
             assert "loss.kl_weight=0" in ov, ov
         else:
-            assert "algo=vrm" in ov
+            assert "algo=vrm" in ov and "algo.decode_from=prior" in ov and "algo.cell_reads_action=false" in ov
             assert ("encoder.burn_in=64" in ov) == task.startswith("CartPole"), ov
 
 

@@ -158,6 +158,42 @@ def test_the_scan_matches_pytorch_cells_and_the_posterior_module(cell):
     torch.testing.assert_close(out.posterior_loc, torch.stack(q_locs, 1), rtol=1e-5, atol=1e-6)
 
 
+def test_vrm_codes_options_decode_the_prior_and_keep_the_action_out_of_the_cell():
+    """decode_from="prior": x_t decoded from p(z_t | d_{t-1}, a_{t-1}) (its mean without sampling,
+    a reparameterised sample with); cell_reads_action=False: the cell reads [phi(x_t), z_t], as
+    VRM's vrdm.py, checked against nn.LSTMCell called plainly."""
+    torch.manual_seed(9)
+    model = tiny_model(decode_from="prior", cell_reads_action=False)
+    assert model.cell.input_size == 8 + 3  # phi's features and z: no action
+    x, a, is_init, _ = model_batch(seed=9)
+    out = model.scan(x, a, is_init, sample=False)
+    phi, state, states = model.features(x), (torch.zeros(2, 4), torch.zeros(2, 4)), []
+    for t in range(x.shape[1]):
+        keep = (~is_init[:, t]).float()
+        state = (state[0] * keep, state[1] * keep)
+        q_loc, _ = model.posterior(state[0], a[:, t], phi[:, t])  # the posterior still reads a_{t-1}
+        state = model.cell(torch.cat([phi[:, t], q_loc], -1), state)
+        states.append(state[0])
+    torch.testing.assert_close(out.state, torch.stack(states, 1), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(out.decoder_loc, model.decoder(out.prev_state, out.prior_loc)[0])
+    sampled = model.scan(x, a, is_init)
+    nll = vrnn_elbo(sampled, x, torch.ones(2, 6, dtype=torch.bool), observation_size=OBS)["observation_nll"]
+    prior_params = list(model.prior.parameters())
+    grads = torch.autograd.grad(nll, prior_params, allow_unused=True)
+    assert all(g is not None and g.abs().sum() > 0 for g in grads)  # the reconstruction trains the prior
+    default = tiny_model()
+    grads = torch.autograd.grad(vrnn_elbo(default.scan(x, a, is_init), x, torch.ones(2, 6, dtype=torch.bool),
+                                          observation_size=OBS)["observation_nll"], list(default.prior.parameters()),
+                                allow_unused=True)  # fmt: skip
+    assert all(g is None for g in grads)  # from the posterior (the paper's ELBO) it does not
+    with pytest.raises(ValueError, match=r"decode_from='both' is not supported; expected one of \('posterior', 'prior'\)"):
+        tiny_model(decode_from="both")
+    with pytest.raises(ValueError, match=r"decode_from='next' is not supported"):
+        VRM(decode_from="next")
+    agent = tiny_agent(decode_from="prior", cell_reads_action=False)
+    assert all(m.decode_from == "prior" and not m.cell_reads_action for m in agent.actor_encoder.models)
+
+
 def test_acting_steps_reproduce_the_training_pass():
     """The encoder's TensorDict step, carried through ("next", state), gives the states of the window
     pass (with no exploration type set both feed the posterior's mean)."""

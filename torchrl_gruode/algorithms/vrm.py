@@ -44,7 +44,7 @@ from torchrl.data import TensorSpec
 
 from torchrl_gruode.algorithms.base import register_algorithm
 from torchrl_gruode.algorithms.sac import SAC
-from torchrl_gruode.modules.vrm_model import CELLS, VRMEncoder
+from torchrl_gruode.modules.vrm_model import CELLS, DECODE_FROM, VRMEncoder
 from torchrl_gruode.objectives.vrm import VRMLoss
 from torchrl_gruode.training.schema import SACConfig, register_algo_config
 
@@ -102,6 +102,10 @@ class VRM(SAC):
             paper writes it.
         pretrain_updates: the first updates train the first-impression model only (see the
             module's docstring); 0 freezes it at its initialisation.
+        decode_from: ``"posterior"`` (the paper's ELBO) or ``"prior"`` (VRM's public code,
+            a one-step prediction): the sample of ``z_t`` the decoder reads.
+        cell_reads_action: the models' cells read ``a_{t-1}`` (False: VRM's code, whose cell
+            reads ``[phi(x_t), z_t]``).
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
@@ -135,6 +139,8 @@ class VRM(SAC):
         model_lr: float = 8e-4,
         model_kl_weight: float | None = None,
         pretrain_updates: int = 5000,
+        decode_from: str = "posterior",
+        cell_reads_action: bool = True,
     ):
         super().__init__(alpha_init=alpha_init)
         self.latent_size = _int_at_least(latent_size, 1, "latent_size")
@@ -149,6 +155,10 @@ class VRM(SAC):
             None if model_kl_weight is None else _number(model_kl_weight, "model_kl_weight", positive=False)
         )
         self.pretrain_updates = _int_at_least(pretrain_updates, 0, "pretrain_updates")
+        if decode_from not in DECODE_FROM:
+            raise ValueError(f"decode_from={decode_from!r} is not supported; expected one of {DECODE_FROM}")
+        self.decode_from = decode_from
+        self.cell_reads_action = bool(cell_reads_action)
 
     def make_encoder(
         self, observation_size: int, action_size: int, *, name: str = "actor", dt_key=None, **encoder_options
@@ -159,7 +169,7 @@ class VRM(SAC):
         return VRMEncoder(
             observation_size, action_size, latent_size=self.latent_size, rnn_size=self.rnn_size,
             cell=self.cell, layers=self.model_layers, decoder_layers=self.decoder_layers,
-            dt_key=dt_key, name=name,
+            decode_from=self.decode_from, cell_reads_action=self.cell_reads_action, dt_key=dt_key, name=name,
         )  # fmt: skip
 
     def make_loss(
@@ -249,6 +259,8 @@ class VRMConfig(SACConfig):
     model_lr: float = _option("model_lr")
     model_kl_weight: Optional[float] = _option("model_kl_weight")  # noqa: UP045 (null: VRM's code's balance)
     pretrain_updates: int = _option("pretrain_updates")
+    decode_from: str = _option("decode_from")  # posterior (the paper's ELBO) | prior (VRM's code)
+    cell_reads_action: bool = _option("cell_reads_action")  # false: VRM's code's cell [phi(x), z]
 
 
 register_algo_config(VRMConfig)

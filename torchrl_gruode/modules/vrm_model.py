@@ -12,6 +12,12 @@ the reward received on arriving at it, as VRM's ``x``) and the previous action
 * a Gaussian decoder ``p(x_t | d_{t-1}, z_t)`` of the observation and the reward (one
   Gaussian over ``x``, its scale predicted, as VRM's ``sig_scale="auto"``).
 
+Two options follow VRM's public code (``vrdm.py``) where it differs from the paper's ELBO:
+``decode_from="prior"`` decodes ``x_t`` from a sample of the prior ``p(z_t | d_{t-1},
+a_{t-1})`` (its ``forward_generative``: a one-step prediction) instead of the posterior's
+(``"posterior"``, the default, the paper's ELBO), and ``cell_reads_action=False`` feeds the
+cell ``[phi(x_t), z_t]`` only (its ``rnn``: the action reaches ``d`` through ``z``).
+
 Hidden layers use ``tanh`` (VRM's ``feedforward_actfun_rnn``); predicted scales are
 ``softplus(.) + min_scale``. The state is zero at an episode start (``is_init``) and at a
 window start (no state crosses a window; the loss's ``burn_in`` warms it up), where the
@@ -49,10 +55,13 @@ from torchrl.modules import MLP
 from torchrl_gruode import keys
 from torchrl_gruode.modules.encoders import require_key
 
-__all__ = ["CELLS", "MODEL_NAMES", "VRMEncoder", "VRNNOutput", "VariationalRNN"]
+__all__ = ["CELLS", "DECODE_FROM", "MODEL_NAMES", "VRMEncoder", "VRNNOutput", "VariationalRNN"]
 
 #: The recurrent cells a :class:`VariationalRNN` can use (VRM: ``"lstm"``).
 CELLS = ("lstm", "gru")
+#: Which sample of ``z_t`` the decoder reads: the posterior's (the paper's ELBO) or the prior's
+#: (VRM's code).
+DECODE_FROM = ("posterior", "prior")
 #: VRM's two models, in the order their states are concatenated.
 MODEL_NAMES = ("first_impression", "keep_learning")
 
@@ -136,6 +145,10 @@ class VariationalRNN(nn.Module):
         decoder_layers: hidden sizes of the decoder (VRM: ``[128, 128]``).
         use_dt: the recurrence also reads the step's interval ``dt`` (irregular tasks).
         min_scale: the floor of every predicted scale (VRM's ``SIG_MIN``: 1e-3).
+        decode_from: ``"posterior"`` (the paper's ELBO) or ``"prior"`` (VRM's code): the
+            sample of ``z_t`` the decoder reads.
+        cell_reads_action: the cell reads ``a_{t-1}`` next to ``[phi(x_t), z_t]``
+            (False: VRM's code; ``dt`` is still read with ``use_dt``).
 
     Examples:
         >>> model = VariationalRNN(3, 1, latent_size=2, rnn_size=4, layers=(8,), decoder_layers=(8,))
@@ -161,8 +174,14 @@ class VariationalRNN(nn.Module):
         decoder_layers: Sequence[int] = (128, 128),
         use_dt: bool = False,
         min_scale: float = 1e-3,
+        decode_from: str = "posterior",
+        cell_reads_action: bool = True,
     ):
         super().__init__()
+        if decode_from not in DECODE_FROM:
+            raise ValueError(f"decode_from={decode_from!r} is not supported; expected one of {DECODE_FROM}")
+        self.decode_from = decode_from
+        self.cell_reads_action = bool(cell_reads_action)
         self.input_size = _check_size(input_size, "input_size")
         self.action_size = _check_size(action_size, "action_size")
         self.latent_size = _check_size(latent_size, "latent_size")
@@ -176,14 +195,15 @@ class VariationalRNN(nn.Module):
             raise ValueError(f"min_scale must be > 0, got min_scale={min_scale}")
         self.use_dt = bool(use_dt)
         step = action_size + int(self.use_dt)  # what the transition reads besides d: a_{t-1}, [dt_t]
-        feature_size = layers[-1]
+        feature_size = self.feature_size = layers[-1]
         self.features = MLP(
             in_features=input_size, out_features=feature_size, num_cells=list(layers), activation_class=nn.Tanh
         )
         self.prior = _GaussianNet(rnn_size + step, latent_size, layers, min_scale)
         self.posterior = _GaussianNet(rnn_size + step + feature_size, latent_size, layers, min_scale)
         cell_cls = nn.LSTMCell if cell == "lstm" else nn.GRUCell
-        self.cell = cell_cls(feature_size + latent_size + step, rnn_size)
+        cell_step = step - (0 if self.cell_reads_action else action_size)  # [a_{t-1}], [dt_t]
+        self.cell = cell_cls(feature_size + latent_size + cell_step, rnn_size)
         self.decoder = _GaussianNet(rnn_size + latent_size, input_size, decoder_layers, min_scale)
 
     @property
@@ -216,13 +236,14 @@ class VariationalRNN(nn.Module):
         post = nn.functional.linear(torch.cat([trans, phi], -1), first.weight[:, r:], first.bias)
         w = self.cell.weight_ih  # columns: phi, z, trans (the order of the cell's input)
         w_in = torch.cat([w[:, :f], w[:, f + z :]], 1)
-        return post, nn.functional.linear(torch.cat([phi, trans], -1), w_in, self.cell.bias_ih)
+        cell_trans = trans if self.cell_reads_action else trans[..., self.action_size :]
+        return post, nn.functional.linear(torch.cat([phi, cell_trans], -1), w_in, self.cell.bias_ih)
 
     def _step_weights(self) -> tuple:
         """The recurrence's own weights: the ``d`` columns of the posterior's first layer, the
         ``z`` columns of the cell's input projection (contiguous, once per pass) and the
         posterior's later layers."""
-        f = self.cell.input_size - self.latent_size - (self.action_size + int(self.use_dt))
+        f = self.feature_size
         w_d = self.posterior.mlp[0].weight[:, : self.rnn_size].contiguous()
         w_z = self.cell.weight_ih[:, f : f + self.latent_size].contiguous()
         return w_d, w_z, tuple(self.posterior.mlp)[1:]
@@ -230,7 +251,7 @@ class VariationalRNN(nn.Module):
     def _step(self, post_x, cell_x, state, eps, weights):
         """One step from the precomputed inputs: ``(q_loc, q_scale, z, next state)``.
 
-        The same math as ``posterior(d, a, [dt], phi)`` followed by ``cell([phi, z, a, [dt]], state)``
+        The same math as ``posterior(d, a, [dt], phi)`` followed by ``cell([phi, z, [a], [dt]], state)``
         (PyTorch's ``LSTMCell`` / ``GRUCell`` equations), with the parts that do not depend on the
         recurrence computed once per window.
         """
@@ -303,7 +324,10 @@ class VariationalRNN(nn.Module):
         prev_state = torch.stack(prev, 1)
         z = torch.stack(zs, 1)
         p_loc, p_scale = self.prior(prev_state, trans)  # no feedback: all steps at once
-        x_loc, x_scale = self.decoder(prev_state, z)
+        decoded = z
+        if self.decode_from == "prior":  # VRM's code: a reparameterised sample of the prior
+            decoded = p_loc + p_scale * torch.randn_like(p_loc) if sample else p_loc
+        x_loc, x_scale = self.decoder(prev_state, decoded)
         return VRNNOutput(
             state=torch.stack(new_states, 1), prev_state=prev_state, z=z,
             posterior_loc=torch.stack(q_locs, 1), posterior_scale=torch.stack(q_scales, 1),
@@ -352,8 +376,8 @@ class VRMEncoder(TensorDictModuleBase):
         action_size: features of the action.
 
     Keyword Args:
-        latent_size, rnn_size, cell, layers, decoder_layers: each model's sizes
-            (:class:`VariationalRNN`).
+        latent_size, rnn_size, cell, layers, decoder_layers, decode_from, cell_reads_action:
+            each model's sizes and options (:class:`VariationalRNN`).
         dt_key: where the interval is read (irregular tasks), or None: the models ignore it.
         name: prefix of the keys it writes (``"<name>_context"``, ``"<name>_vrm_*"``).
         observation_key, prev_action_key, prev_reward_key: what it reads.
@@ -380,6 +404,8 @@ class VRMEncoder(TensorDictModuleBase):
         cell: str = "lstm",
         layers: Sequence[int] = (128,),
         decoder_layers: Sequence[int] = (128, 128),
+        decode_from: str = "posterior",
+        cell_reads_action: bool = True,
         dt_key: NestedKey | None = None,
         name: str = "actor",
         observation_key: NestedKey = keys.OBSERVATION,
@@ -390,7 +416,8 @@ class VRMEncoder(TensorDictModuleBase):
         self.observation_size = _check_size(observation_size, "observation_size")
         self.action_size = _check_size(action_size, "action_size")
         sizes = dict(latent_size=latent_size, rnn_size=rnn_size, cell=cell, layers=layers,
-                     decoder_layers=decoder_layers, use_dt=dt_key is not None)  # fmt: skip
+                     decoder_layers=decoder_layers, use_dt=dt_key is not None, decode_from=decode_from,
+                     cell_reads_action=cell_reads_action)  # fmt: skip
         self.first_impression = VariationalRNN(observation_size + 1, action_size, **sizes)
         self.keep_learning = VariationalRNN(observation_size + 1, action_size, **sizes)
         self.rnn_size = rnn_size
