@@ -120,18 +120,22 @@ def test_different_seeds_draw_different_task_sequences():
     assert first_tasks(0) != first_tasks(1)
 
 
-def test_robot_is_put_back_between_rollouts():
-    env = make_env("SemiCircle", seed=0, expose_state=True, start="origin")
+@pytest.mark.parametrize("boundary", ["last", "reset"])
+def test_robot_is_put_back_between_rollouts(boundary):
+    env = make_env("SemiCircle", seed=0, expose_state=True, start="origin", rollout_boundary=boundary)
     actions = iter(torch.tensor([[1.0, 0.5]]).expand(120, 2))
     td = env.rollout(120, lambda td: td.set("action", next(actions)))
     env.close()
     pos, flag = td["observation"][:, :2], td["observation"][:, 2]
     # a step moves by 0.1 * action: after k steps the robot is at k * (0.1, 0.05)
     np.testing.assert_allclose(pos[59].numpy(), [5.9, 2.95], rtol=1e-5)
-    # the step that ends rollout 1 returns the start of rollout 2 with the rollout flag
-    # (pomdp-baselines' done_mdp), the task is kept
-    np.testing.assert_array_equal(td["next", "observation"][59].numpy(), [0.0, 0.0, 1.0])
-    np.testing.assert_array_equal(pos[60].numpy(), [0.0, 0.0])
+    # the step that ends rollout 1 returns, with the rollout flag (pomdp-baselines' done_mdp),
+    # the rollout's last position ("last": as pomdp-baselines and VariBAD) or the start of
+    # rollout 2 ("reset"); the robot is back at its start either way, the task is kept
+    boundary_obs = [6.0, 3.0, 1.0] if boundary == "last" else [0.0, 0.0, 1.0]
+    np.testing.assert_allclose(td["next", "observation"][59].numpy(), boundary_obs, rtol=1e-5)
+    np.testing.assert_allclose(pos[60].numpy(), boundary_obs[:2], rtol=1e-5)
+    np.testing.assert_allclose(pos[61].numpy(), [0.1, 0.05], rtol=1e-5)  # one step from the start
     np.testing.assert_allclose(pos[119].numpy(), [5.9, 2.95], rtol=1e-5)
     assert flag.nonzero().squeeze(-1).tolist() == [60]  # the reset's flag is 0, so is every other step's
     assert td["next", "observation"][:, 2].nonzero().squeeze(-1).tolist() == [59, 119]  # the rollouts' ends
@@ -147,7 +151,8 @@ def test_semicircle_starts_each_rollout_uniformly_in_the_box_of_the_code_the_pap
         tds = [env.rollout(120, lambda td: td.set("action", torch.zeros(2))) for _ in range(2)]
         env.close()
         assert all(torch.equal(td["observation"][59], td["observation"][0]) for td in tds)
-        return torch.cat([td["observation"][::60, :2] for td in tds])
+        # a rollout's start shows one step in (rollout_boundary="last"): steps 0 and 61
+        return torch.cat([td["observation"][[0, 61], :2] for td in tds])
 
     first = starts(0)
     assert first.shape == (4, 2) and len({tuple(x.tolist()) for x in first}) == 4  # one per rollout
@@ -257,3 +262,7 @@ def test_the_recipes_evaluation_visits_each_held_out_task_once(name, n_eval, ste
         make_env(name, task_order="shuffled")
     with pytest.raises(ValueError, match="task_order='cycle' is not supported on 'Pendulum-V'"):
         make_env("Pendulum-V", task_order="cycle")
+    with pytest.raises(ValueError, match=r"rollout_boundary='next' is not supported; expected one of \('last', 'reset'\)"):
+        make_env(name, rollout_boundary="next")
+    with pytest.raises(ValueError, match="rollout_boundary='reset' is not supported on 'Pendulum-V'"):
+        make_env("Pendulum-V", rollout_boundary="reset")

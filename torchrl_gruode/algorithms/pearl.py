@@ -25,10 +25,11 @@ rollout of 75 steps every episode acts on a prior draw, as PEARL's first traject
 task does). The
 evaluation policy draws ``z`` the same way and acts deterministically
 (``tanh(loc)``), as PEARL's evaluation samples ``z`` and takes the policy's mean.
-The transition that ends a rollout has the next rollout's first observation as its
-``o'`` (the robot's reset position), in training and acting alike; on a task of several
-rollouts that observation carries the rollout flag (:mod:`torchrl_gruode.envs.meta`), so
-the encoder can tell it from a move.
+The transition that ends a rollout has the rollout's last observation as its ``o'``
+(``rollout_boundary="last"``, the default; ``"reset"``: the next rollout's first) and the
+next transition starts from it; on a task of several rollouts that observation carries the
+rollout flag (:mod:`torchrl_gruode.envs.meta`), so the encoder can tell the jump back to
+the start from a move.
 
 What the encoder options of the recipes (``encoder.*``: core, sizes, embeddings) and the
 context KL options (``loss.kl_weight``, ``kl_prior``, ``kl_reduction``,

@@ -3,7 +3,10 @@
 Each episode draws one task from a fixed task set and keeps it for the whole
 episode, which is made of several rollouts: between two rollouts the robot is put
 back at its start, the task stays. The observation returned by the step that ends a
-rollout is the first observation of the next one.
+rollout is, by default (``rollout_boundary="last"``), the rollout's last one, as in
+pomdp-baselines' and VariBAD's ``VariBadWrapper``: the robot is already back at its start
+and the next step moves it from there, so the agent first sees the new rollout one step
+in; ``rollout_boundary="reset"`` returns the next rollout's first observation instead.
 
 The task sets are drawn once from a fixed generator (seed :data:`TASK_SET_SEED`,
 independent of the env seed) and split into train and eval tasks (Wind's are
@@ -16,10 +19,9 @@ observation a **rollout flag**: 1.0 on the observation returned by a step that e
 rollout, else 0.0 (the reset's included). The code the paper runs (pomdp-baselines'
 ``VariBadWrapper``, from VariBAD, with ``add_done_info`` whenever a task has more than one
 rollout) appends the same ``done_mdp`` flag, so a policy without memory of the step count
-still learns where the robot was put back. One difference: there, the observation with
-flag 1 is the rollout's last state and the next step starts from the reset state the agent
-never sees; here it is the reset state itself (the observation an agent acts on next), as
-the paragraph above says. Wind (one rollout) has no flag, as there.
+still learns where the robot was put back (with ``rollout_boundary="last"`` the flagged
+observation is the rollout's last state, as there; with ``"reset"`` the new start).
+Wind (one rollout) has no flag, as there.
 
 The point robots also report whether a step reached the goal (``info["goal_reached"]``;
 :data:`~torchrl_gruode.keys.GOAL_REACHED` in the TorchRL env): the off-policy losses take
@@ -60,6 +62,7 @@ __all__ = [
     "TASK_SET_SEED",
     "HalfCheetahDirEnv",
     "MetaTaskEnv",
+    "ROLLOUT_BOUNDARIES",
     "SemiCircleEnv",
     "WindEnv",
     "half_cheetah_dir_task_set",
@@ -144,6 +147,9 @@ class MetaTaskEnv(gym.Env):
             ``"cycle"`` (the tasks in turn, the first after a seeded reset: ``n`` episodes
             after a seed visit each of ``n`` tasks once, as pomdp-baselines' evaluation of
             every held-out task); set it with :meth:`set_task_order`.
+        rollout_boundary: what a rollout's last step returns, one of
+            :data:`ROLLOUT_BOUNDARIES` (``"last"`` by default); set it with
+            :meth:`set_rollout_boundary`.
 
     Examples:
         >>> env = SemiCircleEnv()  # a MetaTaskEnv with 80 goals, 2 rollouts of 60 steps
@@ -180,6 +186,7 @@ class MetaTaskEnv(gym.Env):
             )
         self.task_index = None if task_index is None else int(task_index)
         self.task_order = "random"
+        self.rollout_boundary = "last"
         self._next_task = 0
         self.task_id = 0 if task_index is None else self.task_index
         self.task = self.tasks[self.task_id]
@@ -192,6 +199,14 @@ class MetaTaskEnv(gym.Env):
         if order not in TASK_ORDERS:
             raise ValueError(f"task_order={order!r} is not supported; expected one of {TASK_ORDERS}.")
         self.task_order = order
+
+    def set_rollout_boundary(self, boundary: str) -> None:
+        """What the step that ends a rollout returns: ``"last"`` or ``"reset"``."""
+        if boundary not in ROLLOUT_BOUNDARIES:
+            raise ValueError(
+                f"rollout_boundary={boundary!r} is not supported; expected one of {ROLLOUT_BOUNDARIES}."
+            )
+        self.rollout_boundary = boundary
 
     @property
     def rollout_flag(self) -> bool:
@@ -239,13 +254,19 @@ class MetaTaskEnv(gym.Env):
         self._t += 1
         ended = self._t % self.rollout_len == 0
         if ended and self._t < self.max_steps:
-            obs = self._reset_robot()  # next rollout of the same task
+            start = self._reset_robot()  # next rollout of the same task
+            if self.rollout_boundary == "reset":
+                obs = start
         return self._observe(obs, ended), reward, False, False, info
 
     def goal_reached(self) -> bool:
         """Whether the robot is at the task's goal now (tasks with ``has_goal``)."""
         raise NotImplementedError
 
+
+#: what the step that ends a rollout returns (``MetaTaskEnv.rollout_boundary``): the rollout's
+#: last observation (pomdp-baselines', VariBAD's) or the next rollout's first
+ROLLOUT_BOUNDARIES = ("last", "reset")
 
 #: how an episode's task is chosen when no ``task_index`` pins it (``MetaTaskEnv.task_order``):
 #: drawn with the env's generator, or the set's tasks in turn from the first after a seeded reset

@@ -39,7 +39,15 @@ from .irregular import (
     IrregularObservationTimes,
     IrregularPendulumEnv,
 )
-from .meta import STARTS, TASK_ORDERS, TASK_SETS, HalfCheetahDirEnv, SemiCircleEnv, WindEnv
+from .meta import (
+    ROLLOUT_BOUNDARIES,
+    STARTS,
+    TASK_ORDERS,
+    TASK_SETS,
+    HalfCheetahDirEnv,
+    SemiCircleEnv,
+    WindEnv,
+)
 from .observation import PartialObservation, observed_indices
 from .task_env import TaskEnv
 
@@ -95,10 +103,12 @@ def _mujoco(module: str, cls_name: str, **kwargs: Any) -> Callable[..., gym.Env]
 
 def _meta(cls: type) -> Callable[..., gym.Env]:
     def build(
-        irregular: bool, task_set: str = "train", task_index: int | None = None, task_order: str = "random", **options
+        irregular: bool, task_set: str = "train", task_index: int | None = None, task_order: str = "random",
+        rollout_boundary: str = "last", **options,
     ) -> gym.Env:
         env = cls(task_set=task_set, task_index=task_index, **options)
         env.set_task_order(task_order)
+        env.set_rollout_boundary(rollout_boundary)
         return env
 
     return build
@@ -266,6 +276,7 @@ _OPTION_DEFAULTS: dict[str, Any] = {
     "dynamics": "v1",
     "start": None,
     "task_order": "random",
+    "rollout_boundary": "last",
 }
 #: what the collector's random frames draw from (``make_env(random_actions=...)``)
 RANDOM_ACTIONS = ("spec", "native")
@@ -273,7 +284,7 @@ RANDOM_ACTIONS = ("spec", "native")
 PREV_REWARDS = ("reward", "unscaled")
 _GYM_OPTIONS = (
     "expose_state", "dt_sampling", "delta", "scale_reward", "task_set", "task_index", "render_mode",
-    "dynamics", "start", "task_order",
+    "dynamics", "start", "task_order", "rollout_boundary",
 )  # fmt: skip
 #: the systems with a ``start`` option (the point robots of :mod:`~.meta`)
 _POINT_ROBOTS = ("SemiCircle", "Wind")
@@ -363,10 +374,16 @@ def _check_options(
             raise ValueError(
                 f"task_order={opts['task_order']!r} is not supported; expected one of {TASK_ORDERS}."
             )
+        if opts["rollout_boundary"] not in ROLLOUT_BOUNDARIES:
+            raise ValueError(
+                f"rollout_boundary={opts['rollout_boundary']!r} is not supported; expected one of "
+                f"{ROLLOUT_BOUNDARIES}."
+            )
     else:
         not_applicable("task_set", "it is not a meta-RL task")
         not_applicable("task_index", "it is not a meta-RL task")
         not_applicable("task_order", "it is not a meta-RL task")
+        not_applicable("rollout_boundary", "it is not a meta-RL task")
     if task.system in _POINT_ROBOTS:
         if opts["start"] is not None and opts["start"] not in STARTS:
             raise ValueError(f"start={opts['start']!r} is not supported; expected None or one of {STARTS}.")
@@ -402,7 +419,7 @@ def make_gym_env(name: str, **options: Any) -> gym.Env:
         point_robot = {"start": opts["start"]} if task.system in _POINT_ROBOTS else {}
         env = spec.build(
             irregular, task_set=opts["task_set"], task_index=opts["task_index"], task_order=opts["task_order"],
-            **point_robot,
+            rollout_boundary=opts["rollout_boundary"], **point_robot,
         )  # fmt: skip
     else:
         env = spec.build(irregular, render_mode=opts["render_mode"], dynamics=opts["dynamics"])
@@ -442,7 +459,9 @@ def make_env(
             ``task_set`` ("train" or "eval", meta-RL only) and ``task_index`` (pin one
             task of that set; ``None`` draws one per episode); ``task_order`` ("random",
             default, or "cycle": the set's tasks in turn from the first after a seeded reset,
-            as the recipes' evaluation on the held-out tasks).
+            as the recipes' evaluation on the held-out tasks); ``rollout_boundary``
+            ("last", default, as pomdp-baselines and VariBAD, or "reset"): what the step that
+            ends a rollout returns, its last observation or the next rollout's first.
             ``start`` (SemiCircle and Wind only; None: the task's own): where each rollout
             starts, ``"origin"`` (``(0, 0)``, Wind's) or ``"uniform"`` over ``[-1.5, 1.5] x
             [-0.5, 1.5]`` (SemiCircle's, as pomdp-baselines').

@@ -24,8 +24,8 @@ meta task's draw is pinned between them), reporting ``done`` only at the trial's
 end, so ``is_init`` (the reset of the state) marks trial starts only, and a new
 task is drawn only there. A new episode inside a trial shows to the encoder as the
 task env's reset observation, with the previous action and reward of the episode
-before, exactly as between the rollouts that the meta tasks' own episodes
-already hold (``SemiCircle``: 2 rollouts of 60 steps of one goal), so
+before (the meta tasks' own episodes already hold several rollouts of one task,
+``SemiCircle``: 2 rollouts of 60 steps of one goal, marked by their rollout flag), so
 ``episodes_per_trial=1`` (the default) is the trial of those tasks. The PPO update
 re-runs the encoders over each trial from a zero state, as collection did.
 
