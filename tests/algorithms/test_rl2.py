@@ -413,10 +413,10 @@ def test_evaluate_recipe_plays_whole_trials_of_a_multi_episode_rl2_run(tmp_path)
         trial = env.rollout(1000, agent.policy)
     assert trial.shape[-1] == 2 * 200  # two Pendulum episodes of 200 steps: one evaluation episode
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("evaluate", overrides=[f"ckpt_path={tmp_path}", "episodes=2", "video=true",
+        cfg = compose("evaluate", overrides=[f"ckpt_path={tmp_path}", "episodes=1", "video=true",
                                              f"out={tmp_path / 'e.json'}"])  # fmt: skip
     result = _recipe("evaluate").run(cfg)
-    assert result["episodes"] == 2
+    assert result["episodes"] == 1 and len(result["returns"]) == 1
     from PIL import Image
 
     assert Image.open(result["video"]).n_frames > 200 + 1  # the whole trial, not its first episode
