@@ -73,7 +73,7 @@ class Algorithm:
             baselines with heads of their own papers' design (PEARL, VariBAD, SLAC, VRM,
             RL2) keep them and ignore the option.
         default_kl_weight: the weight of the encoders' context KL when ``make_agent`` is given
-            none (``kl_weight=None``, the recipes' ``loss.kl_weight: null``): the paper's 0.5;
+            none (``kl_weight=None``; the recipes' ``loss.kl_weight`` defaults to it): the paper's 0.5;
             0 for the baselines whose papers have no such term (RL2, SLAC).
 
     Examples:

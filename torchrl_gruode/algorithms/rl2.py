@@ -29,8 +29,8 @@ Pieces, all TorchRL's where TorchRL has them:
   from the value of its next step, whose state continues the trial.
 
 The context KL term of the library (``loss.kl_weight``) is added for the actor and
-critic encoders when its weight is > 0; by default (``loss.kl_weight: null``) it is 0, as
-Duan et al.'s RL2 has none (:attr:`RL2.default_kl_weight`).
+critic encoders when its weight is > 0; its default here is 0 (:attr:`RL2.default_kl_weight`,
+what ``loss.kl_weight`` defaults to with ``algo=rl2``), as Duan et al.'s RL2 has none.
 """
 
 from __future__ import annotations
