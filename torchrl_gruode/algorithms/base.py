@@ -334,6 +334,7 @@ def unregister_algorithm(name: str) -> type[Algorithm]:
     """Remove a registered algorithm and return its class (e.g. a test's toy algorithm).
 
     Examples:
+        >>> from torchrl_gruode.algorithms import unregister_algorithm  # the package registers the built-in ones
         >>> unregister_algorithm("nonexistent")  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
@@ -348,6 +349,7 @@ def get_algorithm(name: str) -> type[Algorithm]:
     """The algorithm class registered under ``name``.
 
     Examples:
+        >>> from torchrl_gruode.algorithms import get_algorithm  # the package registers the built-in ones
         >>> get_algorithm("sac").__name__
         'SAC'
         >>> get_algorithm("ppo")  # doctest: +ELLIPSIS
@@ -368,6 +370,7 @@ def list_algorithms() -> tuple[str, ...]:
     """Names of the registered algorithms, in registration order (the built-in ones first).
 
     Examples:
+        >>> from torchrl_gruode.algorithms import list_algorithms  # the package registers the built-in ones
         >>> list_algorithms()[:2]
         ('sac', 'td3')
     """
