@@ -146,7 +146,6 @@ class RL2Loss(LossModule):
     ):
         super().__init__()
         self.normalize_reward = bool(normalize_reward)
-        self.gamma = float(gamma)
         if self.normalize_reward:  # baselines' RunningMeanStd of the discounted return
             self.register_buffer("return_mean", torch.zeros((), dtype=torch.float64))
             self.register_buffer("return_var", torch.ones((), dtype=torch.float64))
@@ -235,11 +234,12 @@ class RL2Loss(LossModule):
         step by step before scaling each step's reward; here the batch's update comes
         first, then the whole batch is scaled.
         """
+        gamma = float(self.gae.gamma)  # the discount of the advantages
         returns = torch.empty_like(reward, dtype=torch.float64)
         running = torch.zeros_like(reward[:, 0], dtype=torch.float64)
         start = is_init.reshape(reward.shape).bool()
         for t in range(reward.shape[1]):
-            running = torch.where(start[:, t], 0.0, running) * self.gamma + reward[:, t].double()
+            running = torch.where(start[:, t], 0.0, running) * gamma + reward[:, t].double()
             returns[:, t] = running
         batch_mean, batch_var, n = returns.mean(), returns.var(unbiased=False), returns.numel()
         total = self.return_count + n

@@ -234,8 +234,8 @@ class VariBADPPO(RL2):
         super().__init__(
             clip_epsilon=clip_epsilon, entropy_coef=entropy_coef, critic_coef=critic_coef,
             critic_loss=critic_loss, clip_value=clip_value, normalize_reward=normalize_reward,
-            gae_lambda=gae_lambda,
-            normalize_advantage=normalize_advantage, ppo_epochs=ppo_epochs, num_minibatches=num_minibatches, episodes_per_trial=episodes_per_trial, num_envs=num_envs,
+            gae_lambda=gae_lambda, normalize_advantage=normalize_advantage, ppo_epochs=ppo_epochs,
+            num_minibatches=num_minibatches, episodes_per_trial=episodes_per_trial, num_envs=num_envs,
             parallel_envs=parallel_envs,
         )  # fmt: skip
         arguments = locals()
