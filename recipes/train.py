@@ -87,6 +87,7 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
     run.agent = agent = make_agent(obs_size, act_size, action_spec=env.action_spec, **agent_kwargs(cfg))
     for primer in agent.primers:
         env.append_transform(primer.clone())
+    agent.algorithm.bind_replay_buffer(agent.loss, run.buffer, env)  # e.g. PEARL's task contexts
     run.eval_env = make_task_env(eval_name, seed=cfg.seed + 10_000, agent=agent, **eval_options)
     run.max_steps, run.keys = env_info(eval_name)["max_steps"], stored_keys(agent)
     write_run_info(run.run_dir, cfg, env_ids={"train": env_name, "eval": eval_name}, options=env_options,

@@ -33,6 +33,7 @@ __all__ = [
     "PREV_REWARD",
     "RECURRENT_STATE",
     "REWARD",
+    "TASK_ID",
     "TERMINATED",
     "TRAJ_IDS",
     "TRUNCATED",
@@ -52,6 +53,9 @@ IS_INIT = "is_init"
 #: with the observation it reached): a terminal state for the value target, though the
 #: episode goes on (the code the paper runs: pomdp-baselines' ``term = is_goal_state()``).
 GOAL_REACHED = "goal_reached"
+#: The meta-RL task's index in its task set (``[1]`` int64, at the root with the observation):
+#: what PEARL's per-task context is drawn by (:mod:`torchrl_gruode.training.task_context`).
+TASK_ID = "task_id"
 #: The action the policy writes.
 ACTION = "action"
 #: TorchRL's step keys, read from ``("next", ...)``.

@@ -240,11 +240,17 @@ def test_the_recipe_holds_z_for_a_rollout_by_default(env, rollout):
     assert agent.actor_encoder.resample_every == 7
 
 
-def test_a_resumed_run_replays_the_uninterrupted_one(tmp_path):
+def test_a_resumed_run_replays_the_uninterrupted_one(tmp_path, monkeypatch):
+    from torchrl_gruode.training.task_context import TaskContextSampler
+
+    draws = []  # the recipe's default, context_from=task: each update draws from the buffer
+    original = TaskContextSampler.__call__
+    monkeypatch.setattr(TaskContextSampler, "__call__", lambda self, batch: draws.append(1) or original(self, batch))
     train = _load("train").train
     overrides = [*TINY, "eval.every_frames=240", "checkpoint.every_frames=240"]
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         whole = train(compose("train", overrides=overrides), tmp_path / "whole")
+        assert whole["updates"] == 9 and len(draws) == 2 * 9  # the critic's pass, then the actor's
         train(compose("train", overrides=[*overrides, "frames.total=240"]), tmp_path / "cut")
         resumed = train(compose("train", overrides=[*overrides, "resume=true"]), tmp_path / "cut")
     losses = [[row["loss_qvalue"] for row in run["history"]["losses"]] for run in (whole, resumed)]
@@ -308,8 +314,8 @@ TINY = [
 def test_a_tiny_semicircle_run_through_the_recipes(tmp_path):
     train = _load("train").train  # importing the recipe stores the config schemas
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=TINY)
-    assert cfg.algo.kl_lambda == 0.1 and cfg.algo.latent_size == 2
+        cfg = compose("train", overrides=[*TINY, "algo.context_from=slice"])  # the task's: the resume test
+    assert cfg.algo.kl_lambda == 0.1 and cfg.algo.latent_size == 2 and cfg.algo.context_window == 400
     summary = train(cfg, tmp_path)
     losses = summary["history"]["losses"]
     assert summary["frames"] == 480 and summary["updates"] == len(losses) >= 3
@@ -333,6 +339,9 @@ def test_bad_config_values_fail_before_training(tmp_path):
         with pytest.raises(Exception, match="context_size_typo"):
             compose("train", overrides=[*TINY, "algo.context_size_typo=3"])
         cfg = compose("train", overrides=[*TINY, "algo.resample_every=0"])
+        task_less = compose("train", overrides=[*TINY, "env=Pendulum-V"])
     with pytest.raises(ValueError, match="resample_every must be an int >= 1, got resample_every=0"):
         train(cfg, tmp_path)
+    with pytest.raises(ValueError, match="algo.context_from='task' .* the env writes no 'task_id'"):
+        train(task_less, tmp_path)
     assert not (tmp_path / "checkpoints").exists()

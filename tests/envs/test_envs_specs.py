@@ -61,8 +61,11 @@ def test_key_layout_and_dtypes(name):
     td = rollout(env, random_actions(6, info["action_dim"]))
     env.close()
     goal = {"goal_reached"} if info["system"] in ("SemiCircle", "Wind") else set()  # the point robots
+    goal |= {"task_id"} if info["meta"] else set()  # the task's index (PEARL's task contexts)
     assert set(td.keys()) == ROOT_KEYS | {"action", "state", "next"} | goal
     assert set(td["next"].keys()) == ROOT_KEYS | {"reward", "state"} | goal
+    if info["meta"]:
+        assert td["task_id"].dtype == torch.int64 and (td["task_id"] == td["next", "task_id"]).all()
     for key, value in td.items(True, True):
         if value.is_floating_point():
             assert value.dtype == torch.float32, key

@@ -12,6 +12,8 @@ the :class:`Algorithm` for the rest, so it never branches on an algorithm's name
 * :meth:`Algorithm.parameter_groups`: what the optimiser gets, by role;
 * :meth:`Algorithm.make_target_updater`: a ``SoftUpdate`` where the algorithm has
   target networks (:attr:`Algorithm.has_targets`), else None;
+* :meth:`Algorithm.bind_replay_buffer`: what the loss reads from the run's replay buffer
+  beyond the sampled batch (nothing by default; PEARL: its task contexts);
 * :attr:`Algorithm.training`: how it trains, one of :data:`TRAINING_KINDS`:
   ``"off_policy_slices"`` (a replay buffer of slices; SAC, TD3) or
   ``"on_policy_rollouts"`` (fresh rollouts whose acting policy writes the
@@ -259,6 +261,17 @@ class Algorithm:
     def make_target_updater(self, loss: LossModule, *, tau: float) -> SoftUpdate | None:
         """Polyak averaging of the loss's target networks at rate ``tau``, or None without targets."""
         return SoftUpdate(loss, tau=tau) if self.has_targets else None
+
+    def bind_replay_buffer(self, loss: LossModule, buffer, env=None) -> None:
+        """Give ``loss`` what it draws from the run's replay buffer ``buffer`` besides the
+        sampled batch; the recipe calls this once, before any update, with the training
+        ``env`` (to refuse one that lacks what the draws need). The default reads nothing
+        more: the batch is all.
+
+        Examples:
+            >>> from torchrl_gruode.algorithms import get_algorithm
+            >>> get_algorithm("sac")().bind_replay_buffer(None, None)  # nothing to bind
+        """
 
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self.options().items())

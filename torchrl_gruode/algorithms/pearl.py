@@ -9,14 +9,24 @@ product. The loss (:class:`~torchrl_gruode.objectives.pearl.PEARLLoss`) is SAC o
 trains the encoder, the actor's does not (``z`` detached).
 
 Where the context comes from, and why. PEARL draws a task's context from that task's
-recent transitions. In this library a task is fixed for an episode and a new episode
-draws a new task (:mod:`torchrl_gruode.envs.meta`); the replay buffer knows episodes,
-not task ids. So a task is an episode: in training, the context of a sampled slice is a
-random subset of ``context_transitions`` transitions of that slice (with
-``buffer.slice_len=-1``, the point-robot tasks' setting, the whole episode: the
-task's transitions, past and future); while acting, ``z`` is drawn from the prior at the
-episode start and then from the posterior of the transitions collected so far in the
-episode, every ``resample_every`` steps (posterior sampling). PEARL holds ``z`` for a
+recent transitions, apart from its RL batch: its encoder buffer of the task holds the
+task's last collection, and the context is drawn from it with replacement. Here the
+meta-RL envs write the task's index (:data:`~torchrl_gruode.keys.TASK_ID`) at each step
+and a new episode draws a task of the training set (:mod:`torchrl_gruode.envs.meta`); the
+replay buffer keeps it. In training (``context_from="task"``, the default), the context of
+a sampled slice is ``context_transitions`` draws, with replacement, from the
+``context_window`` most recent stored transitions of the slice's task
+(:class:`~torchrl_gruode.training.task_context.TaskContextSampler`; 400, the size of
+PEARL's encoder buffer in its defaults: ``num_steps_prior`` 400 and
+``num_steps_posterior`` 0), which may come from other episodes of the task than the
+slice's. ``context_from="slice"`` takes them from the slice itself instead: a subset of
+``context_transitions`` of its transitions (the whole episode with
+``buffer.slice_len=-1``), for tasks that write no task index. While acting, ``z`` is
+drawn from the prior at the episode start and then from the posterior of the transitions
+collected so far in the episode, every ``resample_every`` steps (posterior sampling):
+the episode is the trial, as in the protocol of the code the paper runs, where PEARL's
+``collect_data`` infers from the task's encoder buffer of the current collection. PEARL
+holds ``z`` for a
 trajectory and infers the posterior again between trajectories (its ``collect_paths``), so
 by default (``resample_every=None``) the recipes set ``resample_every`` to the task's rollout
 length (:meth:`PEARL.task_defaults`: 60 on SemiCircle, whose episode is 2 rollouts: the
@@ -47,12 +57,16 @@ from typing import ClassVar, List, Optional  # noqa: UP035 (OmegaConf reads thes
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import TensorSpec
 
+from torchrl_gruode import keys
 from torchrl_gruode.algorithms.base import register_algorithm
 from torchrl_gruode.algorithms.sac import SAC
 from torchrl_gruode.modules.pearl_context import PEARLContextEncoder
 from torchrl_gruode.objectives.pearl import PEARLLoss, check_context_transitions
 
-__all__ = ["PEARL", "PEARLConfig"]
+__all__ = ["CONTEXT_SOURCES", "PEARL", "PEARLConfig"]
+
+#: Where a training slice's context comes from (``PEARL(context_from=...)``).
+CONTEXT_SOURCES = ("task", "slice")
 
 
 @register_algorithm("pearl")
@@ -68,13 +82,19 @@ class PEARL(SAC):
     Keyword Args:
         alpha_init: SAC's initial entropy coefficient (tuned, as SAC here; PEARL fixes it
             through a reward scale).
+        context_from: where a training slice's context comes from: ``"task"`` (the recent
+            transitions of its task in the replay buffer, PEARL's; the env must write
+            :data:`~torchrl_gruode.keys.TASK_ID`, as the meta-RL tasks do) or ``"slice"``
+            (the slice's own transitions).
+        context_window: with ``context_from="task"``, how many of the task's most recent
+            stored transitions the context is drawn from (PEARL's encoder buffer: 400).
         latent_size: dimensions of ``z`` (PEARL: 5).
         encoder_layers: hidden sizes of the per-transition MLP (PEARL: ``[200, 200, 200]``).
         next_obs_in_context: a transition is ``(o, a, r, o')`` (False: ``(o, a, r)``,
             PEARL's ``use_next_obs_in_context=False``).
         kl_lambda: weight of ``KL(q(z | c) || N(0, I))`` (PEARL: 0.1).
-        context_transitions: transitions of a slice in its context (PEARL's
-            ``embedding_batch_size``: 64); None: all of them.
+        context_transitions: transitions in a slice's context (PEARL's
+            ``embedding_batch_size``: 64); None: all of them (of the window or the slice).
         meta_batch: the KL is the mean over slices times this, PEARL's ``meta_batch`` (16)
             over which it sums the KL; None: the sum over slices.
         resample_every: while acting, steps between two draws of ``z`` from the posterior.
@@ -93,6 +113,10 @@ class PEARL(SAC):
         Traceback (most recent call last):
         ...
         ValueError: kl_lambda must be >= 0 (a loss weight), got kl_lambda=-1
+        >>> PEARL(context_from="episode")
+        Traceback (most recent call last):
+        ...
+        ValueError: context_from must be one of ('task', 'slice'), got context_from='episode'
     """
 
     #: One encoder for actor and critic: PEARL's context encoder.
@@ -103,6 +127,8 @@ class PEARL(SAC):
         self,
         *,
         alpha_init: float = 0.2,
+        context_from: str = "task",
+        context_window: int = 400,
         latent_size: int = 5,
         encoder_layers: Sequence[int] = (200, 200, 200),
         next_obs_in_context: bool = True,
@@ -112,7 +138,11 @@ class PEARL(SAC):
         resample_every: int | None = None,
     ):
         super().__init__(alpha_init=alpha_init)
-        for name, value in (("latent_size", latent_size), ("resample_every", resample_every)):
+        if context_from not in CONTEXT_SOURCES:
+            raise ValueError(f"context_from must be one of {CONTEXT_SOURCES}, got context_from={context_from!r}")
+        for name, value in (
+            ("latent_size", latent_size), ("resample_every", resample_every), ("context_window", context_window)
+        ):
             if name == "resample_every" and value is None:
                 continue
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
@@ -124,6 +154,8 @@ class PEARL(SAC):
             )
         if not kl_lambda >= 0:
             raise ValueError(f"kl_lambda must be >= 0 (a loss weight), got kl_lambda={kl_lambda}")
+        self.context_from = context_from
+        self.context_window = context_window
         self.latent_size = latent_size
         self.encoder_layers = layers
         self.next_obs_in_context = bool(next_obs_in_context)
@@ -177,6 +209,38 @@ class PEARL(SAC):
             alpha_init=self.alpha_init, **loss_options,
         )  # fmt: skip
 
+    def bind_replay_buffer(self, loss: PEARLLoss, buffer, env=None) -> None:
+        """With ``context_from="task"``, the loss draws each slice's context from ``buffer``
+        (a :class:`~torchrl_gruode.training.task_context.TaskContextSampler` as its
+        ``context_source``); with ``"slice"`` it reads the batch only.
+
+        Raises:
+            ValueError: ``context_from="task"`` and an ``env`` that writes no task index.
+
+        Examples:
+            >>> from torchrl_gruode.envs import make_env
+            >>> from torchrl_gruode.training import make_replay_buffer
+            >>> buffer = make_replay_buffer(size=100, num_slices=2, slice_len=4)
+            >>> PEARL().bind_replay_buffer(None, buffer, make_env("Pendulum-V"))
+            Traceback (most recent call last):
+            ...
+            ValueError: algo.context_from='task' draws a slice's context from its task's transitions, but the env writes no 'task_id' (the meta-RL tasks do: SemiCircle, Wind, HalfCheetahDir); use algo.context_from=slice
+        """
+        if self.context_from == "slice":
+            return
+        if env is not None and keys.TASK_ID not in env.observation_spec.keys():
+            raise ValueError(
+                f"algo.context_from='task' draws a slice's context from its task's transitions, but "
+                f"the env writes no {keys.TASK_ID!r} (the meta-RL tasks do: SemiCircle, Wind, "
+                "HalfCheetahDir); use algo.context_from=slice"
+            )
+        # here, not at the top: torchrl_gruode.training imports the schema, which needs this registry
+        from torchrl_gruode.training.task_context import TaskContextSampler
+
+        loss.context_source = TaskContextSampler(
+            buffer, transitions=self.context_transitions, window=self.context_window
+        )
+
     def make_exploration_policy(
         self,
         encoders: list,
@@ -214,6 +278,8 @@ class PEARLConfig(SACConfig):
     """PEARL's options in the recipes (``algo=pearl``); defaults: :class:`PEARL`'s."""
 
     name: str = field(default="pearl", metadata={"agent": "algo"})
+    context_from: str = _agent(_default("context_from"))  # task | slice
+    context_window: int = _agent(_default("context_window"))  # with context_from=task
     latent_size: int = _agent(_default("latent_size"))
     encoder_layers: List[int] = _agent(factory=lambda: _default("encoder_layers"))  # noqa: UP006
     next_obs_in_context: bool = _agent(_default("next_obs_in_context"))  # False: (o, a, r)

@@ -524,6 +524,7 @@ def make_env(
         random_action_bounds=random_bounds,
         prev_reward_key="step_reward" if unscaled else None,
         goal_from_info=getattr(gym_env.unwrapped, "has_goal", False),
+        task_from_info=task.spec.family == "meta",
         device=device,
     )
     transforms = [InitTracker(), StepCounter(max_steps=task.spec.max_steps), RewardSum()]

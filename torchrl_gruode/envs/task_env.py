@@ -46,7 +46,9 @@ class TaskEnv(EnvBase):
       when ``dt_from_info`` (irregular tasks), else the constant ``delta``;
     * ``"state"`` (with ``expose_state``): ``info["state"]``, the full observation;
     * ``"goal_reached"`` (``[1]`` bool, with ``goal_from_info``): ``info["goal_reached"]``,
-      whether the step that led here reached the task's goal (False after a reset).
+      whether the step that led here reached the task's goal (False after a reset);
+    * ``"task_id"`` (``[1]`` int64, with ``task_from_info``): ``info["task_id"]``, the
+      meta-RL task's index in its task set.
 
     After ``step_mdp`` the root ``prev_action`` / ``prev_reward`` are therefore
     ``a_{t-1}`` and ``r_t`` next to ``o_t``. ``set_seed(s)`` makes the next reset
@@ -67,6 +69,7 @@ class TaskEnv(EnvBase):
             ``random_actions``).
         goal_from_info: add ``"goal_reached"`` from ``info["goal_reached"]`` (the point
             robots: a terminal state for the value target, the episode going on).
+        task_from_info: add ``"task_id"`` from ``info["task_id"]`` (the meta-RL tasks).
         prev_reward_key: read ``"prev_reward"`` from ``info[prev_reward_key]`` after a step
             instead of the reward (e.g. ``"step_reward"``, an irregular task's reward before
             the surrogate scaling by ``dt``); ``"reward"`` stays the env's reward.
@@ -97,6 +100,7 @@ class TaskEnv(EnvBase):
         random_action_bounds: tuple[Any, Any] | None = None,
         prev_reward_key: str | None = None,
         goal_from_info: bool = False,
+        task_from_info: bool = False,
         device: str | torch.device = "cpu",
     ) -> None:
         super().__init__(device=device, batch_size=_EMPTY)
@@ -112,6 +116,7 @@ class TaskEnv(EnvBase):
         self.expose_state = expose_state
         self.prev_reward_key = prev_reward_key
         self.goal_from_info = goal_from_info
+        self.task_from_info = task_from_info
         self._on_cpu = self.device is None or self.device.type == "cpu"
         self._pending_seed: int | None = None
 
@@ -151,6 +156,8 @@ class TaskEnv(EnvBase):
             )
         if goal_from_info:
             observation[keys.GOAL_REACHED] = Categorical(2, shape=(1,), dtype=torch.bool, device=device)
+        if task_from_info:
+            observation[keys.TASK_ID] = Unbounded(shape=(1,), dtype=torch.int64, device=device)
         self.observation_spec = Composite(observation, shape=_EMPTY)
         self.action_spec = action_spec
         self.reward_spec = Unbounded(shape=(1,), dtype=torch.float32, device=device)
@@ -178,6 +185,8 @@ class TaskEnv(EnvBase):
             data["state"] = torch.from_numpy(info["state"])
         if self.goal_from_info:
             data[keys.GOAL_REACHED] = torch.from_numpy(info["goal_reached"])
+        if self.task_from_info:
+            data[keys.TASK_ID] = torch.from_numpy(np.array([info["task_id"]], dtype=np.int64))
 
     def rand_action(self, tensordict: TensorDictBase | None = None) -> TensorDictBase:
         """A uniformly random action: from ``random_action_bounds`` when given, else from the

@@ -17,7 +17,10 @@ episode (the replay buffer's trajectories are episodes): each slice is a task's 
 batch, and its context is a random subset of ``context_transitions`` of the slice's own
 transitions ``(o_t, a_t, r_{t+1}, o_{t+1})`` (those whose next step is a real step of the
 same episode; with ``buffer.slice_len=-1``, as on the point-robot tasks, the whole
-episode). The SAC terms are TorchRL's (``SACLoss.qvalue_v2_loss``, ``actor_loss``,
+episode). With a ``context_source`` (PEARL's task contexts, set by
+:meth:`~torchrl_gruode.algorithms.PEARL.bind_replay_buffer`: the recent transitions of the
+slice's task in the replay buffer, :class:`~torchrl_gruode.training.task_context.TaskContextSampler`)
+the context comes from it instead. The SAC terms are TorchRL's (``SACLoss.qvalue_v2_loss``, ``actor_loss``,
 ``alpha_loss``) through :class:`~torchrl_gruode.objectives.RecurrentSACLoss`, on the
 window's steps with ``z`` repeated along time.
 """
@@ -83,6 +86,13 @@ class PEARLLoss(RecurrentSACLoss):
             ``gamma``, ``alpha_init``, ...); its ``kl_*`` options (the recurrent encoders'
             KL) are not used, ``target_encoders`` and ``burn_in`` must stay off.
 
+    Attributes:
+        context_source: None (each slice's context is a subset of its own transitions) or
+            a callable that maps the ``[B, T]`` batch to a ``[B, C]`` TensorDict of
+            ``"observation"``, ``"action"``, ``"reward"``, ``"next_observation"`` and
+            ``"weight"`` (1 for a transition in the context, 0 for padding), e.g. a
+            :class:`~torchrl_gruode.training.task_context.TaskContextSampler`.
+
     The output holds SAC's terms, ``loss_kl_posterior`` (``kl_lambda`` times
     ``kl_posterior``, the KL over slices as ``meta_batch`` says) and ``posterior_std`` (the mean
     standard deviation of ``q(z | c)``, logged).
@@ -124,6 +134,7 @@ class PEARLLoss(RecurrentSACLoss):
             actor_network, qvalue_network, context_encoder, None, target_encoders=False, **sac_options
         )
         self.kl_lambda = float(kl_lambda)
+        self.context_source = None
         self.context_transitions = check_context_transitions(context_transitions)
         self.meta_batch = check_context_transitions(meta_batch, "meta_batch", "the KL summed over slices")
 
@@ -150,8 +161,17 @@ class PEARLLoss(RecurrentSACLoss):
     # ------------------------------------------------------------ the passes
     def window_posterior(self, batch: TensorDictBase, mask: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """``(mean, variance, context)`` of each slice: ``q(z | c)`` ``[B, C]`` and the ``[B, T]``
-        mask of the transitions drawn into ``c``."""
+        mask of the transitions drawn into ``c`` (with a ``context_source``: its ``[B, C']``
+        weight)."""
         k = self.tensor_keys
+        if self.context_source is not None:
+            drawn = self.context_source(batch)
+            weight = drawn.get("weight")
+            mean, variance = self.critic_encoder.posterior(
+                drawn.get("observation"), drawn.get("action"), drawn.get("reward"),
+                drawn.get("next_observation"), weight,
+            )  # fmt: skip
+            return mean, variance, weight > 0
         obs = batch.get(k.observation)
         is_init = batch.get(k.is_init).reshape(mask.shape)
         transitions = next_step_mask(mask, is_init, torch.zeros_like(mask))  # o_{t+1} is in the window

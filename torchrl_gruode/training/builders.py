@@ -86,7 +86,7 @@ def stored_keys(agent: Agent) -> list:
         >>> "observation" in keys and ("next", "observation") not in keys
         True
     """
-    stored = {keys.ACTION, keys.IS_INIT, TRAJ_KEY, keys.GOAL_REACHED}  # the last where the task has it
+    stored = {keys.ACTION, keys.IS_INIT, TRAJ_KEY, keys.GOAL_REACHED, keys.TASK_ID}  # the last two where the task has them
     stored |= {("next", k) for k in (keys.REWARD, keys.DONE, keys.TERMINATED, keys.TRUNCATED)}
     for enc in agent.encoders:
         stored |= {k for k in enc.in_keys if k not in enc.state_keys}

@@ -1,0 +1,180 @@
+"""PEARL's task context: transitions of a slice's task drawn from the replay buffer's recent ones.
+
+PEARL (Rakelly et al. 2019) keeps, besides its RL replay buffer, an encoder buffer per
+task that holds the task's last collection only (cleared whenever the task is collected
+again: ``num_steps_prior + num_steps_posterior`` transitions, 400 in its ``default.py``),
+and draws each task's context from it uniformly with replacement
+(``SimpleReplayBuffer.random_batch``), apart from the task's RL batch.
+:class:`TaskContextSampler` does that on the library's one replay buffer: the meta-RL
+envs write the task's index (:data:`~torchrl_gruode.keys.TASK_ID`) at every step, and the
+context of a slice is ``transitions`` draws from the ``window`` most recent stored
+transitions of the slice's task, in the order the buffer's round-robin writer wrote them.
+
+A transition is ``(o_i, a_i, r_{i+1}, o_{i+1})``: stored step ``i`` whose next stored step
+belongs to the same trajectory (the collector's trajectory ids), so the last step of an
+episode, whose next observation the compact storage does not keep, is never drawn.
+
+Why by hand: TorchRL's samplers draw the RL batch (``SliceSampler``); none draws a second,
+differently shaped set of items keyed by a stored value. The table of each task's recent
+items is a function of the storage and its writer's cursor only; it is recomputed when the
+buffer's ``write_count`` has moved since the last draw (once per collection, not per update),
+so a resumed run, whose buffer is restored, draws exactly what the uninterrupted one drew.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import ReplayBuffer
+
+from torchrl_gruode import keys
+
+__all__ = ["TaskContextSampler"]
+
+
+def _check_count(name: str, value, none_ok: bool) -> int | None:
+    if value is None and none_ok:
+        return None
+    if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+        allowed = "None (all of the window) or an int >= 1" if none_ok else "an int >= 1"
+        raise ValueError(f"{name} must be {allowed}, got {name}={value!r}")
+    return value
+
+
+class TaskContextSampler:
+    """Draws, for each slice of a batch, a context of its task's recent transitions.
+
+    Args:
+        buffer: the run's replay buffer (TorchRL's, round-robin writer); its items must
+            hold :data:`~torchrl_gruode.keys.TASK_ID`, the collector's trajectory ids,
+            the observation, the action and the next reward.
+
+    Keyword Args:
+        transitions: draws per slice, uniformly with replacement from the window (PEARL's
+            ``embedding_batch_size``); None: the whole window, each transition once.
+        window: the task's most recent stored transitions drawn from (PEARL's encoder
+            buffer of the task's last collection: 400 in its defaults).
+        task_key, traj_key: where the task index and the trajectory id are stored.
+
+    Calling it on a ``[B, T]`` batch returns a ``[B, C]`` TensorDict with ``"observation"``,
+    ``"action"``, ``"reward"``, ``"next_observation"`` and ``"weight"`` (1.0 for a drawn
+    transition; a row whose task has no stored transition is all 0: the prior). The task
+    of a slice is its first step's.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, ReplayBuffer
+        >>> rb = ReplayBuffer(storage=LazyTensorStorage(100))
+        >>> steps = TensorDict({  # two episodes of task 3, one of task 5, 4 steps each
+        ...     "observation": torch.arange(12.0).unsqueeze(-1), "action": torch.zeros(12, 1),
+        ...     ("next", "reward"): torch.zeros(12, 1),
+        ...     "task_id": torch.tensor([3] * 4 + [5] * 4 + [3] * 4).unsqueeze(-1),
+        ...     ("collector", "traj_ids"): torch.arange(3).repeat_interleave(4)}, [12])
+        >>> _ = rb.extend(steps)
+        >>> sampler = TaskContextSampler(rb, transitions=None, window=4)
+        >>> sampler.recent(3).tolist()  # the last 4 of task 3 that have a next step stored
+        [2, 8, 9, 10]
+        >>> context = sampler(TensorDict({"task_id": torch.tensor([[[5]], [[3]]])}, [2, 1]))
+        >>> context["observation"][0, :3].flatten().tolist(), context["next_observation"][0, :3].flatten().tolist()
+        ([4.0, 5.0, 6.0], [5.0, 6.0, 7.0])
+        >>> context["weight"].sum(-1).tolist()  # task 5: 3 transitions (the window is padded)
+        [3.0, 4.0]
+        >>> TaskContextSampler(rb, transitions=0)
+        Traceback (most recent call last):
+        ...
+        ValueError: transitions must be None (all of the window) or an int >= 1, got transitions=0
+    """
+
+    def __init__(
+        self,
+        buffer: ReplayBuffer,
+        *,
+        transitions: int | None = 64,
+        window: int = 400,
+        task_key=keys.TASK_ID,
+        traj_key=keys.TRAJ_IDS,
+    ) -> None:
+        self.transitions = _check_count("transitions", transitions, none_ok=True)
+        self.window = _check_count("window", window, none_ok=False)
+        self.buffer = buffer
+        self.task_key, self.traj_key = task_key, traj_key
+        self._table: dict[int, torch.Tensor] = {}
+        self._written = -1  # the write_count the table was built at
+
+    def __deepcopy__(self, memo):
+        return self  # it reads the run's one buffer: a copy of a loss shares it
+
+    def _order(self) -> torch.Tensor:
+        """Storage indices from the oldest stored item to the newest."""
+        storage = self.buffer.storage
+        n, capacity = len(storage), int(storage.max_size)
+        if n < capacity:
+            return torch.arange(n)
+        cursor = int(self.buffer.writer._cursor) % capacity  # the next slot written: the oldest item
+        return torch.arange(cursor, cursor + capacity) % capacity
+
+    def _refresh(self) -> None:
+        written = int(self.buffer.write_count)
+        if written == self._written:
+            return
+        self._written, self._table = written, {}
+        order = self._order()
+        if order.numel() < 2:
+            return
+        data = self.buffer.storage.get(slice(0, order.numel()))  # a view: only two columns are read
+        if self.task_key not in data.keys(True):
+            raise KeyError(
+                f"the replay buffer's items have no {self.task_key!r}: PEARL's task context "
+                "(algo.context_from=task) needs an env that writes the task's index (the meta-RL "
+                "tasks: SemiCircle, Wind, HalfCheetahDir); use algo.context_from=slice elsewhere"
+            )
+        task = data.get(self.task_key).reshape(-1)[order]
+        traj = data.get(self.traj_key).reshape(-1)[order]
+        has_next = torch.zeros_like(traj, dtype=torch.bool)
+        has_next[:-1] = traj[1:] == traj[:-1]
+        position = torch.arange(order.numel())[has_next]
+        task = task[has_next]
+        # group by task, oldest first within a task (a stable sort keeps the writing order)
+        task, perm = torch.sort(task, stable=True)
+        position = position[perm]
+        values, counts = torch.unique_consecutive(task, return_counts=True)
+        for value, chunk in zip(values.tolist(), position.split(counts.tolist())):
+            self._table[value] = order[chunk[-self.window:]]
+
+    def recent(self, task: int) -> torch.Tensor:
+        """The storage indices of task ``task``'s window, oldest first (empty if none)."""
+        self._refresh()
+        return self._table.get(int(task), torch.zeros(0, dtype=torch.long))
+
+    def __call__(self, batch: TensorDictBase) -> TensorDict:
+        """The ``[B, C]`` context of each slice of ``batch`` (``[B, T]``)."""
+        self._refresh()
+        tasks = batch.get(self.task_key)
+        tasks = tasks.reshape(*batch.shape[:2], -1)[:, 0, 0].tolist()
+        chosen = []
+        for task in tasks:
+            window = self._table.get(int(task), torch.zeros(0, dtype=torch.long))
+            if self.transitions is not None and window.numel():
+                window = window[torch.randint(window.numel(), (self.transitions,))]
+            chosen.append(window)
+        width = max(self.transitions or 0, max((c.numel() for c in chosen), default=0), 1)
+        index = torch.zeros(len(chosen), width, dtype=torch.long)
+        weight = torch.zeros(len(chosen), width)
+        for row, window in enumerate(chosen):
+            index[row, : window.numel()] = window
+            weight[row, : window.numel()] = 1.0
+        storage = self.buffer.storage
+        now = storage.get(index.reshape(-1))
+        following = storage.get((index.reshape(-1) + 1) % int(storage.max_size))
+        shape = index.shape
+        return TensorDict(
+            {
+                "observation": now.get(keys.OBSERVATION).reshape(*shape, -1),
+                "action": now.get(keys.ACTION).reshape(*shape, -1),
+                "reward": now.get(("next", keys.REWARD)).reshape(*shape, -1),
+                "next_observation": following.get(keys.OBSERVATION).reshape(*shape, -1),
+                "weight": weight,
+            },
+            batch_size=shape,
+        )
