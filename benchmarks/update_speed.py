@@ -296,10 +296,9 @@ def acting_latency(device: torch.device, seed: int, calls: int = 1000, warmup: i
     return statistics.median(times) * 1e6
 
 
-def collection_rate(device: torch.device, seed: int, batches: int = 4) -> float:
+def collection_rate(device: torch.device, seed: int, batches: int = 4, per_batch: int = 1000) -> float:
     """Frames/s of a Collector on Pendulum-V with the GRU-ODE policy, after one warm-up batch."""
     agent, env = make_pendulum_agent(device, seed)
-    per_batch = 1000
     collector = Collector(
         env, agent.exploration_policy, frames_per_batch=per_batch,
         total_frames=per_batch * (batches + 1), compact_obs=True,
@@ -404,10 +403,11 @@ def main() -> None:
         if algo == "sac":
             sac_medians = medians
 
-    latency = acting_latency(device, args.seed, calls=500 if args.quick else 1000)
+    # --quick (a smoke check): a tenth of the calls and frames
+    latency = acting_latency(device, args.seed, calls=100 if args.quick else 1000, warmup=20 if args.quick else 100)
     where = "gruode SAC, Pendulum-V, batch 1, sequential"
     print(f"acting latency ({where}): {latency:.1f} us (target <= 150)")
-    fps = collection_rate(device, args.seed, batches=2 if args.quick else 4)
+    fps = collection_rate(device, args.seed, batches=1 if args.quick else 4, per_batch=250 if args.quick else 1000)
     print(f"collection (gruode SAC, Pendulum-V, compact_obs): {fps:.0f} frames/s (target >= 1000)")
     med = sac_medians
     if ("gruode", "fp32") in med and ("mlp", "fp32") in med:

@@ -10,6 +10,7 @@ runs: ???              # a folder or a list: run folders, multirun folders, anyt
 out_dir: plots         # figures (PNG + PDF), results.md, results.csv, comparisons.csv go here
 mode: curves           # curves: curves.png | bars: curves.png and bars.png (final returns, Figure 6)
 name: null             # the mode's figure's file stem; null: the mode (curves.png, bars.png)
+formats: [png, pdf]    # the figures' files: any of png, pdf, svg
 tasks: null            # panels / rows to show, in this order; null: all, in the paper's order
 labels: null           # variants to show, in this order; null: all (gruode, gru, lstm, mlp, ... first)
 label_keys: []         # dotted config keys added to the variant, e.g. [loss.target_encoders]

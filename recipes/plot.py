@@ -9,7 +9,7 @@
 Composition only: the work is in :mod:`torchrl_gruode.analysis` (runs: discovery and
 grouping; statistics: AUC / last-k / final, mean ± std with ddof=1, bootstrap CIs,
 Welch's p; curves: the figures; tables: results.md). Writes to ``out_dir``:
-``curves.png/.pdf`` (one panel per task), with ``mode=bars`` also ``bars.png/.pdf``
+``curves.png/.pdf`` (one panel per task; ``formats`` picks the files), with ``mode=bars`` also ``bars.png/.pdf``
 (final returns), ``results.md`` (printed too), ``results.csv``, ``comparisons.csv``,
 and with ``at_frames`` ``at_frames.md/.csv`` and ``at_frames_comparisons.csv`` (the
 compared pairs' differences at those frames and over ``at_window``, also in
@@ -47,6 +47,7 @@ def report(cfg: DictConfig) -> dict[str, Any]:
     c = OmegaConf.to_container(cfg, resolve=True)
     if c["mode"] not in ("curves", "bars"):
         raise ValueError(f"mode must be 'curves' or 'bars', got mode={c['mode']!r}")
+    formats = A.check_formats(_as_list(c["formats"]))
     runs = A.load_runs(_as_list(c["runs"]), _as_list(c["label_keys"]) or ())
     if not runs:
         raise FileNotFoundError(f"no run with an evaluation under {c['runs']}")
@@ -65,10 +66,10 @@ def report(cfg: DictConfig) -> dict[str, Any]:
     fig = A.curves_figure(runs, tasks=tasks, variants=variants, names=names, reference=refs,
                           clip=c["clip"], level=c["level"], seed=c["seed"])  # fmt: skip
     stem = c["name"] or c["mode"]
-    files = A.save_figure(fig, out, stem if c["mode"] == "curves" else "curves")
+    files = A.save_figure(fig, out, stem if c["mode"] == "curves" else "curves", formats=formats)
     if c["mode"] == "bars":
         bars = A.bars_figure(summary, metric="final", tasks=tasks, variants=variants, names=names)
-        files += A.save_figure(bars, out, stem)
+        files += A.save_figure(bars, out, stem, formats=formats)
     text = A.results_markdown(summary, rows, tasks=tasks, variants=variants, names=names,
                               precision=c["precision"], bold_best=c["bold_best"],
                               level=c["level"], n_boot=c["n_boot"], seed=c["seed"])  # fmt: skip

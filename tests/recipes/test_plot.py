@@ -163,6 +163,8 @@ def test_no_runs_is_an_error(tmp_path):
         plot.report(config(f"runs={tmp_path / 'missing'}"))
     with pytest.raises(ValueError, match="mode must be"):
         plot.report(config(f"runs={tmp_path}", "mode=violin"))
+    with pytest.raises(ValueError, match=r"formats must name some of \('png', 'pdf', 'svg'\), got formats=\['jpg'\]"):
+        plot.report(config(f"runs={tmp_path}", "formats=[jpg]"))  # before any run is read
 
 
 def test_fixture_made_what_these_tests_assume(tiny_runs):
@@ -204,16 +206,22 @@ def test_each_results_plot_config_runs_on_runs_of_its_variants(path, tmp_path):
                 write_fake_run(tmp_path / "runs" / task / variant / f"seed{seed}", task=task,
                                seed=seed, frames=frames, returns=returns,
                                irregular=task.endswith("-irregular"), **_fake_variant(variant))  # fmt: skip
-    out = subprocess.run(
-        [sys.executable, str(ROOT / "recipes" / "plot.py"), "--config-dir", str(path.parent),
-         "--config-name", path.stem, f"runs=[{tmp_path / 'runs'}]", f"out_dir={tmp_path / 'out'}",
-         "n_boot=200"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=180,
-    )  # fmt: skip
-    assert out.returncode == 0, out.stderr
+    overrides = [f"runs=[{tmp_path / 'runs'}]", f"out_dir={tmp_path / 'out'}", "n_boot=200", "formats=[png]"]
+    if path.stem == "plot_precision":  # one through the documented command line (--config-dir)
+        out = subprocess.run(
+            [sys.executable, str(ROOT / "recipes" / "plot.py"), "--config-dir", str(path.parent),
+             "--config-name", path.stem, *overrides],
+            cwd=tmp_path, capture_output=True, text=True, timeout=180,
+        )  # fmt: skip
+        assert out.returncode == 0, out.stderr
+    else:  # the others in this process (the same composition: the campaign's folder, then conf/)
+        with initialize_config_dir(config_dir=str(path.parent), version_base="1.3"):
+            cfg = compose(path.stem, overrides=[f"hydra.searchpath=[file://{ROOT / 'conf'}]", *overrides])
+        plot.report(cfg)
     rows = list(csv.DictReader(open(tmp_path / "out" / "results.csv")))
     assert {(r["task"], r["variant"]) for r in rows} >= {(t, v) for t in cfg["tasks"] for v in cfg["labels"]}
     pairs = {(r["task"], r["a"], r["b"]) for r in csv.DictReader(open(tmp_path / "out" / "comparisons.csv"))}
     assert pairs >= {(t, a, b) for t in cfg["tasks"] for a, b in cfg["compare"]}
     stems = {"bars"} if cfg.get("mode") == "bars" else set()
     assert {p.stem for p in (tmp_path / "out").glob("*.png")} == {"curves"} | stems
+    assert not list((tmp_path / "out").glob("*.pdf"))  # formats=[png]: no PDF

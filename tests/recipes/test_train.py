@@ -51,9 +51,13 @@ def run(tmp_path, *overrides):
 ENCODERS = ["gruode", "gru", "lstm", "mlp", "framestack", "oracle"]
 
 
-@pytest.mark.parametrize("env", ["Pendulum-V", "CartPole-V"])
-@pytest.mark.parametrize("algo", ["sac", "td3"])
-@pytest.mark.parametrize("encoder", ENCODERS)
+#: Every encoder with both algorithms, each pair on one of the two tasks so that every encoder
+#: and every algorithm also meets both tasks (a pairwise cover: 12 runs, not 24).
+PAIRS = [(encoder, algo, ("Pendulum-V", "CartPole-V")[(i + j) % 2])
+         for i, encoder in enumerate(ENCODERS) for j, algo in enumerate(("sac", "td3"))]  # fmt: skip
+
+
+@pytest.mark.parametrize("encoder,algo,env", PAIRS)
 def test_every_algo_and_encoder_trains(tmp_path, env, algo, encoder):
     summary, _ = run(tmp_path, f"env={env}", f"algo={algo}", f"encoder={encoder}")
     assert summary["frames"] == 300 and summary["updates"] == 9  # 3 batches x 3 updates

@@ -104,11 +104,18 @@ def test_every_task_family_and_encoder_composes_to_typed_nodes():
             cfg = compose("train", overrides=[f"env={env}"])
             assert OmegaConf.get_type(cfg) is TrainConfig and cfg.env.name, env
             env_spec(cfg)  # a known env name
-        for encoder in encoders:
-            for algo, schema in ALGO_CONFIGS.items():
-                cfg = compose("train", overrides=[f"encoder={encoder}", f"algo={algo}"])
-                assert OmegaConf.get_type(cfg.encoder) is EncoderConfig
-                assert OmegaConf.get_type(cfg.algo) is schema
+        # the encoder files that write outside their group (# @package _global_) with every
+        # algorithm; the others, which only set the encoder node, each with one in turn
+        algos = list(ALGO_CONFIGS)
+        global_files = [e for e in encoders if "@package _global_" in (CONF / "encoder" / f"{e}.yaml").read_text()]
+        assert global_files == ["framestack", "oracle"]
+        pairs = [(e, a) for e in global_files for a in algos]
+        pairs += [(e, algos[i % len(algos)]) for i, e in enumerate(x for x in encoders if x not in global_files)]
+        assert {a for _, a in pairs} == set(algos) and {e for e, _ in pairs} == set(encoders)
+        for encoder, algo in pairs:
+            cfg = compose("train", overrides=[f"encoder={encoder}", f"algo={algo}"])
+            assert OmegaConf.get_type(cfg.encoder) is EncoderConfig
+            assert OmegaConf.get_type(cfg.algo) is ALGO_CONFIGS[algo]
 
 
 def test_each_default_is_stated_once():

@@ -31,8 +31,10 @@ from __future__ import annotations
 from typing import Any
 
 from torchrl_gruode.analysis.curves import (
+    FIGURE_FORMATS,
     PALETTE,
     bars_figure,
+    check_formats,
     curves_figure,
     return_range,
     save_figure,
@@ -140,6 +142,8 @@ __all__ = [
     "run_metrics",
     "select_runs",
     "save_figure",
+    "check_formats",
+    "FIGURE_FORMATS",
     "split_episodes",
     "subsample",
     "summarize",

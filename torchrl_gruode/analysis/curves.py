@@ -45,6 +45,8 @@ __all__ = [
     "VARIANT_NAMES",
     "bars_figure",
     "curves_figure",
+    "FIGURE_FORMATS",
+    "check_formats",
     "save_figure",
     "return_range",
     "variant_color",
@@ -396,18 +398,46 @@ def bars_figure(
     return fig
 
 
-def save_figure(fig, out_dir: str | Path, stem: str, *, dpi: int = 150) -> list[Path]:
-    """Write ``fig`` as ``<out_dir>/<stem>.png`` and ``.pdf``; returns the two paths.
+#: The figure formats :func:`save_figure` writes (``formats=``): matplotlib's names.
+FIGURE_FORMATS = ("png", "pdf", "svg")
+
+
+def check_formats(formats: Sequence[str]) -> list[str]:
+    """``formats`` as a list, if it names one or more of :data:`FIGURE_FORMATS`.
+
+    Examples:
+        >>> check_formats(("png",))
+        ['png']
+        >>> check_formats([])
+        Traceback (most recent call last):
+        ...
+        ValueError: formats must name some of ('png', 'pdf', 'svg'), got formats=[]
+    """
+    formats = list(formats)
+    if not formats or any(f not in FIGURE_FORMATS for f in formats):
+        raise ValueError(f"formats must name some of {FIGURE_FORMATS}, got formats={formats}")
+    return formats
+
+
+def save_figure(
+    fig, out_dir: str | Path, stem: str, *, dpi: int = 150, formats: Sequence[str] = ("png", "pdf")
+) -> list[Path]:
+    """Write ``fig`` as ``<out_dir>/<stem>.<format>`` for each of ``formats``; returns the paths.
 
     Examples:
         >>> import tempfile
         >>> fig = _new_figure(2, 2); _ = fig.add_subplot(1, 1, 1)
         >>> [p.name for p in save_figure(fig, tempfile.mkdtemp(), "x")]
         ['x.png', 'x.pdf']
+        >>> save_figure(fig, tempfile.mkdtemp(), "x", formats=["jpg"])
+        Traceback (most recent call last):
+        ...
+        ValueError: formats must name some of ('png', 'pdf', 'svg'), got formats=['jpg']
     """
+    formats = check_formats(formats)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [out_dir / f"{stem}.png", out_dir / f"{stem}.pdf"]
+    paths = [out_dir / f"{stem}.{f}" for f in formats]
     for path in paths:
         fig.savefig(path, dpi=dpi, bbox_inches="tight", metadata=_metadata(path))
     return paths
@@ -415,4 +445,6 @@ def save_figure(fig, out_dir: str | Path, stem: str, *, dpi: int = 150) -> list[
 
 def _metadata(path: Path) -> dict[str, Any]:
     # no creation date in the files, so that regenerating unchanged figures changes no byte
+    if path.suffix == ".svg":
+        return {"Date": None}
     return {"Software": None} if path.suffix == ".png" else {"CreationDate": None}

@@ -1,0 +1,15 @@
+"""One intra-op thread per test process: the suite runs in two pytest-xdist workers on two cores.
+
+With torch's default (one thread per core) each worker would run two OpenMP threads, four on
+two cores, and the tiny ops of the tests pay the threads' synchronisation: on the 2-core
+machine this measured about 17% more CPU time (tests/modules and tests/objectives, 232 s
+against 192 s). Set here, before any test module imports torch, so that the workers and the
+subprocesses the tests start (recipes, benchmarks) inherit it; a value already set wins.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", os.environ["OMP_NUM_THREADS"])
