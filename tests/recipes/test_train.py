@@ -151,7 +151,7 @@ def test_evaluate_recipe_on_an_untrained_agent(tmp_path):
 
 
 def test_evaluate_recipe_sweeps_held_out_meta_tasks(tmp_path):
-    run(tmp_path, "env=Wind", "frames.init_random=300")
+    run(tmp_path, "env=Wind", "frames.init_random=300", "encoder=mlp")  # the sweep, not the encoder, is tested
     cfg = config(
         [f"ckpt_path={tmp_path}", "all_tasks=true", f"out={tmp_path / 'e.json'}"], "evaluate"
     )
