@@ -216,8 +216,8 @@ def test_each_results_plot_config_runs_on_runs_of_its_variants(path, tmp_path):
         assert out.returncode == 0, out.stderr
     else:  # the others in this process (the same composition: the campaign's folder, then conf/)
         with initialize_config_dir(config_dir=str(path.parent), version_base="1.3"):
-            cfg = compose(path.stem, overrides=[f"hydra.searchpath=[file://{ROOT / 'conf'}]", *overrides])
-        plot.report(cfg)
+            composed = compose(path.stem, overrides=[f"hydra.searchpath=[file://{ROOT / 'conf'}]", *overrides])
+        plot.report(composed)
     rows = list(csv.DictReader(open(tmp_path / "out" / "results.csv")))
     assert {(r["task"], r["variant"]) for r in rows} >= {(t, v) for t in cfg["tasks"] for v in cfg["labels"]}
     pairs = {(r["task"], r["a"], r["b"]) for r in csv.DictReader(open(tmp_path / "out" / "comparisons.csv"))}

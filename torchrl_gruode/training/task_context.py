@@ -28,17 +28,9 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import ReplayBuffer
 
 from torchrl_gruode import keys
+from torchrl_gruode.objectives.pearl import check_context_transitions
 
 __all__ = ["TaskContextSampler"]
-
-
-def _check_count(name: str, value, none_ok: bool) -> int | None:
-    if value is None and none_ok:
-        return None
-    if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-        allowed = "None (all of the window) or an int >= 1" if none_ok else "an int >= 1"
-        raise ValueError(f"{name} must be {allowed}, got {name}={value!r}")
-    return value
 
 
 class TaskContextSampler:
@@ -95,8 +87,10 @@ class TaskContextSampler:
         task_key=keys.TASK_ID,
         traj_key=keys.TRAJ_IDS,
     ) -> None:
-        self.transitions = _check_count("transitions", transitions, none_ok=True)
-        self.window = _check_count("window", window, none_ok=False)
+        self.transitions = check_context_transitions(transitions, "transitions", "all of the window")
+        if not (isinstance(window, int) and not isinstance(window, bool) and window >= 1):
+            raise ValueError(f"window must be an int >= 1, got window={window!r}")
+        self.window = window
         self.buffer = buffer
         self.task_key, self.traj_key = task_key, traj_key
         self._table: dict[int, torch.Tensor] = {}
@@ -149,12 +143,11 @@ class TaskContextSampler:
 
     def __call__(self, batch: TensorDictBase) -> TensorDict:
         """The ``[B, C]`` context of each slice of ``batch`` (``[B, T]``)."""
-        self._refresh()
         tasks = batch.get(self.task_key)
         tasks = tasks.reshape(*batch.shape[:2], -1)[:, 0, 0].tolist()
         chosen = []
         for task in tasks:
-            window = self._table.get(int(task), torch.zeros(0, dtype=torch.long))
+            window = self.recent(task)
             if self.transitions is not None and window.numel():
                 window = window[torch.randint(window.numel(), (self.transitions,))]
             chosen.append(window)
@@ -165,16 +158,21 @@ class TaskContextSampler:
             index[row, : window.numel()] = window
             weight[row, : window.numel()] = 1.0
         storage = self.buffer.storage
-        now = storage.get(index.reshape(-1))
-        following = storage.get((index.reshape(-1) + 1) % int(storage.max_size))
-        shape = index.shape
+        stored = storage.get(slice(0, len(storage)))  # a view: only the columns read are gathered
+        now = index.reshape(-1)
+        # the next stored item (round robin); padding (weight 0) reads its own item, always stored
+        following = torch.where(weight.reshape(-1) > 0, (now + 1) % int(storage.max_size), now)
+
+        def column(key, at):
+            return stored.get(key)[at].reshape(*index.shape, -1)
+
         return TensorDict(
             {
-                "observation": now.get(keys.OBSERVATION).reshape(*shape, -1),
-                "action": now.get(keys.ACTION).reshape(*shape, -1),
-                "reward": now.get(("next", keys.REWARD)).reshape(*shape, -1),
-                "next_observation": following.get(keys.OBSERVATION).reshape(*shape, -1),
+                "observation": column(keys.OBSERVATION, now),
+                "action": column(keys.ACTION, now),
+                "reward": column(("next", keys.REWARD), now),
+                "next_observation": column(keys.OBSERVATION, following),
                 "weight": weight,
             },
-            batch_size=shape,
+            batch_size=index.shape,
         )
