@@ -169,6 +169,37 @@ def test_the_critic_trains_the_encoder_and_the_actor_does_not():
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in agent.loss.actor_network_params.values(True, True))
 
 
+def test_a_sequential_update_draws_one_context_and_one_z_for_both_passes(monkeypatch):
+    from torchrl_gruode.training import Updater
+
+    torch.manual_seed(0)
+    agent = small_agent()
+    loss = agent.loss
+    posteriors, actor_inputs = [], []
+    original = PEARLContextEncoder.posterior
+    monkeypatch.setattr(PEARLContextEncoder, "posterior",
+                        lambda self, *a: posteriors.append(1) or original(self, *a))  # fmt: skip
+    actor_loss = type(loss).actor_loss
+    monkeypatch.setattr(type(loss), "actor_loss",
+                        lambda self, td: actor_inputs.append(td.get("actor_context")) or actor_loss(self, td))  # fmt: skip
+    optimizer = torch.optim.Adam([{"params": list(loss.parameters()), "name": "all"}], lr=1e-3)
+    updater = Updater(agent, optimizer, sequential=True)
+    batch = window()
+    _, _, first = loss.prepare(batch, actor=False)  # what the critic pass of the update draws
+    torch.manual_seed(1)
+    metrics = updater.step(batch)
+    assert len(posteriors) == 2  # the prepare above and the update's critic pass, not its actor pass
+    assert len(actor_inputs) == 1 and not actor_inputs[0].requires_grad
+    z = actor_inputs[0]
+    assert torch.equal(z, z[:, :1].expand_as(z))  # one z per slice, held along time
+    assert {"loss_qvalue", "loss_actor", "loss_kl_posterior"} <= set(metrics.keys())
+    # a lone actor pass (no critic pass on that batch) draws afresh, without gradients
+    td_actor, outputs = loss.prepare_actor(window(1))
+    assert len(posteriors) == 3 and not td_actor["actor_context"].requires_grad
+    assert not outputs["posterior"][0].requires_grad
+    assert first["posterior"][0].requires_grad
+
+
 def _acting_steps(enc, obs, act, rew, init):
     """Run the acting step over a [T] sequence; the written tensordicts."""
     state = {k: spec.zero() for k, spec in enc.make_tensordict_primer().primers.items(True, True)}
@@ -250,7 +281,7 @@ def test_a_resumed_run_replays_the_uninterrupted_one(tmp_path, monkeypatch):
     overrides = [*TINY, "eval.every_frames=240", "checkpoint.every_frames=240"]
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         whole = train(compose("train", overrides=overrides), tmp_path / "whole")
-        assert whole["updates"] == 9 and len(draws) == 2 * 9  # the critic's pass, then the actor's
+        assert whole["updates"] == 9 and len(draws) == 9  # one per update: the actor's pass reuses it
         train(compose("train", overrides=[*overrides, "frames.total=240"]), tmp_path / "cut")
         resumed = train(compose("train", overrides=[*overrides, "resume=true"]), tmp_path / "cut")
     losses = [[row["loss_qvalue"] for row in run["history"]["losses"]] for run in (whole, resumed)]

@@ -23,12 +23,17 @@ slice's task in the replay buffer, :class:`~torchrl_gruode.training.task_context
 the context comes from it instead. The SAC terms are TorchRL's (``SACLoss.qvalue_v2_loss``, ``actor_loss``,
 ``alpha_loss``) through :class:`~torchrl_gruode.objectives.RecurrentSACLoss`, on the
 window's steps with ``z`` repeated along time.
+
+One draw per update, as PEARL's ``_take_step`` (one context and one ``z`` for its Q, value
+and policy losses): the actor pass of ``Updater(sequential=True)`` (the authors' update
+order, :meth:`PEARLLoss.prepare_actor`) reuses the context and the ``z`` of the critic pass
+on the same batch, detached, instead of drawing again.
 """
 
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
 
 from torchrl_gruode import keys
@@ -135,6 +140,7 @@ class PEARLLoss(RecurrentSACLoss):
         )
         self.kl_lambda = float(kl_lambda)
         self.context_source = None
+        self._draw = None  # (batch, z_t detached, outputs) of the last critic pass, for its actor pass
         self.context_transitions = check_context_transitions(context_transitions)
         self.meta_batch = check_context_transitions(meta_batch, "meta_batch", "the KL summed over slices")
 
@@ -201,14 +207,65 @@ class PEARLLoss(RecurrentSACLoss):
         td = self._loss_td(batch, encoded, z_next, z_next)
         is_init = batch.get(k.is_init)
         td_value = td.copy().set(keys.MASK, next_step_mask(mask, is_init, value_terminated(batch, ("next", k.terminated))))
-        td_actor = None
-        if actor:  # the actor reads z detached: its loss gives the encoder no gradient (PEARL)
-            td_actor = td.copy()
-            td_actor.set(self.actor_context_key, z_t.detach())
-            td_actor.set(self.critic_context_key, z_t.detach())
-            td_actor.set(keys.MASK, mask)
         outputs = {"posterior": (mean, variance), "context": context, "mask": mask, "is_init": is_init}
+        # the actor pass of a sequential update reuses this draw (detached, as the actor reads it)
+        detached = {**outputs, "posterior": (mean.detach(), variance.detach())}
+        self._draw = None if actor else (batch, z_next, detached)
+        td_actor = self._z_actor_td(batch, z_next, mask) if actor else None
         return td_value, td_actor, outputs
+
+    @property
+    def supports_actor_pass(self) -> bool:
+        """True: :meth:`prepare_actor` gives the actor pass of a sequential update."""
+        return True
+
+    def prepare_actor(self, batch: TensorDictBase):
+        """The actor loss's inputs alone (``losses(batch, critic=False)``, the actor pass of
+        ``Updater(sequential=True)``): the context and ``z`` that :meth:`prepare` drew for the
+        critic pass on the same ``batch`` (PEARL's one draw per update), else a fresh draw
+        without gradients (the actor reads ``z`` detached).
+
+        Returns:
+            ``(td_actor, outputs)``, as :meth:`prepare`'s (``outputs["posterior"]`` detached).
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> from torchrl_gruode.agents import make_agent
+            >>> loss = make_agent(2, 1, algo="pearl", latent_size=3, encoder_layers=(8,), num_cells=(8,)).loss
+            >>> z = lambda dtype=torch.float32: torch.zeros(4, 5, 1, dtype=dtype)
+            >>> batch = TensorDict({"observation": torch.randn(4, 5, 2), "is_init": z(torch.bool),
+            ...     "action": z(), "next": {"reward": z(), "done": z(torch.bool),
+            ...     "terminated": z(torch.bool)}}, [4, 5])
+            >>> td_value, _, _ = loss.prepare(batch, actor=False)
+            >>> td_actor, _ = loss.prepare_actor(batch)  # the critic pass's z, not a new draw
+            >>> torch.equal(td_actor["actor_context"], td_value["next", "actor_context"])
+            True
+        """
+        draw, self._draw = self._draw, None
+        if draw is not None and draw[0] is batch:
+            _, z_t, outputs = draw
+        else:
+            with torch.no_grad():
+                _, td_actor, outputs = self.prepare(batch, actor=True)
+            outputs = {**outputs, "posterior": tuple(t.detach() for t in outputs["posterior"])}
+            return td_actor, outputs
+        return self._z_actor_td(batch, z_t, outputs["mask"]), outputs
+
+    def _z_actor_td(self, batch, z_t: Tensor, mask: Tensor):
+        """The actor loss's tensordict: the observation, the action, ``z`` (detached: its loss
+        gives the encoder no gradient, PEARL) as both contexts, the mask of real steps."""
+        k = self.tensor_keys
+        return TensorDict(
+            {self.observation_key: batch.get(k.observation), k.action: batch.get(k.action),
+             self.actor_context_key: z_t.detach(), self.critic_context_key: z_t.detach(), keys.MASK: mask},
+            batch_size=batch.shape,
+        )  # fmt: skip
+
+    def _context_kl(self, outputs, *, actor: bool, critic: bool) -> dict[str, Tensor]:
+        """The posterior's KL with the critic pass (PEARL trains the encoder with the critic);
+        none in the actor pass alone."""
+        return self._kl_terms(outputs, actor=actor) if critic else {}
 
     def _kl_terms(self, outputs, *, actor: bool) -> dict[str, Tensor]:
         mean, variance = outputs["posterior"]
