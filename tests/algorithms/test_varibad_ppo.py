@@ -30,8 +30,10 @@ ELBO_TERMS = ("loss_reward_reconstruction", "loss_kl_belief")
 
 
 def tiny_agent(obs_dim=OBS, **kwargs):
+    """The ELBO with each PPO minibatch (size_vae_buffer=0) unless told otherwise: the unit tests of
+    its terms read them from losses(); the default's VAE buffer is tested on its own."""
     options = dict(encoder="gru", hidden_size=6, context_size=2, num_cells=(8,), reward_decoder_layers=(5,),
-                   observation_embedding=4, action_embedding=3, reward_embedding=3)  # fmt: skip
+                   observation_embedding=4, action_embedding=3, reward_embedding=3, size_vae_buffer=0)  # fmt: skip
     options.update(kwargs)
     return make_agent(obs_dim, ACT, algo="varibad_ppo", **options)
 
@@ -83,12 +85,16 @@ def hand_elbo(decoder, loc, scale, td, *, decode_only_past):
     return sum(rec) / len(rec), sum(kl) / len(kl)  # summed over a trial, averaged over trials
 
 
+@pytest.mark.parametrize("from_buffer", [True, False])
 @pytest.mark.parametrize("decode_only_past", [False, True])
-def test_elbo_on_whole_trials_matches_a_hand_computation(decode_only_past):
+def test_elbo_on_whole_trials_matches_a_hand_computation(decode_only_past, from_buffer):
+    """The VAE's own update on buffered trials (model_losses, the default) and the ELBO with each
+    PPO minibatch (size_vae_buffer=0) compute the same terms."""
     torch.manual_seed(0)
-    agent = tiny_agent(sample_latent=False, rew_loss_coeff=1.3, kl_weight=0.7, decode_only_past=decode_only_past)
+    agent = tiny_agent(sample_latent=False, rew_loss_coeff=1.3, kl_weight=0.7, decode_only_past=decode_only_past,
+                       size_vae_buffer=10 if from_buffer else 0)  # fmt: skip
     td = trials()
-    out = agent.loss.losses(td.clone())
+    out = agent.loss.model_losses(td.clone()) if from_buffer else agent.loss.losses(td.clone())
     with torch.no_grad():
         enc = agent.actor_encoder.encode(td, valid=td["collector", "mask"])
         rec, kl = hand_elbo(agent.loss.reward_decoder, enc.loc, enc.scale, td, decode_only_past=decode_only_past)
@@ -153,6 +159,41 @@ def test_advantages_store_the_collected_batchs_belief():
     torch.testing.assert_close(rows[BELIEF_AT_COLLECTION], expected)
     assert not rows[BELIEF_AT_COLLECTION].requires_grad
     assert BELIEF_AT_COLLECTION in _trial_keys(agent)  # the minibatches of trials keep it
+
+
+def test_with_the_vae_buffer_ppo_steps_alone_and_the_vae_steps_after_the_epochs_on_past_trials():
+    """VariBAD's schedule: losses() holds the PPO terms only (no encoder pass); the loop stores every
+    trial, then takes num_vae_updates steps of the ELBO on vae_batch_num_trajs buffered trials."""
+    from torchrl_gruode.algorithms.varibad_ppo import BELIEF_AT_COLLECTION
+    from torchrl_gruode.training import Updater, make_optimizer
+
+    torch.manual_seed(0)
+    agent = tiny_agent(size_vae_buffer=4, vae_batch_num_trajs=3, num_vae_updates=2)
+    loss, algo = agent.loss, agent.algorithm
+    td = trials()
+    td.set(BELIEF_AT_COLLECTION, torch.randn(3, 5, loss.belief_encoder.out_features))
+    out = loss.losses(td)
+    assert set(RL_TERMS) <= set(out.keys()) and not set(ELBO_TERMS) & set(out.keys())
+    groups = agent.parameter_groups()
+    rl = sum(out[k] for k in RL_TERMS)
+    assert _grads(rl, groups["encoders"] + groups["decoder"]) == []
+    buffer = algo.make_trial_buffer(trial_steps=6)
+    assert buffer.trial_steps == 6 and algo.model_batches(buffer) == []  # nothing stored yet
+    assert buffer.extend_trials(td.select(*loss.model_keys, ("collector", "mask"))) == 3
+    assert buffer.extend_trials(trials(2, 5, seed=1).select(*loss.model_keys, ("collector", "mask"))) == 2
+    assert len(buffer) == 4  # the oldest trial overwritten
+    stored = buffer.storage.get(slice(0, 4))
+    assert stored.shape == (4, 6) and not stored["collector", "mask"][:, 5].any()  # padded to the trial
+    torch.testing.assert_close(stored["observation"][0, :5], trials(2, 5, seed=1)["observation"][1])
+    batches = list(algo.model_batches(buffer))
+    assert len(batches) == 2 and all(b.shape == (3, 5) for b in batches)  # trimmed to the real steps
+    assert all(len({tuple(r.flatten().tolist()) for r in b["observation"]}) == 3 for b in batches)  # no repeats
+    updater = Updater(agent, make_optimizer(agent, lr=1e-3))
+    before = {name: [p.detach().clone() for p in groups[name]] for name in groups}
+    metrics = updater.step_model(batches[0], loss.model_losses)
+    assert set(ELBO_TERMS) <= set(metrics.keys()) and updater.num_updates == 0
+    moved = {name: any(not torch.equal(a, b) for a, b in zip(before[name], groups[name])) for name in groups}
+    assert moved == {"actor": False, "critic": False, "encoders": True, "decoder": True}
 
 
 def _grads(loss, params):
@@ -240,8 +281,10 @@ def test_options_are_varibads_and_rl2s():
     assert get_algorithm("varibad_ppo") is VariBADPPO and VariBADPPO.training == "on_policy_rollouts"
     assert VariBADPPO.single_encoder and issubclass(VariBADPPO, RL2)
     names = VariBADPPO.option_names()
-    assert set(names) == set(RL2.option_names()) | set(ELBO_OPTIONS)
+    vae = {"size_vae_buffer": 10000, "vae_batch_num_trajs": 10, "num_vae_updates": 1}  # VariBAD's cheetah_dir
+    assert set(names) == set(RL2.option_names()) | set(ELBO_OPTIONS) | set(vae)
     default = VariBADPPO()
+    assert {k: getattr(default, k) for k in vae} == vae
     assert all(getattr(default, k) == v for k, v in VariBAD().options().items() if k in ELBO_OPTIONS)
     assert all(getattr(default, k) == v for k, v in RL2().options().items())
     agent = tiny_agent()
@@ -275,10 +318,11 @@ def test_varibad_ppo_trains_through_the_recipe_and_evaluates(tmp_path, encoder):
     summary = _recipe("train").train(_config(f"encoder={encoder}", "optim.decoder_lr=0.002"), tmp_path)
     # 2 batches of 2 trials (120 steps), 2 epochs of min(4 minibatches, 2 trials) = 4 updates each
     assert summary["frames"] == 480 and summary["updates"] == 8
-    losses = summary["history"]["losses"]
-    assert len(losses) == 8
-    assert all(math.isfinite(v["loss_objective"] + v["loss_reward_reconstruction"] + v["loss_kl_belief"])
-               for v in losses)  # fmt: skip
+    losses, model = summary["history"]["losses"], summary["history"]["model"]
+    assert len(losses) == 8 and all(math.isfinite(v["loss_objective"]) for v in losses)
+    # VariBAD's VAE update after each iteration's epochs, on the buffered trials (2, then 4 of them)
+    assert len(model) == 2
+    assert all(math.isfinite(v["loss_reward_reconstruction"] + v["loss_kl_belief"]) for v in model)
     assert [e["frames"] for e in summary["history"]["eval"]] == [240, 480]
     info = json.loads((tmp_path / "run_info.json").read_text())
     assert info["config"]["algo"]["name"] == "varibad_ppo" and info["config"]["encoder"]["core"] == encoder
@@ -300,6 +344,8 @@ def test_varibad_ppo_trains_through_the_recipe_and_evaluates(tmp_path, encoder):
         ("algo.subsample_elbos=0", "subsample_elbos must be None .*got subsample_elbos=0"),
         ("algo.ppo_epochs=0", "ppo_epochs must be an int >= 1, got ppo_epochs=0"),
         ("algo.num_envs=7", "frames.per_batch=240 must be a multiple of algo.num_envs=7"),
+        ("algo.size_vae_buffer=-1", r"size_vae_buffer must be an int >= 0 .*got size_vae_buffer=-1"),
+        ("algo.num_vae_updates=0", "num_vae_updates must be an int >= 1, got num_vae_updates=0"),
     ],
 )
 def test_bad_config_values_raise_clear_errors(tmp_path, override, message):
@@ -317,8 +363,10 @@ def test_resumed_run_replays_the_uninterrupted_one(tmp_path, capsys):
     resumed = train(_config("encoder=gru", "checkpoint.every_frames=240", "resume=true"), tmp_path / "cut")
     assert "resumed at 240 frames, 4 updates" in capsys.readouterr().out
     assert resumed["updates"] == full["updates"] == 8
-    for key in ("loss_objective", "loss_reward_reconstruction", "loss_kl_belief"):
+    for part, key in (("losses", "loss_objective"), ("model", "loss_reward_reconstruction"), ("model", "loss_kl_belief")):
         torch.testing.assert_close(
-            torch.tensor([v[key] for v in resumed["history"]["losses"]]),
-            torch.tensor([v[key] for v in full["history"]["losses"]]),
+            torch.tensor([v[key] for v in resumed["history"][part]]),
+            torch.tensor([v[key] for v in full["history"][part]]),
         )
+    state, path = load_checkpoint(tmp_path / "cut" / "checkpoints")
+    assert (path / "buffer" / "buffer.pt").is_file()  # the VAE's trials are in the checkpoint

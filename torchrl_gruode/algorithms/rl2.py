@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import inspect
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Optional  # noqa: UP035 (OmegaConf reads it at runtime)
 
@@ -123,6 +123,16 @@ class RL2Loss(LossModule):
     #: Keys of each step that :meth:`losses` reads besides the encoders' inputs and PPO's
     #: (the on-policy loop keeps them when it cuts a batch into trials).
     trial_keys: tuple[NestedKey, ...] = ()
+
+    @property
+    def model_keys(self) -> list[NestedKey]:
+        """What :meth:`model_losses` reads of each step (what a trial buffer stores): none for RL2."""
+        return []
+
+    def model_losses(self, batch: TensorDictBase, **_) -> dict[str, Tensor]:
+        """The terms of a model's own update on trials from its buffer (see
+        :meth:`RL2.model_batches`); RL2 has no model."""
+        raise NotImplementedError(f"{type(self).__name__} has no model trained apart from PPO")
 
     def __init__(
         self,
@@ -273,13 +283,24 @@ class RL2Loss(LossModule):
         self, batch: TensorDictBase, mask: Tensor, actor_out: EncoderOutput, critic_out: EncoderOutput
     ) -> dict[str, Tensor]:
         """The terms of :meth:`losses` from the encoder passes over ``batch`` (``features`` feed the
-        heads, ``loc``/``scale`` the KL terms), as a dict; a subclass that changes the passes
-        (VariBAD's detached belief) calls it."""
+        heads, ``loc``/``scale`` the KL terms), as a dict: :meth:`ppo_terms` and, with
+        ``kl_weight > 0``, :meth:`kl_terms`."""
+        terms = self.ppo_terms(batch, mask, actor_out.features, critic_out.features)
+        if self.kl_weight > 0:
+            named = {"critic": critic_out} if self.shared_encoder else {"actor": actor_out, "critic": critic_out}
+            terms.update(self.kl_terms(batch, mask, named))
+        return terms
+
+    def ppo_terms(
+        self, batch: TensorDictBase, mask: Tensor, actor_features: Tensor, critic_features: Tensor
+    ) -> dict[str, Tensor]:
+        """``ClipPPOLoss``'s terms (and its logged entropy, clip fraction, approximate KL) on the
+        real steps of ``batch``, the heads reading ``(observation, features)``."""
         td = TensorDict(
             {
                 keys.OBSERVATION: batch.get(keys.OBSERVATION),
-                ACTOR_CONTEXT: actor_out.features,
-                CRITIC_CONTEXT: critic_out.features,
+                ACTOR_CONTEXT: actor_features,
+                CRITIC_CONTEXT: critic_features,
                 keys.ACTION: batch.get(keys.ACTION),
                 LOG_PROB_KEY: batch.get(LOG_PROB_KEY),
                 ADVANTAGE: batch.get(ADVANTAGE),
@@ -293,17 +314,21 @@ class RL2Loss(LossModule):
         for k in ("entropy", "clip_fraction", "kl_approx"):
             if k in out.keys():
                 terms[k] = out.get(k).detach()
-        if self.kl_weight > 0:
-            names = ["critic"] if self.shared_encoder else ["actor", "critic"]
-            for name, enc_out in zip(names, [critic_out] if self.shared_encoder else [actor_out, critic_out]):
-                kl_td = TensorDict(
-                    {self.kl.tensor_keys.loc: enc_out.loc, self.kl.tensor_keys.scale: enc_out.scale,
-                     self.kl.tensor_keys.is_init: batch.get(keys.IS_INIT), self.kl.tensor_keys.mask: mask},
-                    batch_size=batch.shape,
-                )  # fmt: skip
-                kl = self.kl(kl_td)
-                terms[f"loss_kl_{name}"] = kl["loss_kl_context"]
-                terms[f"kl_{name}"] = kl["kl_context"]
+        return terms
+
+    def kl_terms(self, batch: TensorDictBase, mask: Tensor, outputs: dict[str, EncoderOutput]) -> dict[str, Tensor]:
+        """``loss_kl_<name>`` and ``kl_<name>`` of each named encoder pass: the KL of each context
+        to the previous one (:class:`~torchrl_gruode.objectives.ContextKLLoss`, ``kl_weight``)."""
+        terms = {}
+        for name, enc_out in outputs.items():
+            kl_td = TensorDict(
+                {self.kl.tensor_keys.loc: enc_out.loc, self.kl.tensor_keys.scale: enc_out.scale,
+                 self.kl.tensor_keys.is_init: batch.get(keys.IS_INIT), self.kl.tensor_keys.mask: mask},
+                batch_size=batch.shape,
+            )  # fmt: skip
+            kl = self.kl(kl_td)
+            terms[f"loss_kl_{name}"] = kl["loss_kl_context"]
+            terms[f"kl_{name}"] = kl["kl_context"]
         return terms
 
 
@@ -537,6 +562,28 @@ class RL2(Algorithm):
         distribution, on the batch-1 fast path)."""
         net = actor_head.module[0].module
         return RL2ActingPolicy(encoders, net, policy, low=action_spec.space.low, high=action_spec.space.high)
+
+    def make_trial_buffer(self, trial_steps: int):
+        """The buffer of past trials a model of the loss trains from (the on-policy loop stores
+        every collected trial in it and checkpoints it), or None: RL2 trains on the fresh
+        batch alone. On-policy VariBAD returns its VAE buffer
+        (:class:`~torchrl_gruode.training.trial_buffer.TrialBuffer`).
+
+        Examples:
+            >>> RL2().make_trial_buffer(trial_steps=10) is None
+            True
+        """
+        return None
+
+    def model_batches(self, buffer) -> Iterable[TensorDictBase]:
+        """The batches of the model's own updates after an iteration's PPO epochs, each stepped
+        on ``loss.model_losses`` (:meth:`~torchrl_gruode.training.Updater.step_model`): none for RL2.
+
+        Examples:
+            >>> RL2().model_batches(None)
+            []
+        """
+        return []
 
     def parameter_groups(self, loss: RL2Loss, encoders) -> dict[str, list[nn.Parameter]]:
         """``actor`` (policy head), ``critic`` (value head), ``encoders``."""

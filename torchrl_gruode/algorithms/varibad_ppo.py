@@ -17,14 +17,18 @@ belief is carried across the episodes of a trial and reset between trials (``is_
 
 What differs from VariBAD's own code, and why:
 
-* the ELBO is computed at every PPO update, on the update's minibatch of whole fresh
-  trials (one backward with the PPO terms; the roles' gradients are disjoint). VariBAD's
-  code draws its ELBO batches from a buffer of recent rollouts and updates the encoder
-  after the PPO epochs; here only the current batch is used, which keeps the loop
-  on-policy, and the encoder learns during the epochs. The PPO terms read the belief the
-  policy acted on, as VariBAD's (its stored latents): :meth:`VariBADPPOLoss.advantages`
-  encodes the collected batch once, before its updates, into :data:`BELIEF_AT_COLLECTION`,
-  so the ELBO's updates of the encoder within a batch never change the policy's input
+* none in the VAE's schedule, by default: as VariBAD's code (``size_vae_buffer``,
+  ``vae_batch_num_trajs``, ``num_vae_updates``; its HalfCheetahDir values 10000, 10 and 1) every
+  collected trial joins a buffer of past trials
+  (:class:`~torchrl_gruode.training.trial_buffer.TrialBuffer`, the oldest overwritten), and
+  after each iteration's PPO epochs the encoder and decoders take ``num_vae_updates`` steps of
+  the ELBO, each on ``vae_batch_num_trajs`` trials drawn from it without replacement; the PPO
+  minibatches then read only the belief the policy acted on (no encoder pass).
+  ``size_vae_buffer=0`` instead computes the ELBO at every PPO update, on the minibatch's
+  fresh trials (one backward with the PPO terms; the roles' gradients are disjoint). Either
+  way the PPO terms read the belief the policy acted on, as VariBAD's (its stored latents):
+  :meth:`VariBADPPOLoss.advantages` encodes the collected batch once, before its updates,
+  into :data:`BELIEF_AT_COLLECTION`, so the encoder's updates never change the policy's input
   under PPO's ratio;
 * every collected step carries its next observation and reward, so every transition of
   a trial is decoded, its last one too (the off-policy windows store each observation
@@ -38,22 +42,24 @@ What differs from VariBAD's own code, and why:
 from __future__ import annotations
 
 import inspect
-from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
 from typing import ClassVar, List, Optional  # noqa: UP035 (OmegaConf reads typing's)
 
+import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torch import nn
+from torch import Tensor, nn
 from torchrl.data import TensorSpec
 
 from torchrl_gruode import keys
 from torchrl_gruode.algorithms.base import register_algorithm
-from torchrl_gruode.algorithms.rl2 import RL2, RL2Config, RL2Loss
+from torchrl_gruode.algorithms.rl2 import RL2, RL2Config, RL2Loss, _positive_int
 from torchrl_gruode.algorithms.varibad import VariBAD
 from torchrl_gruode.modules.encoders import ContextEncoder
 from torchrl_gruode.objectives.recurrent import slice_mask
 from torchrl_gruode.objectives.varibad import BeliefDecoding, TransitionDecoder
+from torchrl_gruode.training.trial_buffer import TrialBuffer
 
 __all__ = ["BELIEF_AT_COLLECTION", "ELBO_OPTIONS", "VariBADPPO", "VariBADPPOConfig", "VariBADPPOLoss"]
 
@@ -104,6 +110,10 @@ class VariBADPPOLoss(BeliefDecoding, RL2Loss):
     #: on-policy loop keeps them.
     trial_keys = (("next", keys.OBSERVATION), ("next", keys.REWARD), BELIEF_AT_COLLECTION)
 
+    #: Whether the ELBO is stepped apart from PPO, on past trials (:meth:`model_losses`; VariBAD's
+    #: VAE buffer, ``size_vae_buffer > 0``): then :meth:`losses` holds the PPO terms only.
+    elbo_from_buffer: bool = False
+
     def __init__(
         self,
         actor_head: TensorDictModuleBase,
@@ -141,7 +151,8 @@ class VariBADPPOLoss(BeliefDecoding, RL2Loss):
         rows.set(BELIEF_AT_COLLECTION, features.detach())
 
     def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDictBase:
-        """The PPO terms on the detached belief and the ELBO terms of a minibatch of trials.
+        """The PPO terms on the detached belief (and, unless :attr:`elbo_from_buffer`, the ELBO
+        terms) of a minibatch of trials.
 
         ``batch`` is RL2's (see :meth:`~torchrl_gruode.algorithms.rl2.RL2Loss.losses`) with
         each step's ``("next", "observation")`` and ``("next", "reward")``, and the belief
@@ -149,14 +160,51 @@ class VariBADPPOLoss(BeliefDecoding, RL2Loss):
         current encoder's, detached).
         """
         mask = slice_mask(batch)
-        belief = self.belief_encoder.encode(batch, valid=mask)
         acted = batch.get(BELIEF_AT_COLLECTION, None)
-        features = belief.features.detach() if acted is None else acted
-        detached = replace(belief, features=features)  # no RL gradient to the encoder
-        terms = self.trial_terms(batch, mask, detached, detached)  # its KL is on loc/scale: the ELBO's
-        if "loss_kl_critic" in terms:
-            terms["loss_kl_belief"] = terms.pop("loss_kl_critic")
-            terms["kl_belief"] = terms.pop("kl_critic")
+        if self.elbo_from_buffer:  # the ELBO steps apart (model_losses): no encoder pass with gradients
+            if acted is None:
+                with torch.no_grad():
+                    acted = self.belief_encoder.encode(batch, valid=mask).features
+            return TensorDict(self.ppo_terms(batch, mask, acted, acted), batch_size=[])
+        belief = self.belief_encoder.encode(batch, valid=mask)
+        features = belief.features.detach() if acted is None else acted  # no RL gradient to the encoder
+        terms = self.ppo_terms(batch, mask, features, features)
+        terms.update(self.elbo_terms(batch, mask, belief))
+        return TensorDict(terms, batch_size=[])
+
+    @property
+    def model_keys(self) -> list:
+        """What :meth:`model_losses` reads of each step: the belief encoder's inputs, the action,
+        the next observation and reward (what the VAE's trial buffer stores)."""
+        enc = self.belief_encoder
+        inputs = [k for k in enc.in_keys if k not in enc.state_keys]
+        return list(dict.fromkeys([*inputs, keys.OBSERVATION, keys.IS_INIT, keys.ACTION, *self.trial_keys[:2]]))
+
+    def model_losses(self, batch: TensorDictBase, **_) -> dict[str, Tensor]:
+        """The ELBO terms of trials drawn from the VAE's buffer (VariBAD's ``compute_vae_loss``):
+        one pass of the belief encoder from each trial's start, :meth:`elbo_terms`.
+
+        Examples:
+            >>> import torch
+            >>> from torchrl_gruode.agents import make_agent
+            >>> from torchrl_gruode.training.on_policy import make_trial_env
+            >>> agent = make_agent(3, 2, algo="varibad_ppo", encoder="gru", hidden_size=8)
+            >>> trials = make_trial_env("SemiCircle", seed=0, agent=agent).rollout(20).unsqueeze(0)
+            >>> _ = trials.set(("collector", "mask"), torch.ones(1, 20, dtype=torch.bool))
+            >>> sorted(agent.loss.model_losses(trials))
+            ['kl_belief', 'loss_kl_belief', 'loss_reward_reconstruction', 'reward_nll']
+        """
+        mask = slice_mask(batch)
+        return self.elbo_terms(batch, mask, self.belief_encoder.encode(batch, valid=mask))
+
+    def elbo_terms(self, batch: TensorDictBase, mask: Tensor, belief) -> dict[str, Tensor]:
+        """``loss_kl_belief`` (``kl_weight`` times ``kl_belief``, with ``kl_weight > 0``) and
+        :meth:`~torchrl_gruode.objectives.varibad.BeliefDecoding.decode_beliefs`'s reconstruction
+        terms, every real step's transition decoded by the beliefs of its trial."""
+        terms = {}
+        if self.kl_weight > 0:
+            kl = self.kl_terms(batch, mask, {"belief": belief})
+            terms.update(loss_kl_belief=kl["loss_kl_belief"], kl_belief=kl["kl_belief"])
         terms.update(
             self.decode_beliefs(
                 belief.loc, belief.scale, observation=batch.get(keys.OBSERVATION),
@@ -165,7 +213,7 @@ class VariBADPPOLoss(BeliefDecoding, RL2Loss):
                 reduction=self.kl.reduction, transitions=mask,
             )  # fmt: skip
         )
-        return TensorDict(terms, batch_size=[])
+        return terms
 
 
 @register_algorithm("varibad_ppo")
@@ -230,6 +278,9 @@ class VariBADPPO(RL2):
         sample_latent: bool = _VARIBAD["sample_latent"].default,
         subsample_elbos: int | None = _VARIBAD["subsample_elbos"].default,
         subsample_decodes: int | None = _VARIBAD["subsample_decodes"].default,
+        size_vae_buffer: int = 10000,
+        vae_batch_num_trajs: int = 10,
+        num_vae_updates: int = 1,
     ):
         super().__init__(
             clip_epsilon=clip_epsilon, entropy_coef=entropy_coef, critic_coef=critic_coef,
@@ -238,6 +289,14 @@ class VariBADPPO(RL2):
             num_minibatches=num_minibatches, episodes_per_trial=episodes_per_trial, num_envs=num_envs,
             parallel_envs=parallel_envs,
         )  # fmt: skip
+        if not (isinstance(size_vae_buffer, int) and not isinstance(size_vae_buffer, bool) and size_vae_buffer >= 0):
+            raise ValueError(
+                f"size_vae_buffer must be an int >= 0 (trials kept; 0: the ELBO on each PPO minibatch), "
+                f"got size_vae_buffer={size_vae_buffer!r}"
+            )
+        self.size_vae_buffer = size_vae_buffer
+        self.vae_batch_num_trajs = _positive_int(vae_batch_num_trajs, "vae_batch_num_trajs")
+        self.num_vae_updates = _positive_int(num_vae_updates, "num_vae_updates")
         arguments = locals()
         elbo = {name: arguments[name] for name in ELBO_OPTIONS}
         # VariBAD's checks and normalisation of its ELBO options; its decoders are built from them
@@ -263,10 +322,40 @@ class VariBADPPO(RL2):
         self.check_one_encoder(actor_encoder, critic_encoder, "keeps one belief encoder that actor and critic read")
         reward_decoder, state_decoder = self._elbo.make_decoders(actor_encoder, action_spec.shape[-1])
         reconstruction = {name: getattr(self, name) for name in ELBO_OPTIONS if name in _LOSS_OPTIONS}
-        return VariBADPPOLoss(
+        loss = VariBADPPOLoss(
             actor_head, critic_head, actor_encoder, reward_decoder=reward_decoder,
             state_decoder=state_decoder, **reconstruction, **self.ppo_loss_options(loss_options),
         )  # fmt: skip
+        loss.elbo_from_buffer = self.size_vae_buffer > 0
+        return loss
+
+    def make_trial_buffer(self, trial_steps: int) -> TrialBuffer | None:
+        """VariBAD's VAE buffer: the last ``size_vae_buffer`` trials (None when it is 0: the ELBO
+        then steps with each PPO minibatch).
+
+        Examples:
+            >>> len(VariBADPPO(size_vae_buffer=50).make_trial_buffer(trial_steps=120)), VariBADPPO(size_vae_buffer=0).make_trial_buffer(120)
+            (0, None)
+        """
+        return TrialBuffer(self.size_vae_buffer, trial_steps=trial_steps) if self.size_vae_buffer else None
+
+    def model_batches(self, buffer: TrialBuffer | None) -> Iterable[TensorDictBase]:
+        """``num_vae_updates`` batches of ``vae_batch_num_trajs`` trials of the buffer (each drawn
+        without replacement; fewer trials while it holds fewer), drawn one by one as the
+        loop steps: VariBAD's VAE updates after the PPO epochs.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> algo = VariBADPPO(size_vae_buffer=8, vae_batch_num_trajs=3, num_vae_updates=2)
+            >>> buffer = algo.make_trial_buffer(trial_steps=4)
+            >>> _ = buffer.extend_trials(TensorDict({("collector", "mask"): torch.ones(5, 4, dtype=torch.bool)}, [5, 4]))
+            >>> [batch.shape[0] for batch in algo.model_batches(buffer)]
+            [3, 3]
+        """
+        if buffer is None or len(buffer) == 0:
+            return []
+        return (buffer.sample_trials(self.vae_batch_num_trajs) for _ in range(self.num_vae_updates))
 
     def parameter_groups(self, loss: VariBADPPOLoss, encoders) -> dict[str, list[nn.Parameter]]:
         """RL2's groups (``actor``, ``critic``, ``encoders``) and ``decoder``."""
@@ -308,6 +397,9 @@ class VariBADPPOConfig(RL2Config):
     sample_latent: bool = _option("sample_latent")  # False: decode the belief's mean
     subsample_elbos: Optional[int] = _option("subsample_elbos")  # noqa: UP045
     subsample_decodes: Optional[int] = _option("subsample_decodes")  # noqa: UP045
+    size_vae_buffer: int = _option("size_vae_buffer")  # trials kept for the VAE; 0: ELBO per PPO minibatch
+    vae_batch_num_trajs: int = _option("vae_batch_num_trajs")  # trials per VAE update
+    num_vae_updates: int = _option("num_vae_updates")  # VAE updates per iteration, after the PPO epochs
 
 
 # Imported here as in rl2.py: the schema imports this package's registry first.

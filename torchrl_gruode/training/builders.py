@@ -452,17 +452,43 @@ class Updater:
         self.num_updates += 1
         return metrics
 
-    def _descend(self, batch: TensorDictBase, *, actor: bool, skip: tuple = (), actor_pass: bool = False):
+    def step_model(self, batch: TensorDictBase, losses) -> TensorDict:
+        """One optimiser step on the ``loss_*`` terms of ``losses(batch)`` (a dict or TensorDict):
+        a model's own update apart from the RL updates (on-policy VariBAD's VAE update, once
+        per iteration from its trial buffer). Clipped and logged as :meth:`step`; not counted
+        in :attr:`num_updates` and no target update. Returns the terms (detached) and each
+        group's gradient norm as ``grad_norm_<group>``.
+
+        Examples:
+            >>> import torch
+            >>> from torchrl_gruode.agents import make_agent
+            >>> agent = make_agent(3, 1, hidden_size=8)
+            >>> updater = Updater(agent, make_optimizer(agent, lr=3e-4))
+            >>> w = next(agent.actor_encoder.core.parameters())
+            >>> before = w.detach().clone()
+            >>> out = updater.step_model(None, lambda batch: {"loss_model": w.square().sum()})
+            >>> updater.num_updates, bool((w != before).any()), float(out["loss_model"]) > 0
+            (0, True, True)
+        """
+        metrics, norms = self._descend(batch, actor=True, losses=lambda b, **_: TensorDict(losses(b), batch_size=[]))
+        for name, norm in norms.items():
+            metrics[f"grad_norm_{name}"] = norm
+        return metrics
+
+    def _descend(self, batch: TensorDictBase, *, actor: bool, skip: tuple = (), actor_pass: bool = False,
+                 losses=None):  # fmt: skip
         """Losses, backward of their ``loss_*`` terms (those not in ``skip``), clipping and
         one optimiser step; returns the terms (detached) and each group's gradient norm.
-        ``actor_pass``: the loss's actor-side terms alone (``losses(batch, critic=False)``)."""
+        ``actor_pass``: the loss's actor-side terms alone (``losses(batch, critic=False)``);
+        ``losses``: another function than the loss's ``losses`` (:meth:`step_model`)."""
         kwargs = {"actor": actor, "critic": False} if actor_pass else {"actor": actor}
+        losses = self._losses if losses is None else losses
         if self.precision == "bf16":
             with torch.autocast(self.device.type, dtype=torch.bfloat16):
-                out = self._losses(batch, **kwargs)
+                out = losses(batch, **kwargs)
             out = out.apply(_to_fp32)  # the losses and logged terms in fp32
         else:
-            out = self._losses(batch, **kwargs)
+            out = losses(batch, **kwargs)
         if skip:
             out = out.exclude(*skip)
         terms = [out[k] for k in out.keys() if k.startswith("loss_")]

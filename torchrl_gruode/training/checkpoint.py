@@ -197,6 +197,7 @@ def save_buffer(buffer, path: str | Path) -> Path:
         tensors = {_flat_key(k): v.clone() for k, v in data.items(True, True)}
         _save_file({"storage": tensors, "writer": buffer.writer.state_dict()}, path / "buffer.pt")
         meta["keys"] = {k: {"shape": list(v.shape), "dtype": str(v.dtype)} for k, v in tensors.items()}
+        meta["batch_size"] = list(data.batch_size)  # [n], or [n, steps] for a buffer of whole trials
         meta["bytes"] = (path / "buffer.pt").stat().st_size
     with open(path / "meta.json", "w") as f:
         json.dump(meta, f, indent=1)
@@ -266,7 +267,13 @@ def load_buffer(buffer, path: str | Path) -> int:
         if list(value.shape) != info["shape"] or str(value.dtype) != info["dtype"] or value.shape[0] != n:
             raise CheckpointError(f"replay buffer entry {key!r} in {file} has shape {list(value.shape)} "
                                   f"and dtype {value.dtype}, expected {info}")  # fmt: skip
-    data = TensorDict({tuple(k.split("/")): v for k, v in tensors.items()}, batch_size=[n])
+    batch_size = meta.get("batch_size", [n])  # older dumps: one batch dimension
+    if not (isinstance(batch_size, list) and batch_size[:1] == [n]):
+        raise CheckpointError(f"{meta_path}: batch_size {batch_size!r} does not start with its {n} items")
+    try:
+        data = TensorDict({tuple(k.split("/")): v for k, v in tensors.items()}, batch_size=batch_size)
+    except RuntimeError as err:
+        raise CheckpointError(f"replay buffer file {file} does not match batch_size {batch_size}: {err}") from err
     buffer.storage.set(torch.arange(n), data)
     buffer.writer.load_state_dict(saved["writer"])
     return n

@@ -11,6 +11,12 @@
 3. **PPO**: the batch cut into whole trials (:func:`split_trials`), ``ppo_epochs``
    passes of ``num_minibatches`` minibatches of trials, each one
    :class:`~torchrl_gruode.training.Updater` step (guarded against non-finite values);
+4. **a model's own updates**, where the algorithm has one (on-policy VariBAD's VAE): the
+   batch's trials join its trial buffer (``algo.make_trial_buffer``, kept in checkpoints)
+   before the epochs, and after them ``algo.model_batches`` of past trials are each one
+   :meth:`~torchrl_gruode.training.Updater.step_model` step on ``loss.model_losses``
+   (logged under ``train/model/`` and kept in the history's ``"model"`` list; not counted as
+   updates);
 
 then the recipe's evaluation, checkpoint and logging steps
 (:mod:`torchrl_gruode.training.loop`).
@@ -258,6 +264,8 @@ def ppo_update(run: loop.TrainingRun, data: TensorDictBase, stop=None) -> int:
     agent, algo = run.agent, run.agent.algorithm
     rows = agent.loss.advantages(data)
     trials = split_trials(rows, keep=_trial_keys(agent))
+    if run.buffer is not None:  # the trials a model trains from later, these ones included
+        run.buffer.extend_trials(trials.select(*agent.loss.model_keys, keys.MASK))
     count = trials.shape[0]
     done = 0
     for _ in range(algo.ppo_epochs):
@@ -269,6 +277,12 @@ def ppo_update(run: loop.TrainingRun, data: TensorDictBase, stop=None) -> int:
             if metrics is not None and run.updater.num_updates % run.cfg.log_every_updates == 0:
                 loop.log_scalars(run.logger, {f"train/{k}": v for k, v in metrics.items()}, run.frames)
                 run.history["losses"].append({k: float(v) for k, v in metrics.items()})
+    model_step = functools.partial(run.updater.step_model, losses=agent.loss.model_losses)
+    for batch in algo.model_batches(run.buffer):  # a model's own updates (VariBAD's VAE), logged each
+        metrics = run.guard.step(model_step, batch)
+        if metrics is not None:
+            loop.log_scalars(run.logger, {f"train/model/{k}": v for k, v in metrics.items()}, run.frames)
+            run.history.setdefault("model", []).append({k: float(v) for k, v in metrics.items()})
     return done
 
 
@@ -323,7 +337,8 @@ def train(cfg, run_dir: str | Path) -> dict:
             "the value there) and the next batch starts new trials",
             stacklevel=2,
         )
-    state = resume_checkpoint(cfg, run.ckpt_dir)  # None: a fresh start
+    run.buffer = algo.make_trial_buffer(trial_steps)  # None unless a model trains from past trials
+    state = resume_checkpoint(cfg, run.ckpt_dir, run.buffer)  # None: a fresh start
     torch.manual_seed(cfg.seed)
 
     trial = {"episodes_per_trial": algo.episodes_per_trial}
