@@ -196,14 +196,14 @@ def test_reward_normalisation_divides_by_the_running_std_of_the_discounted_retur
         seen.append(returns(reward, is_init).flatten())
         scaled = loss.normalized_reward(reward, is_init)
         var = torch.cat(seen).double().var(unbiased=False)  # the prior's count 1e-4 is negligible
-        torch.testing.assert_close(loss.return_var, var, rtol=1e-4, atol=0)
+        torch.testing.assert_close(loss.return_moments.var, var, rtol=1e-4, atol=0)
         torch.testing.assert_close(scaled, reward / (var + 1e-8).sqrt().float(), rtol=1e-4, atol=1e-6)
-    assert {"return_mean", "return_var", "return_count"} <= set(loss.state_dict())  # checkpointed
+    assert {f"return_moments.{k}" for k in ("mean", "var", "count")} <= set(loss.state_dict())  # checkpointed
     sparse = torch.zeros(1, 200, 1)
     sparse[0, -1] = 1.0  # returns: 199 zeros and one 1, std 0.07: the reward scales to 14, clipped
     fresh = _agent(normalize_reward=True).loss
     assert fresh.normalized_reward(sparse, torch.zeros(1, 200, 1, dtype=torch.bool))[0, -1, 0] == 10.0
-    assert "return_var" not in _agent().loss.state_dict()  # off by default: old checkpoints load
+    assert not any("return_moments" in k for k in _agent().loss.state_dict())  # off by default
     # GAE reads the scaled rewards: the same weights without the option, fed the scaled rewards
     t = 6
     row = _trials(n=1, t=t).exclude("advantage", "value_target", "state_value", LOG_PROB_KEY)
@@ -219,7 +219,7 @@ def test_reward_normalisation_divides_by_the_running_std_of_the_discounted_retur
     plain_agent = _agent(gamma=0.9)
     out = scaled_agent.loss.advantages(row.clone())
     by_hand = row.clone()
-    by_hand["next", "reward"] = row["next", "reward"] / (scaled_agent.loss.return_var + 1e-8).sqrt().float()
+    by_hand["next", "reward"] = row["next", "reward"] / (scaled_agent.loss.return_moments.var + 1e-8).sqrt().float()
     torch.testing.assert_close(out["advantage"], plain_agent.loss.advantages(by_hand)["advantage"])
     torch.testing.assert_close(out["next", "reward"], row["next", "reward"])  # the batch keeps the raw ones
 
@@ -378,9 +378,12 @@ def test_resumed_rl2_run_replays_the_uninterrupted_one(tmp_path, capsys):
     )
 
 
-@pytest.mark.parametrize("encoder", ["gru", "gruode"])
-def test_fast_acting_policy_samples_and_scores_as_the_full_policy(encoder):
-    agent = _agent(encoder=encoder)
+@pytest.mark.parametrize("encoder,normalize_inputs", [("gru", False), ("gruode", False), ("gru", True)])
+def test_fast_acting_policy_samples_and_scores_as_the_full_policy(encoder, normalize_inputs):
+    agent = _agent(encoder=encoder, normalize_inputs=normalize_inputs)
+    if normalize_inputs:  # moments away from (0, 1): the fast path must read them, and see them move
+        norm = agent.loss.actor_norm
+        norm.update(torch.randn(50, norm.mean.shape[0]) * 3 + 2)
     env = make_trial_env("Wind", seed=0, agent=agent)
     td = env.reset()
     for _ in range(3):  # a few steps in, so the state is not zero
@@ -396,6 +399,63 @@ def test_fast_acting_policy_samples_and_scores_as_the_full_policy(encoder):
         torch.testing.assert_close(fast["action"], full["action"], rtol=1e-5, atol=1e-6)
         torch.testing.assert_close(fast[LOG_PROB_KEY], full[LOG_PROB_KEY], rtol=1e-5, atol=1e-5)
         torch.testing.assert_close(fast["next", "actor_state"], full["next", "actor_state"])
+    if normalize_inputs:
+        norm.update(torch.randn(50, norm.mean.shape[0]) - 4)
+        with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+            fast, full = agent.exploration_policy(td.clone()), agent.policy(td.clone())
+        torch.testing.assert_close(fast["action"], full["action"], rtol=1e-5, atol=1e-6)
+
+
+def test_running_norm_merges_batches_into_the_moments_of_all_of_them():
+    from torchrl_gruode.modules.running_norm import RunningNorm
+
+    g = torch.Generator().manual_seed(0)
+    batches = [torch.randn(n, 3, generator=g) * torch.tensor([1.0, 5.0, 0.1]) + 2 for n in (7, 30, 2)]
+    for unbiased in (True, False):
+        norm = RunningNorm(3, unbiased=unbiased)
+        for b in batches:
+            norm.update(b)
+        whole = torch.cat(batches)
+        # the merge of each batch's mean and (biased or unbiased) variance, by numpy in float64
+        import numpy as np
+
+        mean, m2, count = np.zeros(3), np.ones(3) * 1e-4, 1e-4
+        for b in batches:
+            x = b.double().numpy()
+            bm, bv, n = x.mean(0), x.var(0, ddof=1 if unbiased else 0), len(x)
+            delta, total = bm - mean, count + n
+            m2 = m2 + bv * n + delta**2 * count * n / total
+            mean, count = mean + delta * n / total, total
+        torch.testing.assert_close(norm.mean.double(), torch.from_numpy(mean), rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(norm.var.double(), torch.from_numpy(m2 / count), rtol=1e-5, atol=1e-6)
+        if not unbiased:  # ddof 0 merges exactly into the whole data's moments (up to the prior)
+            torch.testing.assert_close(norm.var, whole.var(0, unbiased=False), rtol=1e-3, atol=1e-5)
+        x = torch.randn(4, 3)
+        torch.testing.assert_close(norm(x), (x - norm.mean) / (norm.var + 1e-8).sqrt())
+
+
+def test_normalized_inputs_move_once_per_batch_and_ppo_starts_from_the_new_policy():
+    """VariBAD's update_rms and before_update: advantages() merges the batch's (o, context) into
+    both heads' moments and scores the collected actions again, so PPO's first ratio is 1."""
+    torch.manual_seed(0)
+    agent = _agent(3, normalize_inputs=True)
+    loss = agent.loss
+    assert loss.actor_norm is not None and loss.critic_norm is not None
+    env = make_trial_env("SemiCircle", seed=0, agent=agent)
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        data = env.rollout(40, agent.exploration_policy)
+    collected = data[LOG_PROB_KEY].clone()
+    rows = loss.advantages(data)
+    assert float(loss.actor_norm.count) == pytest.approx(40, abs=1e-3)
+    with torch.no_grad():
+        features = agent.actor_encoder.encode(data.unsqueeze(0).select(*agent.actor_encoder.in_keys).exclude(
+            *agent.actor_encoder.state_keys)).features  # fmt: skip
+    inputs = torch.cat([rows["observation"], features], -1)
+    torch.testing.assert_close(loss.actor_norm.mean, inputs.reshape(40, -1).mean(0), rtol=1e-3, atol=1e-4)
+    assert not torch.allclose(rows[LOG_PROB_KEY], collected.unsqueeze(0))  # scored again, new moments
+    trial = split_trials(rows)
+    out = loss.losses(trial)
+    assert float(out["kl_approx"]) == pytest.approx(0.0, abs=1e-6)  # ratio 1: the policy PPO starts from
 
 
 def test_a_batch_that_cuts_trials_warns(tmp_path):

@@ -286,7 +286,9 @@ def test_options_are_varibads_and_rl2s():
     default = VariBADPPO()
     assert {k: getattr(default, k) for k in vae} == vae
     assert all(getattr(default, k) == v for k, v in VariBAD().options().items() if k in ELBO_OPTIONS)
-    assert all(getattr(default, k) == v for k, v in RL2().options().items())
+    # VariBAD's PPO normalises the policy's inputs (its norm_*_for_policy), its RL2 config not
+    assert default.normalize_inputs and not RL2().normalize_inputs
+    assert all(getattr(default, k) == v for k, v in RL2().options().items() if k != "normalize_inputs")
     agent = tiny_agent()
     assert isinstance(agent.loss, VariBADPPOLoss)
     with pytest.raises(ValueError, match="keeps one belief encoder"):

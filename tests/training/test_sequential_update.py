@@ -131,7 +131,11 @@ def test_the_actor_pass_gives_the_full_pass_actor_terms(algo, shared, slice_batc
 
 
 def test_losses_that_replace_prepare_have_no_actor_pass(slice_batch):
-    agent = make_agent(OBS, ACT, algo="pearl", hidden_size=8, context_size=2, num_cells=(8,))
+    # VariBAD's prepare (one belief pass scoring the ELBO with the RL terms) has no actor pass;
+    # PEARL's replaces prepare too but declares one (one context and z per update)
+    pearl = make_agent(OBS, ACT, algo="pearl", hidden_size=8, context_size=2, num_cells=(8,))
+    assert pearl.loss.supports_actor_pass
+    agent = make_agent(OBS, ACT, algo="varibad", hidden_size=8, context_size=2, num_cells=(8,))
     assert not agent.loss.supports_actor_pass
     with pytest.raises(NotImplementedError, match="replaces prepare"):
         agent.loss.prepare_actor(slice_batch(0, B, T, OBS, ACT))

@@ -57,6 +57,7 @@ from torchrl_gruode.algorithms.base import Algorithm, register_algorithm
 from torchrl_gruode.algorithms.heads import MLPHead, fp32_output
 from torchrl_gruode.modules.acting import ActingPolicy
 from torchrl_gruode.modules.encoders import ContextEncoder, EncoderOutput
+from torchrl_gruode.modules.running_norm import NormalizedInputs, RunningNorm, find_input_norm
 from torchrl_gruode.objectives.context_kl import ContextKLLoss
 from torchrl_gruode.objectives.recurrent import ACTOR_CONTEXT, CRITIC_CONTEXT, slice_mask
 
@@ -157,9 +158,7 @@ class RL2Loss(LossModule):
         super().__init__()
         self.normalize_reward = bool(normalize_reward)
         if self.normalize_reward:  # baselines' RunningMeanStd of the discounted return
-            self.register_buffer("return_mean", torch.zeros((), dtype=torch.float64))
-            self.register_buffer("return_var", torch.ones((), dtype=torch.float64))
-            self.register_buffer("return_count", torch.tensor(1e-4, dtype=torch.float64))
+            self.return_moments = RunningNorm((), unbiased=False, dtype=torch.float64)
         self.shared_encoder = critic_encoder is None or critic_encoder is actor_encoder
         self.actor_encoder = actor_encoder
         self.critic_encoder = actor_encoder if self.shared_encoder else critic_encoder
@@ -169,6 +168,9 @@ class RL2Loss(LossModule):
             clip_value=clip_value,
         )  # fmt: skip
         self.ppo.set_keys(sample_log_prob=LOG_PROB_KEY, value=STATE_VALUE)
+        # the heads' running moments of their inputs (RL2(normalize_inputs=True); None: raw inputs)
+        self.__dict__["actor_norm"] = find_input_norm(actor_head)
+        self.__dict__["critic_norm"] = find_input_norm(value_head)
         self.gae = GAE(gamma=gamma, lmbda=gae_lambda, value_network=None)
         self.kl_weight = float(kl_weight)
         self.kl = ContextKLLoss(weight=kl_weight, prior=kl_prior, reduction=kl_reduction)
@@ -210,6 +212,8 @@ class RL2Loss(LossModule):
         last.set(keys.IS_INIT, torch.zeros(*last.shape, 1, dtype=torch.bool, device=last.device))
         seq = torch.cat([seq, last], 1)
         features = enc.encode(seq).features
+        if self.actor_norm is not None or self.critic_norm is not None:
+            self.update_input_norms(rows, features[:, :-1])
         self.keep_collected_features(rows, features[:, :-1])
         values = self._value(seq, features)
         rows.set(STATE_VALUE, values[:, :-1])
@@ -234,6 +238,26 @@ class RL2Loss(LossModule):
         return rows
 
     @torch.no_grad()
+    def update_input_norms(self, rows: TensorDictBase, critic_features: Tensor) -> None:
+        """Merge the collected batch's head inputs ``(observation, context)`` into the heads'
+        running moments (VariBAD's ``update_rms``, before the PPO epochs), then score the
+        collected actions again under the policy with the new moments, so PPO's ratio starts
+        at 1 (VariBAD's ``before_update``). ``critic_features``: the critic encoder's over ``rows``."""
+        obs = rows.get(keys.OBSERVATION)
+        if self.critic_norm is not None:
+            self.critic_norm.update(torch.cat([obs, critic_features], -1))
+        if self.actor_norm is None:
+            return
+        if self.shared_encoder:
+            actor_features = critic_features
+        else:
+            enc = self.actor_encoder
+            actor_features = enc.encode(rows.select(*[k for k in enc.in_keys if k not in enc.state_keys])).features
+        self.actor_norm.update(torch.cat([obs, actor_features], -1))
+        td = TensorDict({keys.OBSERVATION: obs, ACTOR_CONTEXT: actor_features}, batch_size=rows.shape)
+        rows.set(LOG_PROB_KEY, self.ppo.actor_network.get_dist(td).log_prob(rows.get(keys.ACTION)))
+
+    @torch.no_grad()
     def normalized_reward(self, reward: Tensor, is_init: Tensor) -> Tensor:
         """``reward`` (``[rows, time, 1]``) over the running std of the discounted return, clipped.
 
@@ -251,14 +275,8 @@ class RL2Loss(LossModule):
         for t in range(reward.shape[1]):
             running = torch.where(start[:, t], 0.0, running) * gamma + reward[:, t].double()
             returns[:, t] = running
-        batch_mean, batch_var, n = returns.mean(), returns.var(unbiased=False), returns.numel()
-        total = self.return_count + n
-        delta = batch_mean - self.return_mean
-        m2 = self.return_var * self.return_count + batch_var * n + delta.pow(2) * self.return_count * n / total
-        self.return_mean.add_(delta * n / total)
-        self.return_var.copy_(m2 / total)
-        self.return_count.copy_(total)
-        return (reward / (self.return_var + 1e-8).sqrt().to(reward.dtype)).clamp(-10.0, 10.0)
+        self.return_moments.update(returns)
+        return (reward * self.return_moments.scale().to(reward.dtype)).clamp(-10.0, 10.0)
 
     def keep_collected_features(self, rows: TensorDictBase, features: Tensor) -> None:
         """A hook of :meth:`advantages`: ``features`` are the critic encoder's over ``rows``
@@ -460,6 +478,7 @@ class RL2(Algorithm):
         episodes_per_trial: int = 1,
         num_envs: int = 1,
         parallel_envs: bool = False,
+        normalize_inputs: bool = False,
     ):
         self.clip_epsilon = float(_check(clip_epsilon, "clip_epsilon", "> 0", clip_epsilon > 0))
         self.entropy_coef = float(_check(entropy_coef, "entropy_coef", ">= 0", entropy_coef >= 0))
@@ -479,6 +498,7 @@ class RL2(Algorithm):
         self.episodes_per_trial = _positive_int(episodes_per_trial, "episodes_per_trial")
         self.num_envs = _positive_int(num_envs, "num_envs")
         self.parallel_envs = bool(parallel_envs)
+        self.normalize_inputs = bool(normalize_inputs)
 
     def make_actor_head(
         self,
@@ -492,7 +512,8 @@ class RL2(Algorithm):
         context_key: NestedKey = ACTOR_CONTEXT,
     ) -> ProbabilisticActor:
         """MLP -> ``(loc, scale)`` -> ``TanhNormal`` over the box, writing ``action`` and its log-probability."""
-        net = MLPHead(observation_size + context_size, 2 * action_size, num_cells, NormalParamExtractor())
+        net = self._normalized(MLPHead(observation_size + context_size, 2 * action_size, num_cells, NormalParamExtractor()),
+                               observation_size + context_size)  # fmt: skip
         module = TensorDictModule(net, in_keys=[observation_key, context_key], out_keys=["loc", "scale"])
         return ProbabilisticActor(
             module,
@@ -519,7 +540,13 @@ class RL2(Algorithm):
             in_features=observation_size + context_size, out_features=1, num_cells=list(num_cells),
             activation_class=nn.ReLU,
         )  # fmt: skip
-        return ValueOperator(fp32_output(net), in_keys=[observation_key, context_key], out_keys=[STATE_VALUE])
+        net = self._normalized(fp32_output(net), observation_size + context_size)
+        return ValueOperator(net, in_keys=[observation_key, context_key], out_keys=[STATE_VALUE])
+
+    def _normalized(self, net: nn.Module, in_features: int) -> nn.Module:
+        """``net`` reading its inputs through running moments (:class:`~torchrl_gruode.modules.running_norm.NormalizedInputs`)
+        with ``normalize_inputs``; else ``net``."""
+        return NormalizedInputs(RunningNorm(in_features), net) if self.normalize_inputs else net
 
     def make_loss(
         self,
@@ -586,10 +613,17 @@ class RL2(Algorithm):
         return []
 
     def parameter_groups(self, loss: RL2Loss, encoders) -> dict[str, list[nn.Parameter]]:
-        """``actor`` (policy head), ``critic`` (value head), ``encoders``."""
+        """``actor`` (policy head), ``critic`` (value head), ``encoders``.
+
+        The heads' trainable tensors only: an input normaliser's moments (buffers) move by
+        ``RL2Loss.update_input_norms``, not by the optimiser.
+        """
+        def trainable(params):
+            return [p for p in params.values(True, True) if p.requires_grad]
+
         return {
-            "actor": list(loss.ppo.actor_network_params.values(True, True)),
-            "critic": list(loss.ppo.critic_network_params.values(True, True)),
+            "actor": trainable(loss.ppo.actor_network_params),
+            "critic": trainable(loss.ppo.critic_network_params),
             "encoders": [p for enc in encoders for p in enc.parameters()],
         }
 
@@ -628,6 +662,7 @@ class RL2Config(AlgoConfig):
     episodes_per_trial: int = _option("episodes_per_trial")  # 1: one episode (a meta task's rollouts)
     num_envs: int = _option("num_envs")  # > 1: a TorchRL SerialEnv (or ParallelEnv)
     parallel_envs: bool = _option("parallel_envs")
+    normalize_inputs: bool = _option("normalize_inputs")  # the heads read (o, context) over running moments
 
 
 register_algo_config(RL2Config)

@@ -30,6 +30,12 @@ What differs from VariBAD's own code, and why:
   :meth:`VariBADPPOLoss.advantages` encodes the collected batch once, before its updates,
   into :data:`BELIEF_AT_COLLECTION`, so the encoder's updates never change the policy's input
   under PPO's ratio;
+* the policy's and the value's inputs ``(observation, belief)`` are normalised by running
+  moments (``normalize_inputs``, on by default: VariBAD's ``norm_state_for_policy`` and
+  ``norm_latent_for_policy``), merged from each collected batch before its epochs, the
+  collected actions then scored again under the new moments so PPO's ratio starts at 1, as
+  VariBAD's ``update_rms`` and ``before_update`` (RL2's
+  :meth:`~torchrl_gruode.algorithms.rl2.RL2Loss.update_input_norms`);
 * every collected step carries its next observation and reward, so every transition of
   a trial is decoded, its last one too (the off-policy windows store each observation
   once and drop the last transition). Where a trial chains episodes (the meta tasks'
@@ -265,6 +271,7 @@ class VariBADPPO(RL2):
         episodes_per_trial: int = _RL2["episodes_per_trial"].default,
         num_envs: int = _RL2["num_envs"].default,
         parallel_envs: bool = _RL2["parallel_envs"].default,
+        normalize_inputs: bool = True,
         reward_decoder_layers: Sequence[int] = _VARIBAD["reward_decoder_layers"].default,
         rew_pred_type: str = _VARIBAD["rew_pred_type"].default,
         rew_loss_coeff: float = _VARIBAD["rew_loss_coeff"].default,
@@ -287,7 +294,7 @@ class VariBADPPO(RL2):
             critic_loss=critic_loss, clip_value=clip_value, normalize_reward=normalize_reward,
             gae_lambda=gae_lambda, normalize_advantage=normalize_advantage, ppo_epochs=ppo_epochs,
             num_minibatches=num_minibatches, episodes_per_trial=episodes_per_trial, num_envs=num_envs,
-            parallel_envs=parallel_envs,
+            parallel_envs=parallel_envs, normalize_inputs=normalize_inputs,
         )  # fmt: skip
         if not (isinstance(size_vae_buffer, int) and not isinstance(size_vae_buffer, bool) and size_vae_buffer >= 0):
             raise ValueError(
@@ -384,6 +391,7 @@ class VariBADPPOConfig(RL2Config):
     ``loss.kl_weight``, VariBAD's 0.1 on HalfCheetahDir and 1.0 on its point robot; the decoders' rate ``optim.decoder_lr``)."""
 
     name: str = field(default="varibad_ppo", metadata={"agent": "algo"})
+    normalize_inputs: bool = _option("normalize_inputs")  # VariBAD's norm_state/latent_for_policy: on
     reward_decoder_layers: List[int] = _option("reward_decoder_layers", factory=True)  # noqa: UP006
     rew_pred_type: str = _option("rew_pred_type")  # deterministic | gaussian
     rew_loss_coeff: float = _option("rew_loss_coeff")

@@ -38,6 +38,7 @@ from torchrl_gruode import keys
 from torchrl_gruode.cores.fast import NumPyOps, ops_for, transposed_linear, via_torch
 from torchrl_gruode.modules._threads import single_thread
 from torchrl_gruode.modules.encoders import ContextEncoder, require_key
+from torchrl_gruode.modules.running_norm import NormalizedInputs
 
 __all__ = ["ActingPolicy"]
 
@@ -171,7 +172,9 @@ class _HeadStep:
     """The actor network (TorchRL ``MLP`` + output map) with cached transposed weights."""
 
     def __init__(self, head: nn.Module):
-        self.head = head
+        # a head reading its inputs over running moments (NormalizedInputs): normalised here first
+        self.norm = head.norm if isinstance(head, NormalizedInputs) else None
+        self.head = head = head.net if self.norm is not None else head
         self.layers = list(head.mlp)
         self.weights = _Weights(self._build)
 
@@ -180,9 +183,14 @@ class _HeadStep:
         shortcut = getattr(self.head, "shortcut", None)
         extra = [shortcut.linear] if shortcut is not None else []
         sources = [p for lin in lins + extra for p in (lin.weight, lin.bias)]
+        if self.norm is not None:  # its in-place updates bump their version counters
+            sources += [self.norm.mean, self.norm.var]
         if dry:
             return sources, None
         values = {}
+        if self.norm is not None:
+            dtype = lins[0].weight.dtype
+            values.update(norm_shift=self.norm.mean.to(dtype), norm_scale=self.norm.scale().to(dtype))
         for i, lin in enumerate(lins):
             values.update(transposed_linear(lin, str(i)))
         if extra:
@@ -191,6 +199,10 @@ class _HeadStep:
 
     def __call__(self, xp, obs, features):
         w = self.weights.get(xp)
+        if "norm_shift" in w:  # (o, context) over the running moments
+            n_obs = obs.shape[-1]
+            obs = (obs - w["norm_shift"][:n_obs]) * w["norm_scale"][:n_obs]
+            features = (features - w["norm_shift"][n_obs:]) * w["norm_scale"][n_obs:]
         if "shortcut_w" in w:  # pomdp-baselines' heads: ReLU(W o) next to the context
             obs = xp.relu(xp.addmm(w["shortcut_b"], obs, w["shortcut_w"]))
         y, k = xp.cat([obs, features]), 0
