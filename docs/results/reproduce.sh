@@ -256,6 +256,9 @@ meta_budget() {  # $1: task; frames, evaluation and checkpoint cadence
 # clips the policy jointly, the VAE at 1.0). RL2 on HalfCheetahDir as VariBAD's
 # config/mujoco/args_cheetah_dir_rl2.py: the same PPO value loss, clip, GAE, gamma, reward
 # normalisation and rate, 2 epochs of 4 minibatches, policy layers [128], no decoder, no KL.
+# VariBAD's VAE schedule (a buffer of 10000 trials, one step on 10 of them per iteration) and its
+# policy-input normalisation are algo=varibad_ppo's defaults (algo.size_vae_buffer,
+# algo.normalize_inputs); RL2 keeps its inputs unnormalised, as args_cheetah_dir_rl2.py.
 BOREL="loss.kl_weight=0.1 encoder.context_size=5"
 VARIBAD_CHEETAH="loss.kl_weight=0.125 encoder.context_size=5 algo.input_prev_state=true algo.input_action=true \
 algo.subsample_elbos=50 algo.subsample_decodes=50 algo.clip_epsilon=0.1 algo.gae_lambda=0.9 optim.gamma=0.97 \
