@@ -55,6 +55,7 @@ from torchrl.objectives.value import GAE
 from torchrl_gruode import keys
 from torchrl_gruode.algorithms.base import Algorithm, register_algorithm
 from torchrl_gruode.algorithms.heads import MLPHead, fp32_output
+from torchrl_gruode.argcheck import check, positive_int
 from torchrl_gruode.modules.acting import ActingPolicy
 from torchrl_gruode.modules.encoders import ContextEncoder, EncoderOutput
 from torchrl_gruode.modules.running_norm import NormalizedInputs, RunningNorm, find_input_norm
@@ -70,16 +71,6 @@ ADVANTAGE = "advantage"
 VALUE_TARGET = "value_target"
 #: The value errors of PPO's critic (``ClipPPOLoss``'s ``loss_critic_type``): squared, or Huber.
 CRITIC_LOSSES = ("l2", "smooth_l1")
-
-
-def _check(value, name: str, rule: str, ok: bool):
-    if not ok:
-        raise ValueError(f"{name} must be {rule}, got {name}={value!r}")
-    return value
-
-
-def _positive_int(value, name: str) -> int:
-    return int(_check(value, name, "an int >= 1", isinstance(value, int) and value >= 1))
 
 
 class RL2Loss(LossModule):
@@ -480,23 +471,23 @@ class RL2(Algorithm):
         parallel_envs: bool = False,
         normalize_inputs: bool = False,
     ):
-        self.clip_epsilon = float(_check(clip_epsilon, "clip_epsilon", "> 0", clip_epsilon > 0))
-        self.entropy_coef = float(_check(entropy_coef, "entropy_coef", ">= 0", entropy_coef >= 0))
-        self.critic_coef = float(_check(critic_coef, "critic_coef", ">= 0", critic_coef >= 0))
+        self.clip_epsilon = float(check(clip_epsilon, "clip_epsilon", "> 0", clip_epsilon > 0))
+        self.entropy_coef = float(check(entropy_coef, "entropy_coef", ">= 0", entropy_coef >= 0))
+        self.critic_coef = float(check(critic_coef, "critic_coef", ">= 0", critic_coef >= 0))
         if critic_loss not in CRITIC_LOSSES:
             raise ValueError(f"critic_loss={critic_loss!r} is not supported; expected one of {CRITIC_LOSSES}")
         self.critic_loss = critic_loss
         if clip_value is not None:
             number = isinstance(clip_value, int | float) and not isinstance(clip_value, bool)
-            clip_value = float(_check(clip_value, "clip_value", "None or a number > 0", number and clip_value > 0))
+            clip_value = float(check(clip_value, "clip_value", "None or a number > 0", number and clip_value > 0))
         self.clip_value = clip_value
         self.normalize_reward = bool(normalize_reward)
-        self.gae_lambda = float(_check(gae_lambda, "gae_lambda", "in [0, 1]", 0 <= gae_lambda <= 1))
+        self.gae_lambda = float(check(gae_lambda, "gae_lambda", "in [0, 1]", 0 <= gae_lambda <= 1))
         self.normalize_advantage = bool(normalize_advantage)
-        self.ppo_epochs = _positive_int(ppo_epochs, "ppo_epochs")
-        self.num_minibatches = _positive_int(num_minibatches, "num_minibatches")
-        self.episodes_per_trial = _positive_int(episodes_per_trial, "episodes_per_trial")
-        self.num_envs = _positive_int(num_envs, "num_envs")
+        self.ppo_epochs = positive_int(ppo_epochs, "ppo_epochs")
+        self.num_minibatches = positive_int(num_minibatches, "num_minibatches")
+        self.episodes_per_trial = positive_int(episodes_per_trial, "episodes_per_trial")
+        self.num_envs = positive_int(num_envs, "num_envs")
         self.parallel_envs = bool(parallel_envs)
         self.normalize_inputs = bool(normalize_inputs)
 

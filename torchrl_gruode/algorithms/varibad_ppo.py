@@ -60,8 +60,9 @@ from torchrl.data import TensorSpec
 
 from torchrl_gruode import keys
 from torchrl_gruode.algorithms.base import register_algorithm
-from torchrl_gruode.algorithms.rl2 import RL2, RL2Config, RL2Loss, _positive_int
+from torchrl_gruode.algorithms.rl2 import RL2, RL2Config, RL2Loss
 from torchrl_gruode.algorithms.varibad import VariBAD
+from torchrl_gruode.argcheck import positive_int
 from torchrl_gruode.modules.encoders import ContextEncoder
 from torchrl_gruode.objectives.recurrent import slice_mask
 from torchrl_gruode.objectives.varibad import BeliefDecoding, TransitionDecoder
@@ -302,8 +303,8 @@ class VariBADPPO(RL2):
                 f"got size_vae_buffer={size_vae_buffer!r}"
             )
         self.size_vae_buffer = size_vae_buffer
-        self.vae_batch_num_trajs = _positive_int(vae_batch_num_trajs, "vae_batch_num_trajs")
-        self.num_vae_updates = _positive_int(num_vae_updates, "num_vae_updates")
+        self.vae_batch_num_trajs = positive_int(vae_batch_num_trajs, "vae_batch_num_trajs")
+        self.num_vae_updates = positive_int(num_vae_updates, "num_vae_updates")
         arguments = locals()
         elbo = {name: arguments[name] for name in ELBO_OPTIONS}
         # VariBAD's checks and normalisation of its ELBO options; its decoders are built from them

@@ -32,6 +32,7 @@ import torch
 from tensordict import TensorDictBase, pad
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 
+from torchrl_gruode.argcheck import positive_int
 from torchrl_gruode.training.builders import MASK_KEY, trim_padding
 
 __all__ = ["TrialBuffer"]
@@ -57,8 +58,7 @@ class TrialBuffer(ReplayBuffer):
     def __init__(self, capacity: int, *, trial_steps: int):
         if not (isinstance(capacity, int) and capacity >= 1):
             raise ValueError(f"a trial buffer holds >= 1 trials, got capacity={capacity!r}")
-        if not (isinstance(trial_steps, int) and trial_steps >= 1):
-            raise ValueError(f"trial_steps must be an int >= 1, got trial_steps={trial_steps!r}")
+        trial_steps = positive_int(trial_steps, "trial_steps")
         super().__init__(storage=LazyTensorStorage(capacity), batch_size=1)
         self.trial_steps = trial_steps
 
@@ -81,8 +81,7 @@ class TrialBuffer(ReplayBuffer):
     def sample_trials(self, count: int) -> TensorDictBase:
         """``min(count, len(self))`` stored trials, drawn without replacement (torch's
         generator), cut after their last real step."""
-        if not (isinstance(count, int) and count >= 1):
-            raise ValueError(f"count must be an int >= 1, got count={count!r}")
+        positive_int(count, "count")
         if len(self) == 0:
             raise RuntimeError("the trial buffer is empty: store trials (extend_trials) before sampling")
         index = torch.randperm(len(self))[:count]
