@@ -68,6 +68,19 @@ def test_the_comparisons_run_seed_by_seed_at_the_stated_budgets(tmp_path):
     assert "frames.total=50000" in lines[0][2] and lines[0][2][0] == "comparison/Pendulum-V/gruode"
 
 
+def test_meta_runs_seed_by_seed_over_the_tasks_meta_tasks_names(tmp_path):
+    lines = run_lines("meta", tmp_path)
+    tasks = [ov[0].split("/")[1] for _, _, ov in lines]
+    assert len(lines) == 5 * (5 + 5 + 4) and tasks[:14] == ["SemiCircle"] * 5 + ["Wind"] * 5 + ["HalfCheetahDir"] * 4
+    assert [s for _, s, _ in lines] == [str(k) for k in range(5) for _ in range(14)]
+    wind = run_lines("meta", tmp_path, META_TASKS="Wind", SEEDS_META="3")
+    assert [ov[0] for _, _, ov in wind] == [f"meta/Wind/{v}" for v in ("gruode", "gru", "pearl", "varibad", "oracle")]
+    assert {s for _, s, _ in wind} == {"3"} and all(e == "meta" for e, _, _ in wind)
+    assert [ov[0] for _, _, ov in run_lines("meta", tmp_path, META_TASKS="HalfCheetahDir Wind")][:9] == [
+        *(f"meta/Wind/{v}" for v in ("gruode", "gru", "pearl", "varibad", "oracle")),
+        *(f"meta/HalfCheetahDir/{v}" for v in ("gruode", "rl2", "varibad-ppo", "oracle"))]  # fmt: skip
+
+
 def test_the_precision_checks_fp32_arm_is_the_comparisons_own_run(tmp_path):
     """precision pairs each bf16 run with comparison_classic's fp32 GRU-ODE run of the same
     seed: the same folder and overrides, so it is run once and shared."""

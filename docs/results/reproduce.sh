@@ -268,10 +268,11 @@ RL2_CHEETAH="loss.kl_weight=0 algo.clip_epsilon=0.1 algo.gae_lambda=0.9 optim.ga
 algo.num_minibatches=4 algo.critic_loss=smooth_l1 algo.clip_value=0.1 algo.critic_coef=0.25 algo.normalize_reward=true \
 optim.lr=7e-4 optim.grad_clip=0.5 optim.num_cells=[128]"
 # shellcheck disable=SC2086
-meta() {
-  local EXPERIMENT=meta task seed budget
+meta() {  # SEEDS_META (default 0-4), META_TASKS (default all three: SemiCircle Wind HalfCheetahDir)
+  local EXPERIMENT=meta task seed budget tasks=" ${META_TASKS:-SemiCircle Wind HalfCheetahDir} "
   for seed in ${SEEDS_META:-0 1 2 3 4}; do
     for task in SemiCircle Wind; do
+      [[ $tasks == *" $task "* ]] || continue
       budget=$(meta_budget "$task")
       SEEDS=$seed run meta "$task/gruode" env="$task" encoder=gruode $budget
       SEEDS=$seed run meta "$task/gru" env="$task" encoder=gru loss.kl_weight=0 $budget
@@ -279,6 +280,7 @@ meta() {
       SEEDS=$seed run meta "$task/varibad" env="$task" algo=varibad encoder=gru $BOREL $budget
       SEEDS=$seed run meta "$task/oracle" env="$task" encoder=oracle loss.kl_weight=0 $budget
     done
+    [[ $tasks == *" HalfCheetahDir "* ]] || continue
     budget=$(meta_budget HalfCheetahDir)
     SEEDS=$seed run meta HalfCheetahDir/gruode env=HalfCheetahDir encoder=gruode $budget
     SEEDS=$seed run meta HalfCheetahDir/rl2 env=HalfCheetahDir algo=rl2 encoder=gru $RL2_CHEETAH $budget
