@@ -258,15 +258,20 @@ meta_budget() {  # $1: task; frames, evaluation and checkpoint cadence
 # normalisation and rate, 2 epochs of 4 minibatches, policy layers [128], no decoder, no KL.
 # VariBAD's VAE schedule (a buffer of 10000 trials, one step on 10 of them per iteration) and its
 # policy-input normalisation are algo=varibad_ppo's defaults (algo.size_vae_buffer,
-# algo.normalize_inputs); RL2 keeps its inputs unnormalised, as args_cheetah_dir_rl2.py.
+# algo.normalize_inputs); RL2 keeps its inputs unnormalised, as args_cheetah_dir_rl2.py. Both
+# policies are VariBAD's DiagGaussian (a Normal with a learned state-independent std, initial
+# std 1, the action clipped by the env): around tanh of the mean for VariBAD
+# (norm_actions_pre_sampling, algo.action_distribution=tanh_mean_normal), unsquashed for RL2
+# (algo.action_distribution=normal).
 BOREL="loss.kl_weight=0.1 encoder.context_size=5"
 VARIBAD_CHEETAH="loss.kl_weight=0.125 encoder.context_size=5 algo.input_prev_state=true algo.input_action=true \
 algo.subsample_elbos=50 algo.subsample_decodes=50 algo.clip_epsilon=0.1 algo.gae_lambda=0.9 optim.gamma=0.97 \
 algo.ppo_epochs=16 algo.num_minibatches=4 algo.critic_loss=smooth_l1 algo.clip_value=0.1 algo.critic_coef=0.25 \
-algo.normalize_reward=true optim.lr=7e-4 optim.encoder_lr=1e-3 optim.decoder_lr=1e-3 optim.grad_clip=0.5"
+algo.normalize_reward=true optim.lr=7e-4 optim.encoder_lr=1e-3 optim.decoder_lr=1e-3 optim.grad_clip=0.5 \
+algo.action_distribution=tanh_mean_normal"
 RL2_CHEETAH="loss.kl_weight=0 algo.clip_epsilon=0.1 algo.gae_lambda=0.9 optim.gamma=0.97 algo.ppo_epochs=2 \
 algo.num_minibatches=4 algo.critic_loss=smooth_l1 algo.clip_value=0.1 algo.critic_coef=0.25 algo.normalize_reward=true \
-optim.lr=7e-4 optim.grad_clip=0.5 optim.num_cells=[128]"
+optim.lr=7e-4 optim.grad_clip=0.5 optim.num_cells=[128] algo.action_distribution=normal"
 # shellcheck disable=SC2086
 meta() {  # SEEDS_META (default 0-4), META_TASKS (default all three: SemiCircle Wind HalfCheetahDir)
   local EXPERIMENT=meta task seed budget tasks=" ${META_TASKS:-SemiCircle Wind HalfCheetahDir} "

@@ -290,9 +290,9 @@ def _config(*overrides):
         return compose("train", overrides=[*TINY, *overrides])
 
 
-@pytest.mark.parametrize("encoder", ["gru", "gruode"])
-def test_rl2_trains_through_the_recipe(tmp_path, encoder):
-    summary = _train()(_config(f"encoder={encoder}"), tmp_path)
+@pytest.mark.parametrize("encoder,dist", [("gru", "tanh_normal"), ("gruode", "tanh_normal"), ("gru", "tanh_mean_normal")])
+def test_rl2_trains_through_the_recipe(tmp_path, encoder, dist):
+    summary = _train()(_config(f"encoder={encoder}", f"algo.action_distribution={dist}"), tmp_path)
     # 2 batches of 2 trials (120 steps), 2 epochs of min(4 minibatches, 2 trials) = 4 updates each
     assert summary["frames"] == 480 and summary["updates"] == 8
     losses = summary["history"]["losses"]
@@ -302,6 +302,7 @@ def test_rl2_trains_through_the_recipe(tmp_path, encoder):
     assert (tmp_path / "checkpoints").is_dir()
     info = json.loads((tmp_path / "run_info.json").read_text())
     assert info["config"]["algo"]["name"] == "rl2" and info["config"]["encoder"]["core"] == encoder
+    assert info["config"]["algo"]["action_distribution"] == dist
 
 
 def test_rl2_trials_of_two_episodes_in_two_envs(tmp_path):
@@ -378,9 +379,13 @@ def test_resumed_rl2_run_replays_the_uninterrupted_one(tmp_path, capsys):
     )
 
 
-@pytest.mark.parametrize("encoder,normalize_inputs", [("gru", False), ("gruode", False), ("gru", True)])
-def test_fast_acting_policy_samples_and_scores_as_the_full_policy(encoder, normalize_inputs):
-    agent = _agent(encoder=encoder, normalize_inputs=normalize_inputs)
+@pytest.mark.parametrize(
+    "encoder,normalize_inputs,dist",
+    [("gru", False, "tanh_normal"), ("gruode", False, "tanh_normal"), ("gru", True, "tanh_normal"),
+     ("gru", False, "normal"), ("gru", True, "tanh_mean_normal")],
+)  # fmt: skip
+def test_fast_acting_policy_samples_and_scores_as_the_full_policy(encoder, normalize_inputs, dist):
+    agent = _agent(encoder=encoder, normalize_inputs=normalize_inputs, action_distribution=dist, init_std=0.7)
     if normalize_inputs:  # moments away from (0, 1): the fast path must read them, and see them move
         norm = agent.loss.actor_norm
         norm.update(torch.randn(50, norm.mean.shape[0]) * 3 + 2)
@@ -404,6 +409,41 @@ def test_fast_acting_policy_samples_and_scores_as_the_full_policy(encoder, norma
         with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
             fast, full = agent.exploration_policy(td.clone()), agent.policy(td.clone())
         torch.testing.assert_close(fast["action"], full["action"], rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("dist", ["normal", "tanh_mean_normal"])
+def test_diag_gaussian_policy_is_a_normal_with_one_learned_std_scored_in_closed_form(dist):
+    """VariBAD's DiagGaussian: N(mu(x), exp(log_std)), mu = tanh(f(x)) with its
+    norm_actions_pre_sampling; the action unbounded (the env clips), PPO's log-ratio and entropy
+    those of that Normal, and log_std trained with the actor."""
+    torch.manual_seed(0)
+    agent = _agent(action_distribution=dist, init_std=2.0)
+    head = agent.actor_head
+    out_map = head.module[0].module.out_map
+    assert out_map.squash_mean == (dist == "tanh_mean_normal")
+    assert any(p is out_map.log_std for p in agent.parameter_groups()["actor"])
+    batch = _trials()
+    with torch.no_grad():
+        enc = agent.actor_encoder.encode(batch, valid=batch["collector", "mask"])
+        td = batch.clone().set("actor_context", enc.features)
+        dist_ = head.get_dist(td)
+        raw = head.module[0].module.mlp(torch.cat([td["observation"], td["actor_context"]], -1))
+    mean = raw.tanh() if dist == "tanh_mean_normal" else raw
+    ref = torch.distributions.Normal(mean, torch.full_like(mean, 2.0))
+    action = torch.randn(*batch.shape, 2) * 3  # outside [-1, 1] too: the Normal's support
+    torch.testing.assert_close(dist_.log_prob(action), ref.log_prob(action).sum(-1))
+    torch.testing.assert_close(dist_.entropy(), ref.entropy().sum(-1))
+    torch.testing.assert_close(dist_.deterministic_sample, mean)
+    with set_exploration_type(ExplorationType.RANDOM), torch.no_grad():
+        sampled = head(td.clone())["action"]
+    assert sampled.abs().max() > 1  # std 2: unbounded samples
+    out = agent.loss.losses(batch)
+    (out["loss_objective"] + out["loss_entropy"]).backward()
+    assert out_map.log_std.grad is not None and out_map.log_std.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="action_distribution='beta' is not supported"):
+        _agent(action_distribution="beta")
+    with pytest.raises(ValueError, match="init_std must be a number > 0, got init_std=0"):
+        _agent(action_distribution=dist, init_std=0)
 
 
 def test_running_norm_merges_batches_into_the_moments_of_all_of_them():

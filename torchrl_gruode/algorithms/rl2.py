@@ -48,7 +48,7 @@ from tensordict.utils import NestedKey
 from torch import Tensor, nn
 from torchrl.data import TensorSpec
 from torchrl.envs.utils import ExplorationType
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ClipPPOLoss, LossModule
 from torchrl.objectives.value import GAE
 
@@ -57,12 +57,13 @@ from torchrl_gruode.algorithms.base import Algorithm, register_algorithm
 from torchrl_gruode.algorithms.heads import MLPHead, fp32_output
 from torchrl_gruode.argcheck import check, positive_int
 from torchrl_gruode.modules.acting import ActingPolicy
+from torchrl_gruode.modules.diag_gaussian import DiagGaussianParams
 from torchrl_gruode.modules.encoders import ContextEncoder, EncoderOutput
 from torchrl_gruode.modules.running_norm import NormalizedInputs, RunningNorm, find_input_norm
 from torchrl_gruode.objectives.context_kl import ContextKLLoss
 from torchrl_gruode.objectives.recurrent import ACTOR_CONTEXT, CRITIC_CONTEXT, slice_mask
 
-__all__ = ["CRITIC_LOSSES", "LOG_PROB_KEY", "RL2", "RL2ActingPolicy", "RL2Config", "RL2Loss"]
+__all__ = ["ACTION_DISTRIBUTIONS", "CRITIC_LOSSES", "LOG_PROB_KEY", "RL2", "RL2ActingPolicy", "RL2Config", "RL2Loss"]
 
 #: Where the collection policy writes ``log pi(a | history)`` (TorchRL's default name).
 LOG_PROB_KEY = "action_log_prob"
@@ -71,6 +72,12 @@ ADVANTAGE = "advantage"
 VALUE_TARGET = "value_target"
 #: The value errors of PPO's critic (``ClipPPOLoss``'s ``loss_critic_type``): squared, or Huber.
 CRITIC_LOSSES = ("l2", "smooth_l1")
+#: The policy's action distributions: ``"tanh_normal"`` (TorchRL's ``TanhNormal`` over the
+#: box, state-dependent scale), ``"normal"`` (a Normal with a learned state-independent std,
+#: the action unbounded and clipped by the env: VariBAD's ``DiagGaussian``, its RL2 config)
+#: and ``"tanh_mean_normal"`` (that Normal around ``tanh`` of the mean: VariBAD's
+#: ``norm_actions_pre_sampling``, its HalfCheetahDir config); see :class:`DiagGaussianParams`.
+ACTION_DISTRIBUTIONS = ("tanh_normal", "normal", "tanh_mean_normal")
 
 
 class RL2Loss(LossModule):
@@ -365,9 +372,10 @@ class RL2ActingPolicy(ActingPolicy):
         (torch.Size([2]), torch.Size([]))
     """
 
-    def __init__(self, encoders, net, full_policy, *, low: Tensor, high: Tensor):
+    def __init__(self, encoders, net, full_policy, *, low: Tensor, high: Tensor, distribution: str = "tanh_normal"):
         super().__init__(encoders, net, full_policy, kind="tanh_normal")
         self.low, self.high = low, high
+        self.tanh_normal = distribution == "tanh_normal"  # else the Normal of DiagGaussianParams
         self.unit_box = bool((low == -1).all() and (high == 1).all())
         self.out_keys = [*self.out_keys, LOG_PROB_KEY]
 
@@ -381,7 +389,11 @@ class RL2ActingPolicy(ActingPolicy):
                 features = feats
         loc, scale = self._head(xp, xp.array(obs.reshape(n, -1)), features)
         loc, scale = xp.tensor(loc), xp.tensor(scale)
-        if self.unit_box:  # TanhNormal's sample and log_prob, written out (its set-up costs more)
+        if not self.tanh_normal:  # IndependentNormal's sample (its stream) and log_prob, written out
+            eps = torch.randn(loc.shape, dtype=loc.dtype) if mode is ExplorationType.RANDOM else 0.0
+            action = loc + eps * scale
+            log_prob = (-((action - loc) / scale).pow(2) / 2 - scale.log() - math.log(math.sqrt(2 * math.pi))).sum(-1)
+        elif self.unit_box:  # TanhNormal's sample and log_prob, written out (its set-up costs more)
             pre = loc + torch.randn(loc.shape, dtype=loc.dtype) * scale if mode is ExplorationType.RANDOM else loc
             lim = 1.0 - torch.finfo(loc.dtype).resolution  # TorchRL's safe tanh and atanh
             action = pre.tanh().clamp(-lim, lim)
@@ -428,6 +440,12 @@ class RL2(Algorithm):
         num_envs: envs collecting side by side (>= 1; > 1: a TorchRL batched env).
         parallel_envs: with ``num_envs > 1``, TorchRL's ``ParallelEnv`` (one process
             per env) instead of ``SerialEnv`` (all in this process).
+        normalize_inputs: the heads read their inputs over running means and variances
+            (:class:`~torchrl_gruode.modules.running_norm.NormalizedInputs`), moved once per
+            collected batch (VariBAD's ``norm_*_for_policy``).
+        action_distribution: one of :data:`ACTION_DISTRIBUTIONS` (default ``"tanh_normal"``).
+        init_std: the initial std of the ``"normal"`` and ``"tanh_mean_normal"``
+            distributions (> 0; VariBAD's ``policy_init_std``, 1.0).
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
@@ -470,6 +488,8 @@ class RL2(Algorithm):
         num_envs: int = 1,
         parallel_envs: bool = False,
         normalize_inputs: bool = False,
+        action_distribution: str = "tanh_normal",
+        init_std: float = 1.0,
     ):
         self.clip_epsilon = float(check(clip_epsilon, "clip_epsilon", "> 0", clip_epsilon > 0))
         self.entropy_coef = float(check(entropy_coef, "entropy_coef", ">= 0", entropy_coef >= 0))
@@ -490,6 +510,13 @@ class RL2(Algorithm):
         self.num_envs = positive_int(num_envs, "num_envs")
         self.parallel_envs = bool(parallel_envs)
         self.normalize_inputs = bool(normalize_inputs)
+        if action_distribution not in ACTION_DISTRIBUTIONS:
+            raise ValueError(
+                f"action_distribution={action_distribution!r} is not supported; expected one of {ACTION_DISTRIBUTIONS}"
+            )
+        self.action_distribution = action_distribution
+        number = isinstance(init_std, int | float) and not isinstance(init_std, bool)
+        self.init_std = float(check(init_std, "init_std", "a number > 0", number and init_std > 0))
 
     def make_actor_head(
         self,
@@ -502,16 +529,25 @@ class RL2(Algorithm):
         observation_key: NestedKey = keys.OBSERVATION,
         context_key: NestedKey = ACTOR_CONTEXT,
     ) -> ProbabilisticActor:
-        """MLP -> ``(loc, scale)`` -> ``TanhNormal`` over the box, writing ``action`` and its log-probability."""
-        net = self._normalized(MLPHead(observation_size + context_size, 2 * action_size, num_cells, NormalParamExtractor()),
+        """MLP -> ``(loc, scale)`` -> the :attr:`action_distribution` (``TanhNormal`` over the
+        box, or TorchRL's ``IndependentNormal`` with :class:`DiagGaussianParams`), writing
+        ``action`` and its log-probability."""
+        if self.action_distribution == "tanh_normal":
+            out_size, out_map = 2 * action_size, NormalParamExtractor()
+            dist_class, dist_kwargs = TanhNormal, {"low": action_spec.space.low, "high": action_spec.space.high}
+        else:
+            squash = self.action_distribution == "tanh_mean_normal"
+            out_size, out_map = action_size, DiagGaussianParams(action_size, squash_mean=squash, init_std=self.init_std)
+            dist_class, dist_kwargs = IndependentNormal, {"tanh_loc": False}  # the squash, if any, is out_map's
+        net = self._normalized(MLPHead(observation_size + context_size, out_size, num_cells, out_map),
                                observation_size + context_size)  # fmt: skip
         module = TensorDictModule(net, in_keys=[observation_key, context_key], out_keys=["loc", "scale"])
         return ProbabilisticActor(
             module,
             in_keys=["loc", "scale"],
             spec=action_spec,
-            distribution_class=TanhNormal,
-            distribution_kwargs={"low": action_spec.space.low, "high": action_spec.space.high},
+            distribution_class=dist_class,
+            distribution_kwargs=dist_kwargs,
             return_log_prob=True,
             log_prob_key=LOG_PROB_KEY,
         )
@@ -579,7 +615,8 @@ class RL2(Algorithm):
         """:class:`RL2ActingPolicy`: samples and writes :attr:`log_prob_key` (the full policy's
         distribution, on the batch-1 fast path)."""
         net = actor_head.module[0].module
-        return RL2ActingPolicy(encoders, net, policy, low=action_spec.space.low, high=action_spec.space.high)
+        return RL2ActingPolicy(encoders, net, policy, low=action_spec.space.low, high=action_spec.space.high,
+                               distribution=self.action_distribution)  # fmt: skip
 
     def make_trial_buffer(self, trial_steps: int):
         """The buffer of past trials a model of the loss trains from (the on-policy loop stores
@@ -654,6 +691,8 @@ class RL2Config(AlgoConfig):
     num_envs: int = _option("num_envs")  # > 1: a TorchRL SerialEnv (or ParallelEnv)
     parallel_envs: bool = _option("parallel_envs")
     normalize_inputs: bool = _option("normalize_inputs")  # the heads read (o, context) over running moments
+    action_distribution: str = _option("action_distribution")  # tanh_normal | normal | tanh_mean_normal
+    init_std: float = _option("init_std")  # of normal and tanh_mean_normal
 
 
 register_algo_config(RL2Config)
