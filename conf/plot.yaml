@@ -27,8 +27,9 @@ precision: 1           # decimals in results.md
 bold_best: false       # bold each task's best mean per metric
 at_frames: null        # e.g. [2000,9000,12000,15000]: also at_frames.md/.csv, each seed's eval there
 at_window: null        # e.g. [12000,15000]: and the mean of each seed's evaluations in that range
-reference: null        # name(s) of entries of `references` to draw as markers, e.g. pomdp-baselines-lstm-td3
-references:            # published points: task, frames, returns, a legend label (marker, color optional)
+reference: null        # name(s) of entries of `references` to draw and list in results.md, e.g. pomdp-baselines-lstm-td3
+references:            # published results: task, a legend label, and frames + returns (points) or level
+                       # (a return at an unstated budget: a dashed line); marker, color optional
   pomdp-baselines-lstm-td3:   # pomdp-baselines example.ipynb, one run (REFERENCE.md section 3)
     task: Pendulum-V
     frames: [2000, 9000, 12000, 31000]
@@ -36,6 +37,27 @@ references:            # published points: task, frames, returns, a legend label
     label: LSTM-TD3, pomdp-baselines (published, 1 run)
     marker: D
     color: black
+  # the reference returns of the paper's meta-RL tasks (REFERENCE.md section 3: Oracle / Markovian)
+  paper-semicircle-oracle:
+    task: SemiCircle
+    level: 103.3
+    label: Oracle, paper
+    color: black
+  paper-semicircle-markovian:
+    task: SemiCircle
+    level: 12.4
+    label: Markovian, paper
+    color: gray
+  paper-wind-oracle:
+    task: Wind
+    level: 63.7
+    label: Oracle, paper
+    color: black
+  paper-wind-markovian:
+    task: Wind
+    level: 18.4
+    label: Markovian, paper
+    color: gray
 
 hydra:
   run:

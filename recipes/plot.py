@@ -58,7 +58,10 @@ def report(cfg: DictConfig) -> dict[str, Any]:
         if key not in c["references"]:
             raise ValueError(f"unknown reference={key!r}; conf/plot.yaml's references: "
                              f"{sorted(c['references'])}")  # fmt: skip
-        refs.append(c["references"][key])
+        ref = c["references"][key]
+        if not ("level" in ref or ("frames" in ref and "returns" in ref)):
+            raise ValueError(f"reference {key!r} needs a level, or frames and returns; got keys {sorted(ref)}")
+        refs.append(ref)
     names, out = c["names"] or {}, Path(c["out_dir"])
     summary = A.summarize(runs, k=c["k"])
     stats = {"level": c["level"], "n_boot": c["n_boot"], "seed": c["seed"]}
@@ -72,7 +75,8 @@ def report(cfg: DictConfig) -> dict[str, Any]:
         files += A.save_figure(bars, out, stem, formats=formats)
     text = A.results_markdown(summary, rows, tasks=tasks, variants=variants, names=names,
                               precision=c["precision"], bold_best=c["bold_best"],
-                              level=c["level"], n_boot=c["n_boot"], seed=c["seed"])  # fmt: skip
+                              level=c["level"], n_boot=c["n_boot"], seed=c["seed"],
+                              reference=refs)  # fmt: skip
     (out / "results.md").write_text(text)
     files += [out / "results.md", A.results_csv(summary, out / "results.csv"),
               A.comparisons_csv(rows, out / "comparisons.csv")]  # fmt: skip

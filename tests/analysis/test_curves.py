@@ -93,6 +93,20 @@ def test_reference_points_are_markers_with_a_legend_entry(tmp_path):
         C.curves_figure(runs, reference=[{**ref, "task": "CartPole-V"}])
 
 
+def test_reference_levels_are_dashed_lines_across_their_panel(tmp_path):
+    runs = fake_runs(tmp_path, ["Pendulum-V", "CartPole-V"], ["gru"])
+    refs = [{"task": "CartPole-V", "level": 400.0, "label": "Oracle, paper"},
+            {"task": "CartPole-V", "level": 20.0, "label": "Markovian, paper", "color": "gray"}]  # fmt: skip
+    fig = C.curves_figure(runs, reference=refs)
+    pendulum, cartpole = fig.axes
+    dashed = [ln for ln in cartpole.lines if ln.get_linestyle() == "--"]
+    assert [list(ln.get_ydata()) for ln in dashed] == [[400.0, 400.0], [20.0, 20.0]]
+    assert all(list(ln.get_xdata()) == [0, 1] for ln in dashed)  # axes coordinates: the full width
+    assert not [ln for ln in pendulum.lines if ln.get_linestyle() == "--"]
+    texts = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "Oracle, paper" in texts and "Markovian, paper" in texts
+
+
 def test_bars_one_panel_per_task_with_the_seeds_as_dots(tmp_path):
     runs = fake_runs(tmp_path, ["Pendulum-V-irregular", "CartPole-V-irregular"], ["gruode", "gru"])
     summary = summarize(runs)

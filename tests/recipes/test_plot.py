@@ -154,6 +154,10 @@ def test_peer_mode_reference_points_and_returns_at_frames(tmp_path):
     assert (tmp_path / "out" / "curves.png").stat().st_size > 0
     with pytest.raises(ValueError, match="unknown reference='nope'"):
         plot.report(config(f"runs={runs.parent}", f"out_dir={tmp_path / 'x'}", "reference=nope"))
+    assert "| Pendulum-V | LSTM-TD3, pomdp-baselines (published, 1 run) | -1689.0 at 2000, -172.0 at 9000" in out["text"]
+    with pytest.raises(ValueError, match="reference 'half' needs a level, or frames and returns; got keys"):
+        plot.report(config(f"runs={runs.parent}", f"out_dir={tmp_path / 'x'}", "reference=half",
+                           "+references.half={task:Pendulum-V,label:x,frames:[1]}"))  # fmt: skip
 
 
 def test_no_runs_is_an_error(tmp_path):
@@ -225,3 +229,8 @@ def test_each_results_plot_config_runs_on_runs_of_its_variants(path, tmp_path):
     stems = {"bars"} if cfg.get("mode") == "bars" else set()
     assert {p.stem for p in (tmp_path / "out").glob("*.png")} == {"curves"} | stems
     assert not list((tmp_path / "out").glob("*.pdf"))  # formats=[png]: no PDF
+    if path.stem == "plot_meta":  # the paper's reference returns, listed beside the table
+        text = (tmp_path / "out" / "results.md").read_text()
+        for row in ("| SemiCircle | Oracle, paper | 103.3 |", "| SemiCircle | Markovian, paper | 12.4 |",
+                    "| Wind | Oracle, paper | 63.7 |", "| Wind | Markovian, paper | 18.4 |"):  # fmt: skip
+            assert row in text, text

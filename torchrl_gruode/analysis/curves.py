@@ -236,9 +236,11 @@ def curves_figure(
         tasks, variants: which to draw and in which order (default: all, in the paper's
             order; :func:`~torchrl_gruode.analysis.runs.order_tasks`).
         names: raw variant -> words, over :func:`variant_name`'s rule.
-        reference: points to draw as markers, each ``{"task", "frames", "returns",
-            "label"}`` (optional ``"marker"``, ``"color"``); a reference whose task has
-            no panel is left out with a warning.
+        reference: published results, each ``{"task", "label"}`` with either
+            ``"frames"`` and ``"returns"`` (points, drawn as markers) or ``"level"`` (one
+            return at an unstated budget, e.g. a paper's Oracle: a dashed horizontal line);
+            optional ``"marker"``, ``"color"``. A reference whose task has no panel is left
+            out with a warning.
         clip: task -> ``(lo, hi)``, over :func:`return_range` (the band is clipped to it).
         level, seed: the band's confidence level and its bootstrap seed.
         seed_lines: draw each seed's curve as a thin line.
@@ -254,6 +256,9 @@ def curves_figure(
         ...                                      "returns": [3.0], "label": "peer"}])
         >>> [ax.get_title() for ax in fig.axes]
         ['Pendulum-P', 'CartPole-V']
+        >>> fig = curves_figure(runs, reference=[{"task": "CartPole-V", "level": 500.0, "label": "Oracle"}])
+        >>> fig.axes[1].lines[-1].get_ydata()
+        [500.0, 500.0]
     """
     groups = group_runs(runs)
     tasks = order_tasks({t for t, _ in groups}, tasks) if tasks is None else [
@@ -298,10 +303,13 @@ def curves_figure(
         for ref in reference:
             if ref["task"] != task:
                 continue
-            (points,) = ax.plot(
-                ref["frames"], ref["returns"], ls="none", marker=ref.get("marker", "D"),
-                color=ref.get("color", "k"), ms=6, zorder=5,
-            )  # fmt: skip
+            if "level" in ref:  # a return at an unstated budget: the whole panel's width
+                points = ax.axhline(float(ref["level"]), ls="--", lw=1.2, color=ref.get("color", "k"), zorder=4)
+            else:
+                (points,) = ax.plot(
+                    ref["frames"], ref["returns"], ls="none", marker=ref.get("marker", "D"),
+                    color=ref.get("color", "k"), ms=6, zorder=5,
+                )  # fmt: skip
             handles.setdefault("ref:" + str(ref["label"]), points)
         ax.set_title(task)
         ax.set_xlabel("frames")

@@ -287,11 +287,14 @@ def results_markdown(
     level: float = 0.95,
     n_boot: int = 10000,
     seed: int = 0,
+    reference: Sequence[Mapping[str, Any]] = (),
 ) -> str:
     """results.md: the results table, the comparisons and what every number is.
 
     ``level``, ``n_boot`` and ``seed`` are the ones the comparisons ``rows`` were made
     with (:func:`comparisons`); the text states them and the fewest seeds a side.
+    ``reference``: published results of the tasks (as :func:`~torchrl_gruode.analysis.curves.curves_figure`'s:
+    a ``"level"`` or ``"frames"`` and ``"returns"``), listed under the table, beside it.
 
     Examples:
         >>> from torchrl_gruode.analysis.statistics import describe
@@ -300,6 +303,9 @@ def results_markdown(
         ...             span=(0.0, 10.0), k=5)
         >>> text = results_markdown({("T", "gru"): cell})
         >>> "ddof=1" in text and "| T | GRU | 0, 1 |" in text
+        True
+        >>> text = results_markdown({("T", "gru"): cell}, reference=[{"task": "T", "level": 9.5, "label": "Oracle"}])
+        >>> "| T | Oracle | 9.5 |" in text
         True
     """
     k = next(iter(summary.values()))["k"] if summary else 5
@@ -331,6 +337,16 @@ def results_markdown(
             f"excludes 0: ahead (or behind). With {fewest} seeds a side (the fewest here) a "
             "bootstrap CI is optimistic: too narrow."
         )
+    shown = {t for t, _ in summary} if tasks is None else set(tasks)
+    refs = [r for r in reference if r["task"] in shown]
+    if refs:
+        text.append("\nPublished results beside these (not runs of this library; their budgets "
+                    "are their sources'):\n\n| task | reference | eval return |\n|---|---|---|")  # fmt: skip
+        order = order_tasks(shown)
+        for r in sorted(refs, key=lambda r: order.index(r["task"])):
+            value = f"{float(r['level']):.{precision}f}" if "level" in r else ", ".join(
+                f"{float(v):.{precision}f} at {int(f)}" for f, v in zip(r["frames"], r["returns"]))  # fmt: skip
+            text.append(f"| {r['task']} | {r['label']} | {value} |")
     return "\n".join(text) + "\n"
 
 

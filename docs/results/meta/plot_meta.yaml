@@ -10,6 +10,8 @@ runs: docs/results/meta/runs
 out_dir: docs/results/meta
 tasks: [SemiCircle, Wind, HalfCheetahDir]
 labels: [gruode, gru, pearl, gru-varibad, gru-rl2, gru-varibad_ppo, oracle]
+# the paper's reference returns (its Oracle and Markovian agents): lines in the panels, a table in results.md
+reference: [paper-semicircle-oracle, paper-semicircle-markovian, paper-wind-oracle, paper-wind-markovian]
 compare:
   - ["gruode", "gru"]
   - ["gruode", "pearl"]
