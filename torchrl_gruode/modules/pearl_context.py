@@ -43,6 +43,7 @@ from torchrl.envs.utils import exploration_type
 from torchrl.modules import MLP
 
 from torchrl_gruode import keys
+from torchrl_gruode.argcheck import positive_int
 from torchrl_gruode.modules.encoders import require_key
 
 __all__ = [
@@ -196,8 +197,7 @@ class PEARLContextEncoder(TensorDictModuleBase):
                            ("latent_size", latent_size), ("resample_every", resample_every)):
             if arg == "resample_every" and value is None:
                 continue
-            if not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"{arg} must be an int >= 1, got {arg}={value!r}")
+            positive_int(value, arg)
         layers = tuple(layers)
         if not all(isinstance(n, int) and n >= 1 for n in layers):
             raise ValueError(f"layers must be a sequence of layer sizes >= 1, got layers={list(layers)}")

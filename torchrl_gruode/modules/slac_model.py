@@ -35,6 +35,8 @@ import torch
 from torch import Tensor, nn
 from torchrl.modules import MLP
 
+from torchrl_gruode.argcheck import positive_int
+
 __all__ = ["GaussianMLP", "LatentSequence", "SLACModel", "shift_right"]
 
 
@@ -164,8 +166,7 @@ class SLACModel(nn.Module):
         super().__init__()
         for name, value in (("observation_size", observation_size), ("action_size", action_size),
                             ("z1_size", z1_size), ("z2_size", z2_size)):  # fmt: skip
-            if not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"{name} must be an int >= 1, got {name}={value!r}")
+            positive_int(value, name)
         layers = tuple(layers)
         if not all(isinstance(n, int) and n >= 1 for n in layers):
             raise ValueError(f"layers must be a sequence of layer sizes >= 1, got layers={list(layers)}")

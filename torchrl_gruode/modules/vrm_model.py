@@ -53,6 +53,7 @@ from torchrl.envs.utils import exploration_type
 from torchrl.modules import MLP
 
 from torchrl_gruode import keys
+from torchrl_gruode.argcheck import positive_int
 from torchrl_gruode.modules.encoders import require_key
 
 __all__ = ["CELLS", "DECODE_FROM", "MODEL_NAMES", "VRMEncoder", "VRNNOutput", "VariationalRNN"]
@@ -67,9 +68,7 @@ MODEL_NAMES = ("first_impression", "keep_learning")
 
 
 def _check_size(value, name: str) -> int:
-    if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-        raise ValueError(f"{name} must be an int >= 1, got {name}={value!r}")
-    return value
+    return positive_int(value, name)
 
 
 def _check_layers(layers, name: str, *, allow_empty: bool = True) -> tuple[int, ...]:

@@ -28,6 +28,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import ReplayBuffer
 
 from torchrl_gruode import keys
+from torchrl_gruode.argcheck import positive_int
 from torchrl_gruode.objectives.pearl import check_context_transitions
 
 __all__ = ["TaskContextSampler"]
@@ -88,9 +89,7 @@ class TaskContextSampler:
         traj_key=keys.TRAJ_IDS,
     ) -> None:
         self.transitions = check_context_transitions(transitions, "transitions", "all of the window")
-        if not (isinstance(window, int) and not isinstance(window, bool) and window >= 1):
-            raise ValueError(f"window must be an int >= 1, got window={window!r}")
-        self.window = window
+        self.window = positive_int(window, "window")
         self.buffer = buffer
         self.task_key, self.traj_key = task_key, traj_key
         self._table: dict[int, torch.Tensor] = {}
