@@ -262,16 +262,18 @@ meta_budget() {  # $1: task; frames, evaluation and checkpoint cadence
 # policies are VariBAD's DiagGaussian (a Normal with a learned state-independent std, initial
 # std 1, the action clipped by the env): around tanh of the mean for VariBAD
 # (norm_actions_pre_sampling, algo.action_distribution=tanh_mean_normal), unsquashed for RL2
-# (algo.action_distribution=normal).
+# (algo.action_distribution=normal). Both update from their second iteration on, as VariBAD's
+# metalearner (algo.skip_first_update).
 BOREL="loss.kl_weight=0.1 encoder.context_size=5"
 VARIBAD_CHEETAH="loss.kl_weight=0.125 encoder.context_size=5 algo.input_prev_state=true algo.input_action=true \
 algo.subsample_elbos=50 algo.subsample_decodes=50 algo.clip_epsilon=0.1 algo.gae_lambda=0.9 optim.gamma=0.97 \
 algo.ppo_epochs=16 algo.num_minibatches=4 algo.critic_loss=smooth_l1 algo.clip_value=0.1 algo.critic_coef=0.25 \
 algo.normalize_reward=true optim.lr=7e-4 optim.encoder_lr=1e-3 optim.decoder_lr=1e-3 optim.grad_clip=0.5 \
-algo.action_distribution=tanh_mean_normal"
+algo.action_distribution=tanh_mean_normal algo.skip_first_update=true"
 RL2_CHEETAH="loss.kl_weight=0 algo.clip_epsilon=0.1 algo.gae_lambda=0.9 optim.gamma=0.97 algo.ppo_epochs=2 \
 algo.num_minibatches=4 algo.critic_loss=smooth_l1 algo.clip_value=0.1 algo.critic_coef=0.25 algo.normalize_reward=true \
-optim.lr=7e-4 optim.grad_clip=0.5 optim.num_cells=[128] algo.action_distribution=normal"
+optim.lr=7e-4 optim.grad_clip=0.5 optim.num_cells=[128] algo.action_distribution=normal \
+algo.skip_first_update=true"
 # shellcheck disable=SC2086
 meta() {  # SEEDS_META (default 0-4), META_TASKS (default all three: SemiCircle Wind HalfCheetahDir)
   local EXPERIMENT=meta task seed budget tasks=" ${META_TASKS:-SemiCircle Wind HalfCheetahDir} "

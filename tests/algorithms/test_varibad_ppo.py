@@ -22,6 +22,7 @@ from torchrl_gruode.algorithms.rl2 import LOG_PROB_KEY, RL2Loss
 from torchrl_gruode.algorithms.varibad_ppo import ELBO_OPTIONS, VariBADPPOLoss
 from torchrl_gruode.training.checkpoint import load_checkpoint
 from torchrl_gruode.training.on_policy import _trial_keys, make_trial_env, split_trials
+from torchrl_gruode.training.trial_buffer import TrialBuffer
 
 ROOT = Path(__file__).resolve().parents[2]
 OBS, ACT = 2, 2
@@ -335,6 +336,18 @@ def test_varibad_ppo_trains_through_the_recipe_and_evaluates(tmp_path, encoder):
     result = _recipe("evaluate").run(cfg)
     assert result["episodes"] == 1 and result["env_id"] == "SemiCircle"
     assert math.isfinite(result["mean"])
+
+
+def test_skip_first_update_makes_the_first_batch_fill_the_vae_buffer_only(tmp_path):
+    """VariBAD's metalearner updates from its second iteration on: the first batch's trials join
+    the VAE buffer, and no PPO, normaliser or VAE step is taken on them."""
+    summary = _recipe("train").train(_config("encoder=gru", "algo.skip_first_update=true"), tmp_path)
+    # the second batch alone is updated on: 2 epochs x min(4 minibatches, 2 trials)
+    assert summary["frames"] == 480 and summary["updates"] == 4
+    assert len(summary["history"]["model"]) == 1  # one VAE step, after the second batch's epochs
+    buffer = TrialBuffer(100, trial_steps=120)
+    load_checkpoint(tmp_path / "checkpoints", buffer)
+    assert len(buffer) == 4  # both batches' 2 trials
 
 
 @pytest.mark.parametrize(

@@ -446,6 +446,9 @@ class RL2(Algorithm):
         action_distribution: one of :data:`ACTION_DISTRIBUTIONS` (default ``"tanh_normal"``).
         init_std: the initial std of the ``"normal"`` and ``"tanh_mean_normal"``
             distributions (> 0; VariBAD's ``policy_init_std``, 1.0).
+        skip_first_update: the run's first collected batch only fills the trial buffer
+            (no advantages, input-normaliser, PPO or model step), as VariBAD's code, which
+            updates from its second iteration on.
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
@@ -490,6 +493,7 @@ class RL2(Algorithm):
         normalize_inputs: bool = False,
         action_distribution: str = "tanh_normal",
         init_std: float = 1.0,
+        skip_first_update: bool = False,
     ):
         self.clip_epsilon = float(check(clip_epsilon, "clip_epsilon", "> 0", clip_epsilon > 0))
         self.entropy_coef = float(check(entropy_coef, "entropy_coef", ">= 0", entropy_coef >= 0))
@@ -517,6 +521,7 @@ class RL2(Algorithm):
         self.action_distribution = action_distribution
         number = isinstance(init_std, int | float) and not isinstance(init_std, bool)
         self.init_std = float(check(init_std, "init_std", "a number > 0", number and init_std > 0))
+        self.skip_first_update = bool(skip_first_update)
 
     def make_actor_head(
         self,
@@ -693,6 +698,7 @@ class RL2Config(AlgoConfig):
     normalize_inputs: bool = _option("normalize_inputs")  # the heads read (o, context) over running moments
     action_distribution: str = _option("action_distribution")  # tanh_normal | normal | tanh_mean_normal
     init_std: float = _option("init_std")  # of normal and tanh_mean_normal
+    skip_first_update: bool = _option("skip_first_update")  # the first batch only collects (VariBAD's)
 
 
 register_algo_config(RL2Config)

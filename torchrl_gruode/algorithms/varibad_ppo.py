@@ -275,6 +275,7 @@ class VariBADPPO(RL2):
         normalize_inputs: bool = True,
         action_distribution: str = _RL2["action_distribution"].default,
         init_std: float = _RL2["init_std"].default,
+        skip_first_update: bool = _RL2["skip_first_update"].default,
         reward_decoder_layers: Sequence[int] = _VARIBAD["reward_decoder_layers"].default,
         rew_pred_type: str = _VARIBAD["rew_pred_type"].default,
         rew_loss_coeff: float = _VARIBAD["rew_loss_coeff"].default,
@@ -298,7 +299,7 @@ class VariBADPPO(RL2):
             gae_lambda=gae_lambda, normalize_advantage=normalize_advantage, ppo_epochs=ppo_epochs,
             num_minibatches=num_minibatches, episodes_per_trial=episodes_per_trial, num_envs=num_envs,
             parallel_envs=parallel_envs, normalize_inputs=normalize_inputs,
-            action_distribution=action_distribution, init_std=init_std,
+            action_distribution=action_distribution, init_std=init_std, skip_first_update=skip_first_update,
         )  # fmt: skip
         if not (isinstance(size_vae_buffer, int) and not isinstance(size_vae_buffer, bool) and size_vae_buffer >= 0):
             raise ValueError(

@@ -259,9 +259,15 @@ def ppo_update(run: loop.TrainingRun, data: TensorDictBase, stop=None) -> int:
     Minibatches are random groups of whole trials (fewer when there are fewer trials
     than ``num_minibatches``). Every ``cfg.log_every_updates``-th update's metrics are
     logged and kept in the history. Returns the number of updates done (fewer if
-    ``stop`` is requested).
+    ``stop`` is requested). With ``algo.skip_first_update``, the run's first batch only
+    joins the trial buffer (VariBAD's iteration 0): 0 updates.
     """
     agent, algo = run.agent, run.agent.algorithm
+    if algo.skip_first_update and run.frames == data.numel():  # counted: the run's first batch
+        if run.buffer is not None:
+            trials = split_trials(data, keep=_trial_keys(agent))
+            run.buffer.extend_trials(trials.select(*agent.loss.model_keys, keys.MASK))
+        return 0
     rows = agent.loss.advantages(data)
     trials = split_trials(rows, keep=_trial_keys(agent))
     if run.buffer is not None:  # the trials a model trains from later, these ones included
