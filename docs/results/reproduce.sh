@@ -225,7 +225,11 @@ precision() {
 # update with one torch thread, two short runs at once on the 2 cores (c036fa8, SemiCircle / Wind):
 # gruode 431 / 294 ms, gru 247 / 217, PEARL 103 / 129, VariBAD 1185 / 970, Oracle 134 / 145;
 # so one SemiCircle iteration (1000 updates) of the five arms is about 35 min, a Wind
-# iteration (500 updates) about 15 min. The CPU budgets, stated with the results:
+# iteration (500 updates) about 15 min. With BOReL's VAE schedule (now in $BOREL; one torch
+# thread, a machine also running three trainings at nice 19, 2026-12-22, commit after 24ec0f8):
+# VariBAD's SAC update without the ELBO 118 / 102 ms and one ELBO step 575 / 378 ms, against
+# 873 / 615 ms for the update with the ELBO in the same run: an iteration of VariBAD's arm
+# about 2.2 min on SemiCircle and 1 min on Wind instead of 14.5 and 5. The CPU budgets, stated with the results:
 # SEMICIRCLE_FRAMES (default 108000: the 48000 random frames and 20 iterations), WIND_FRAMES
 # (22500: 7500 random frames and 20 iterations), CHEETAH_DIR_FRAMES (1000000: 200000 random
 # frames and 80 iterations for the off-policy arms, 100 for RL2 and VariBAD). About 29 and 12 h
@@ -243,7 +247,13 @@ meta_budget() {  # $1: task; frames, evaluation and checkpoint cadence
   echo "frames.total=$frames eval.every_frames=$every checkpoint.every_frames=$every"
 }
 # VariBAD's own settings where the task family's differ: off-policy (BOReL's point robot,
-# online_config/args_point_robot_sparse.py) KL weight 0.1 and a 5-dimensional belief; on-policy
+# online_config/args_point_robot_sparse.py) KL weight 0.1, a 5-dimensional belief, its VAE
+# rate 1e-3 and its schedule: the ELBO is not part of the SAC updates but 25 steps of its own
+# after each iteration's SAC updates (algo.vae_updates_per_batch; BOReL: 25 per 1000 RL
+# steps; here per collected batch: 1000 SAC updates on SemiCircle, 500 on Wind). Not taken
+# from BOReL: its actor and critic rate 7e-5 and fixed entropy coefficient 0.01 (the task
+# family's 3e-4 and tuned coefficient, as every SAC arm), its RL on single transitions whose
+# beliefs were stored at collection (here whole episodes, re-encoded at each update); on-policy
 # on HalfCheetahDir (VariBAD's config/mujoco/args_cheetah_dir_varibad.py) KL weight 0.1 as its
 # vae.py applies it (the KL of the 50 subsampled ELBO terms of 401, summed over its batch of 10
 # trajectories, against reconstructions averaged over them: 0.1 x 10 x 50 / 400 = 0.125 on the
@@ -264,7 +274,8 @@ meta_budget() {  # $1: task; frames, evaluation and checkpoint cadence
 # (norm_actions_pre_sampling, algo.action_distribution=tanh_mean_normal), unsquashed for RL2
 # (algo.action_distribution=normal). Both update from their second iteration on, as VariBAD's
 # metalearner (algo.skip_first_update).
-BOREL="loss.kl_weight=0.1 encoder.context_size=5"
+BOREL="loss.kl_weight=0.1 encoder.context_size=5 algo.vae_updates_per_batch=25 optim.encoder_lr=1e-3 \
+optim.decoder_lr=1e-3"
 VARIBAD_CHEETAH="loss.kl_weight=0.125 encoder.context_size=5 algo.input_prev_state=true algo.input_action=true \
 algo.subsample_elbos=50 algo.subsample_decodes=50 algo.clip_epsilon=0.1 algo.gae_lambda=0.9 optim.gamma=0.97 \
 algo.ppo_epochs=16 algo.num_minibatches=4 algo.critic_loss=smooth_l1 algo.clip_value=0.1 algo.critic_coef=0.25 \

@@ -191,6 +191,37 @@ def test_no_rl_gradient_reaches_the_encoder_the_elbos_does():
     assert {k for k in out.keys() if k.startswith("loss_")} <= set(agent.loss.out_keys)
 
 
+def test_borels_schedule_keeps_the_elbo_out_of_the_rl_update_and_steps_it_alone():
+    """vae_updates_per_batch: the SAC update has no ELBO term and no graph through the belief;
+    model_losses is the ELBO of the per-update loss on the same batch (same draw), with
+    gradients to the encoder and decoders only."""
+    torch.manual_seed(0)
+    joint = tiny_agent(decode_state=True, state_decoder_layers=(4,))
+    torch.manual_seed(0)
+    apart = tiny_agent(decode_state=True, state_decoder_layers=(4,), vae_updates_per_batch=3)
+    assert apart.algorithm.model_updates(10) == 3 and apart.algorithm.model_updates(0) == 0
+    assert joint.algorithm.model_updates(10) == 0
+    out = apart.loss.losses(window())
+    assert not [k for k in out.keys() if "reconstruction" in k or "belief" in k]
+    groups = apart.parameter_groups()
+    assert all(p.grad is None for p in groups["encoders"])
+    rl = sum(out[k] for k in RL_TERMS)
+    assert len(_grads(rl, groups["critic"])) > 0
+    torch.manual_seed(1)  # the same latent sample in both
+    ref = joint.loss.losses(window())
+    torch.manual_seed(1)
+    elbo = apart.loss.model_losses(window())
+    assert set(elbo) == {"loss_kl_belief", "kl_belief", "loss_reward_reconstruction", "reward_nll",
+                         "loss_state_reconstruction", "state_nll"}  # fmt: skip
+    for key, value in elbo.items():
+        torch.testing.assert_close(value, ref[key])
+    total = sum(v for k, v in elbo.items() if k.startswith("loss_"))
+    assert len(_grads(total, groups["encoders"])) > 0 and len(_grads(total, groups["decoder"])) == len(groups["decoder"])
+    assert _grads(total, groups["actor"] + groups["critic"]) == []
+    with pytest.raises(ValueError, match="vae_updates_per_batch must be an int >= 1, got vae_updates_per_batch=0"):
+        VariBAD(vae_updates_per_batch=0)
+
+
 def test_the_elbo_decreases_on_a_fixed_task():
     """The reward is c * x_{t+1} with a hidden sign c per sequence, seen through the previous rewards."""
     torch.manual_seed(0)
@@ -260,6 +291,26 @@ def test_a_tiny_semicircle_run_through_the_recipe(tmp_path):
             assert math.isfinite(row[key]), (key, row)
     assert (tmp_path / "logs" / "scalars" / "eval" / "return.csv").read_text().strip()
     assert json.loads((tmp_path / "summary.json").read_text())["final_eval"]["frames"] == 480
+
+
+def test_borels_schedule_through_the_recipe_steps_the_elbo_after_each_batchs_updates(tmp_path):
+    overrides = [
+        "algo=varibad", "env=SemiCircle", "frames.total=480", "frames.init_random=240",
+        "frames.per_batch=120", "updates_per_frame=0.025", "buffer.num_slices=4", "buffer.size=10000",
+        "eval.every_frames=480", "eval.episodes=1", "checkpoint.every_frames=480", "progress=false",
+        "log_every_updates=1", "encoder=gru", "encoder.hidden_size=8", "encoder.context_size=3",
+        "optim.num_cells=[16,16]", "algo.reward_decoder_layers=[8]", "algo.vae_updates_per_batch=2",
+    ]  # fmt: skip
+    train = _load_train()
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=overrides)
+    summary = train(cfg, tmp_path)
+    # batches at 240, 360, 480 frames: 3 updates each, then 2 ELBO steps (not counted as updates)
+    assert summary["updates"] == 9 and len(summary["history"]["losses"]) == 9
+    assert not any("loss_kl_belief" in row for row in summary["history"]["losses"])
+    model = summary["history"]["model"]
+    assert len(model) == 3 and all(math.isfinite(r["loss_reward_reconstruction"] + r["loss_kl_belief"]) for r in model)
+    assert (tmp_path / "logs" / "scalars" / "train" / "model" / "loss_kl_belief.csv").read_text().strip()
 
 
 def test_the_decoder_learns_at_its_own_rate():

@@ -262,6 +262,19 @@ class Algorithm:
         """Polyak averaging of the loss's target networks at rate ``tau``, or None without targets."""
         return SoftUpdate(loss, tau=tau) if self.has_targets else None
 
+    def model_updates(self, rl_updates: int) -> int:
+        """How many steps of a model's own loss (``loss.model_losses``, taken by
+        ``Updater.step_model``) follow a collected batch's ``rl_updates`` RL updates in the
+        off-policy loop, each on a fresh replay-buffer sample: 0 by default (the models
+        train inside the RL updates); off-policy VariBAD's ``vae_updates_per_batch``.
+
+        Examples:
+            >>> from torchrl_gruode.algorithms import get_algorithm
+            >>> get_algorithm("sac")().model_updates(500), get_algorithm("varibad")(vae_updates_per_batch=25).model_updates(500)
+            (0, 25)
+        """
+        return 0
+
     def bind_replay_buffer(self, loss: LossModule, buffer, env=None) -> None:
         """Give ``loss`` what it draws from the run's replay buffer ``buffer`` besides the
         sampled batch; the recipe calls this once, before any update, with the training

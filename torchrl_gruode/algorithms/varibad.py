@@ -23,6 +23,7 @@ from torchrl.data import TensorSpec
 
 from torchrl_gruode.algorithms.base import register_algorithm
 from torchrl_gruode.algorithms.sac import SAC
+from torchrl_gruode.argcheck import positive_int
 from torchrl_gruode.modules.encoders import ContextEncoder
 from torchrl_gruode.objectives.varibad import (
     TransitionDecoder,
@@ -75,6 +76,12 @@ class VariBAD(SAC):
             Measured on one CPU thread (32 episodes of 121 steps, GRU 128, context 64): all
             pairs cost about 3x SAC's update (SAC runs three encoder passes, this one);
             ``subsample_elbos=16, subsample_decodes=32`` about 0.7x.
+        vae_updates_per_batch: None (default): the ELBO joins every SAC update (on its
+            batch). ``n >= 1``: BOReL's schedule: the SAC updates have no ELBO (and no
+            gradient through the belief pass), and after each collected batch's SAC
+            updates the encoder and decoders take ``n`` ELBO steps of their own, each on a
+            fresh replay-buffer sample (BOReL's point robot: 25 VAE steps per iteration of
+            1000 RL steps).
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
@@ -109,6 +116,7 @@ class VariBAD(SAC):
         sample_latent: bool = True,
         subsample_elbos: int | None = None,
         subsample_decodes: int | None = None,
+        vae_updates_per_batch: int | None = None,
     ):
         super().__init__(alpha_init=alpha_init)
         self.reward_decoder_layers = _check_layers(reward_decoder_layers, "reward_decoder_layers")
@@ -124,6 +132,14 @@ class VariBAD(SAC):
         self.sample_latent = bool(sample_latent)
         self.subsample_elbos = check_subsample(subsample_elbos, "subsample_elbos")
         self.subsample_decodes = check_subsample(subsample_decodes, "subsample_decodes")
+        if vae_updates_per_batch is not None:
+            vae_updates_per_batch = positive_int(vae_updates_per_batch, "vae_updates_per_batch")
+        self.vae_updates_per_batch = vae_updates_per_batch
+
+    def model_updates(self, rl_updates: int) -> int:
+        """The ELBO steps after a batch's ``rl_updates`` SAC updates: ``vae_updates_per_batch``
+        (0 when it is None or no SAC update was made)."""
+        return 0 if self.vae_updates_per_batch is None or rl_updates == 0 else self.vae_updates_per_batch
 
     def make_loss(
         self,
@@ -152,6 +168,7 @@ class VariBAD(SAC):
             input_prev_state=self.input_prev_state, input_action=self.input_action,
             decode_only_past=self.decode_only_past, sample_latent=self.sample_latent,
             subsample_elbos=self.subsample_elbos, subsample_decodes=self.subsample_decodes,
+            elbo_with_rl=self.vae_updates_per_batch is None,
             action_spec=action_spec, alpha_init=self.alpha_init, **loss_options,
         )  # fmt: skip
 

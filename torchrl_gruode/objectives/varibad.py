@@ -420,6 +420,10 @@ class VariBADLoss(BeliefDecoding, RecurrentSACLoss):
             (VariBAD); False decodes from its mean.
         subsample_elbos, subsample_decodes: decode from that many beliefs and
             transitions per sequence (see :func:`window_reconstruction`); None: all.
+        elbo_with_rl: True (default): the ELBO terms join every SAC update's. False: the
+            SAC update runs the belief pass without gradients and has no ELBO terms; the
+            ELBO is its own update, :meth:`model_losses` (BOReL's VAE steps apart from the
+            RL steps: ``VariBAD(vae_updates_per_batch=n)``).
         kl_weight, kl_prior, kl_reduction: the KL term (:class:`~torchrl_gruode.objectives.ContextKLLoss`).
         others: as :class:`~torchrl_gruode.objectives.RecurrentSACLoss`, but no
             ``target_encoders`` (the belief has no target copy).
@@ -451,11 +455,13 @@ class VariBADLoss(BeliefDecoding, RecurrentSACLoss):
         sample_latent: bool = True,
         subsample_elbos: int | None = None,
         subsample_decodes: int | None = None,
+        elbo_with_rl: bool = True,
         **sac_options,
     ):
         super().__init__(
             actor_network, qvalue_network, belief_encoder, None, target_encoders=False, **sac_options
         )
+        self.elbo_with_rl = bool(elbo_with_rl)
         self._init_decoding(
             reward_decoder=reward_decoder, state_decoder=state_decoder, rew_loss_coeff=rew_loss_coeff,
             state_loss_coeff=state_loss_coeff, input_prev_state=input_prev_state,
@@ -485,10 +491,38 @@ class VariBADLoss(BeliefDecoding, RecurrentSACLoss):
         return replace(out, features=out.features.detach())
 
     def prepare(self, batch: TensorDictBase, *, actor: bool = True):
-        """As :meth:`RecurrentSACLoss.prepare`, and the ELBO's reconstruction terms in ``outputs``."""
+        """As :meth:`RecurrentSACLoss.prepare`, and the ELBO's reconstruction terms in ``outputs``
+        (with :attr:`elbo_with_rl`; else the belief pass runs without gradients, no ELBO)."""
+        if not self.elbo_with_rl:  # the heads read the belief detached: no graph to keep
+            with torch.no_grad():
+                return super().prepare(batch, actor=actor)
         td_value, td_actor, outputs = super().prepare(batch, actor=actor)
         outputs["elbo"] = self.reconstruction_terms(td_value, outputs)
         return td_value, td_actor, outputs
+
+    def model_losses(self, batch: TensorDictBase) -> dict[str, Tensor]:
+        """The ELBO alone on ``batch`` (a slice batch, as :meth:`prepare` reads it): the belief
+        pass with gradients, ``loss_kl_belief``, ``kl_belief`` and the reconstruction terms;
+        the step ``Updater.step_model`` takes when the ELBO is an update of its own
+        (``elbo_with_rl=False``; the off-policy loop calls it ``VariBAD.model_updates``
+        times after each batch's RL updates).
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> from torchrl_gruode.agents import make_agent
+            >>> loss = make_agent(3, 1, algo="varibad", encoder="gru", hidden_size=8, context_size=2,
+            ...                   vae_updates_per_batch=2).loss
+            >>> z = lambda dtype=torch.float32: torch.zeros(4, 5, 1, dtype=dtype)
+            >>> batch = TensorDict({"observation": torch.randn(4, 5, 3), "prev_action": z(),
+            ...     "prev_reward": z(), "is_init": z(torch.bool), "action": z(), "next": {"reward": z(),
+            ...     "done": z(torch.bool), "terminated": z(torch.bool)}}, [4, 5])
+            >>> sorted(loss.model_losses(batch)), "loss_kl_belief" in loss(batch).keys()
+            (['kl_belief', 'loss_kl_belief', 'loss_reward_reconstruction', 'reward_nll'], False)
+        """
+        td_value, _, outputs = RecurrentSACLoss.prepare(self, batch, actor=False)
+        outputs["elbo"] = self.reconstruction_terms(td_value, outputs)
+        return self._elbo_terms(outputs)
 
     def reconstruction_terms(self, td: TensorDictBase, outputs: dict) -> dict[str, Tensor]:
         """``loss_reward_reconstruction`` and ``reward_nll`` (and the state's) of one window.
@@ -506,7 +540,10 @@ class VariBADLoss(BeliefDecoding, RecurrentSACLoss):
         )  # fmt: skip
 
     def _kl_terms(self, outputs, *, actor: bool) -> dict[str, Tensor]:
-        kl = super()._kl_terms(outputs, actor=actor)  # the shared encoder's: the belief's KL
+        return self._elbo_terms(outputs) if self.elbo_with_rl else {}
+
+    def _elbo_terms(self, outputs) -> dict[str, Tensor]:
+        kl = super()._kl_terms(outputs, actor=False)  # the shared encoder's: the belief's KL
         return {
             "loss_kl_belief": kl["loss_kl_critic"],
             "kl_belief": kl["kl_critic"],

@@ -13,6 +13,7 @@ Examples:
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from dataclasses import dataclass, field
@@ -170,18 +171,34 @@ def update(run: TrainingRun, n_updates: int, stop=None) -> None:
     """``n_updates`` guarded gradient updates on replay-buffer samples (fewer if ``stop`` is requested).
 
     Every ``cfg.log_every_updates``-th update's metrics are logged and kept in the
-    history; an update the guard skips (a non-finite value) logs nothing.
+    history; an update the guard skips (a non-finite value) logs nothing. Then, when all
+    were made, the algorithm's own model steps (``algorithm.model_updates``: off-policy
+    VariBAD's ELBO steps with ``vae_updates_per_batch``), each on a fresh sample; the
+    last one's metrics are logged under ``train/model/`` and kept in ``history["model"]``.
 
     Examples:
         >>> update(TrainingRun(cfg=None, run_dir=Path(".")), 0)
     """
+    done = 0
     for _ in range(n_updates):
         if stop is not None and stop.requested:
-            break
+            return
         metrics = run.guard.step(run.updater.step, run.buffer.sample())  # None: skipped
+        done += 1
         if metrics is not None and run.updater.num_updates % run.cfg.log_every_updates == 0:
             log_scalars(run.logger, {f"train/{k}": v for k, v in metrics.items()}, run.frames)
             run.history["losses"].append({k: float(v) for k, v in metrics.items()})
+    model_steps = run.agent.algorithm.model_updates(done) if done else 0
+    last = None
+    for _ in range(model_steps):
+        if stop is not None and stop.requested:
+            return
+        step = functools.partial(run.updater.step_model, losses=run.agent.loss.model_losses)
+        metrics = run.guard.step(step, run.buffer.sample())  # None: skipped
+        last = metrics if metrics is not None else last
+    if last is not None:
+        log_scalars(run.logger, {f"train/model/{k}": v for k, v in last.items()}, run.frames)
+        run.history.setdefault("model", []).append({k: float(v) for k, v in last.items()})
 
 
 def evaluate_now(run: TrainingRun) -> dict:

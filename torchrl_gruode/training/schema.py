@@ -256,6 +256,8 @@ class VariBADConfig(SACConfig):
     sample_latent: bool = _agent(_option("varibad", "sample_latent"))  # False: decode the mean
     subsample_elbos: Optional[int] = _agent(_option("varibad", "subsample_elbos"))  # noqa: UP045
     subsample_decodes: Optional[int] = _agent(_option("varibad", "subsample_decodes"))  # noqa: UP045
+    # null: the ELBO with every SAC update; n: n ELBO steps after each batch's SAC updates (BOReL's 25)
+    vae_updates_per_batch: Optional[int] = _agent(_option("varibad", "vae_updates_per_batch"))  # noqa: UP045
 
 
 @dataclass
