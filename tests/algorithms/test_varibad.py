@@ -272,18 +272,25 @@ def _load_train():
     return module.train
 
 
-def test_a_tiny_semicircle_run_through_the_recipe(tmp_path):
-    overrides = [
-        "algo=varibad", "env=SemiCircle", "frames.total=480", "frames.init_random=240",
-        "frames.per_batch=120", "updates_per_frame=0.025", "buffer.num_slices=4", "buffer.size=10000",
-        "eval.every_frames=480", "eval.episodes=1", "checkpoint.every_frames=480", "progress=false",
-        "log_every_updates=1", "encoder=gru", "encoder.hidden_size=8", "encoder.context_size=3",
-        "optim.num_cells=[16,16]", "algo.reward_decoder_layers=[8]", "loss.kl_weight=1.0",
-    ]  # fmt: skip
+#: A 480-frame SemiCircle run: 3 batches of 120 frames after 240 random ones, 3 updates each.
+TINY_RUN = [
+    "algo=varibad", "env=SemiCircle", "frames.total=480", "frames.init_random=240",
+    "frames.per_batch=120", "updates_per_frame=0.025", "buffer.num_slices=4", "buffer.size=10000",
+    "eval.every_frames=480", "eval.episodes=1", "checkpoint.every_frames=480", "progress=false",
+    "log_every_updates=1", "encoder=gru", "encoder.hidden_size=8", "encoder.context_size=3",
+    "optim.num_cells=[16,16]", "algo.reward_decoder_layers=[8]",
+]  # fmt: skip
+
+
+def _tiny_run(tmp_path, *overrides):
     train = _load_train()  # importing the recipe stores the config schemas
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=overrides)
-    summary = train(cfg, tmp_path)
+        cfg = compose("train", overrides=[*TINY_RUN, *overrides])
+    return train(cfg, tmp_path)
+
+
+def test_a_tiny_semicircle_run_through_the_recipe(tmp_path):
+    summary = _tiny_run(tmp_path, "loss.kl_weight=1.0")
     losses = summary["history"]["losses"]  # one row per update (log_every_updates=1)
     assert summary["frames"] == 480 and summary["updates"] == len(losses) >= 3
     for row in losses:
@@ -294,17 +301,7 @@ def test_a_tiny_semicircle_run_through_the_recipe(tmp_path):
 
 
 def test_borels_schedule_through_the_recipe_steps_the_elbo_after_each_batchs_updates(tmp_path):
-    overrides = [
-        "algo=varibad", "env=SemiCircle", "frames.total=480", "frames.init_random=240",
-        "frames.per_batch=120", "updates_per_frame=0.025", "buffer.num_slices=4", "buffer.size=10000",
-        "eval.every_frames=480", "eval.episodes=1", "checkpoint.every_frames=480", "progress=false",
-        "log_every_updates=1", "encoder=gru", "encoder.hidden_size=8", "encoder.context_size=3",
-        "optim.num_cells=[16,16]", "algo.reward_decoder_layers=[8]", "algo.vae_updates_per_batch=2",
-    ]  # fmt: skip
-    train = _load_train()
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=overrides)
-    summary = train(cfg, tmp_path)
+    summary = _tiny_run(tmp_path, "algo.vae_updates_per_batch=2")
     # batches at 240, 360, 480 frames: 3 updates each, then 2 ELBO steps (not counted as updates)
     assert summary["updates"] == 9 and len(summary["history"]["losses"]) == 9
     assert not any("loss_kl_belief" in row for row in summary["history"]["losses"])
