@@ -310,6 +310,18 @@ def test_borels_schedule_through_the_recipe_steps_the_elbo_after_each_batchs_upd
     assert (tmp_path / "logs" / "scalars" / "train" / "model" / "loss_kl_belief.csv").read_text().strip()
 
 
+def test_a_resumed_run_with_borels_schedule_replays_the_uninterrupted_one(tmp_path):
+    """Cut after the second batch (its 3 SAC updates and 2 ELBO steps): the resumed run's SAC
+    and ELBO terms are the uninterrupted run's."""
+    every = ["algo.vae_updates_per_batch=2", "checkpoint.every_frames=120", "eval.every_frames=120"]
+    whole = _tiny_run(tmp_path / "whole", *every)
+    _tiny_run(tmp_path / "cut", *every, "frames.total=360")
+    resumed = _tiny_run(tmp_path / "cut", *every, "resume=true")
+    for part, key in (("losses", "loss_qvalue"), ("model", "loss_reward_reconstruction"), ("model", "kl_belief")):
+        a, b = ([row[key] for row in run["history"][part]] for run in (whole, resumed))
+        assert len(a) == (9 if part == "losses" else 3) and a == b, (part, key)
+
+
 def test_the_decoder_learns_at_its_own_rate():
     from torchrl_gruode.training.builders import make_optimizer
 
