@@ -469,10 +469,15 @@ class Updater:
             >>> out = updater.step_model(None, lambda batch: {"loss_model": w.square().sum()})
             >>> updater.num_updates, bool((w != before).any()), float(out["loss_model"]) > 0
             (0, True, True)
+            >>> sorted(k for k in out.keys() if k.startswith("grad_norm"))  # the groups it reached
+            ['grad_norm_encoders']
         """
         metrics, norms = self._descend(batch, actor=True, losses=lambda b, **_: TensorDict(losses(b), batch_size=[]))
+        # the groups the model's terms reach (the heads' have no gradient: no norm of 0 logged)
+        reached = {g["name"] for g in self.optimizer.param_groups if any(p.grad is not None for p in g["params"])}
         for name, norm in norms.items():
-            metrics[f"grad_norm_{name}"] = norm
+            if name in reached:
+                metrics[f"grad_norm_{name}"] = norm
         return metrics
 
     def _descend(self, batch: TensorDictBase, *, actor: bool, skip: tuple = (), actor_pass: bool = False,
