@@ -31,3 +31,5 @@ compare:
   - ["gru-td3", "lstm-td3"]
   - ["gruode-td3", "gru-td3"]
   - ["gruode", "gruode-td3"]
+  - ["gruode", "gru-td3"]
+  - ["gruode", "peer_lstm-td3"]
