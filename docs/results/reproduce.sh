@@ -232,11 +232,13 @@ precision() {
 # about 2.2 min on SemiCircle and 1 min on Wind instead of 14.5 and 5. The CPU budgets, stated with the results:
 # SEMICIRCLE_FRAMES (default 108000: the 48000 random frames and 20 iterations), WIND_FRAMES
 # (22500: 7500 random frames and 20 iterations), CHEETAH_DIR_FRAMES (1000000: 200000 random
-# frames and 80 iterations for the off-policy arms, 100 for RL2 and VariBAD). About 29 and 12 h
-# of both cores for the updates alone, and about 8 h for HalfCheetahDir (its acting time is an
-# estimate: only its update times were measured: gruode 286, Oracle 91 ms; an RL2 iteration of
-# 2000 frames and 8 updates 3.1 s, on-policy VariBAD 5.3 s). Evaluations every 2 iterations (every 10 on HalfCheetahDir), a
-# checkpoint at each evaluation.
+# frames and 80 iterations for the off-policy arms; about 312 iterations of 3200 frames for
+# RL2 and 78 of 12800 for on-policy VariBAD). About 29 and 12 h of both cores for the updates
+# alone (before BOReL's VAE schedule, which cuts VariBAD's share about 5-fold), and about 8 h
+# for HalfCheetahDir (its acting time is an estimate: only its update times were measured:
+# gruode 286, Oracle 91 ms; an RL2 iteration of 2000 frames and 8 updates 3.1 s, on-policy
+# VariBAD 5.3 s, at batch sizes since changed). Evaluations every 2 iterations (every 100000
+# frames on HalfCheetahDir), a checkpoint at each evaluation.
 meta_budget() {  # $1: task; frames, evaluation and checkpoint cadence
   local frames every
   case $1 in
@@ -273,18 +275,21 @@ meta_budget() {  # $1: task; frames, evaluation and checkpoint cadence
 # std 1, the action clipped by the env): around tanh of the mean for VariBAD
 # (norm_actions_pre_sampling, algo.action_distribution=tanh_mean_normal), unsquashed for RL2
 # (algo.action_distribution=normal). Both update from their second iteration on, as VariBAD's
-# metalearner (algo.skip_first_update).
+# metalearner (algo.skip_first_update), and collect its frames per iteration (16 processes x
+# policy_num_steps: 12800 for VariBAD, 32 trials of 400 steps; 3200 for RL2, where VariBAD's
+# code carries its 16 half trials of 200 steps into the next iteration and the library collects
+# 8 whole trials).
 BOREL="loss.kl_weight=0.1 encoder.context_size=5 algo.vae_updates_per_batch=25 optim.encoder_lr=1e-3 \
 optim.decoder_lr=1e-3"
 VARIBAD_CHEETAH="loss.kl_weight=0.125 encoder.context_size=5 algo.input_prev_state=true algo.input_action=true \
 algo.subsample_elbos=50 algo.subsample_decodes=50 algo.clip_epsilon=0.1 algo.gae_lambda=0.9 optim.gamma=0.97 \
 algo.ppo_epochs=16 algo.num_minibatches=4 algo.critic_loss=smooth_l1 algo.clip_value=0.1 algo.critic_coef=0.25 \
 algo.normalize_reward=true optim.lr=7e-4 optim.encoder_lr=1e-3 optim.decoder_lr=1e-3 optim.grad_clip=0.5 \
-algo.action_distribution=tanh_mean_normal algo.skip_first_update=true"
+algo.action_distribution=tanh_mean_normal algo.skip_first_update=true frames.per_batch=12800"
 RL2_CHEETAH="loss.kl_weight=0 algo.clip_epsilon=0.1 algo.gae_lambda=0.9 optim.gamma=0.97 algo.ppo_epochs=2 \
 algo.num_minibatches=4 algo.critic_loss=smooth_l1 algo.clip_value=0.1 algo.critic_coef=0.25 algo.normalize_reward=true \
 optim.lr=7e-4 optim.grad_clip=0.5 optim.num_cells=[128] algo.action_distribution=normal \
-algo.skip_first_update=true"
+algo.skip_first_update=true frames.per_batch=3200"
 # shellcheck disable=SC2086
 meta() {  # SEEDS_META (default 0-4), META_TASKS (default all three: SemiCircle Wind HalfCheetahDir)
   local EXPERIMENT=meta task seed budget tasks=" ${META_TASKS:-SemiCircle Wind HalfCheetahDir} "
