@@ -1,0 +1,8 @@
+- experiment=meta
+- env=Wind
+- algo=pearl
+- frames.total=22500
+- eval.every_frames=1500
+- checkpoint.every_frames=1500
+- seed=0
+- resume=auto

@@ -1,0 +1,94 @@
+seed: 0
+device: cpu
+resume: auto
+compile: false
+init: pomdp_baselines
+precision: fp32
+allocator: retain
+progress: true
+updates_per_frame: 0.6666666666666666
+log_every_updates: 100
+frames:
+  total: 22500
+  init_random: 7500
+  per_batch: 750
+  init_updates: false
+  random_actions: native
+buffer:
+  size: 1000000
+  num_slices: 64
+  slice_len: -1
+  inside_episodes: true
+  zero_first_inputs: true
+optim:
+  lr: 0.0003
+  encoder_lr: 0.001
+  alpha_lr: 0.0003
+  decoder_lr: 0.001
+  tau: 0.005
+  gamma: 0.9
+  grad_clip: null
+  sequential: true
+  num_cells:
+  - 128
+  - 128
+  head_shortcut: true
+eval:
+  every_frames: 1500
+  episodes: 20
+checkpoint:
+  every_frames: 1500
+  keep: 1
+guard:
+  skip_nonfinite: 0
+env:
+  name: Wind
+  options: {}
+  frame_stack: 1
+  full_observation: false
+algo:
+  name: varibad
+  policy_delay: 1
+  alpha_init: 0.2
+  reward_decoder_layers:
+  - 64
+  - 32
+  rew_pred_type: deterministic
+  rew_loss_coeff: 1.0
+  input_prev_state: false
+  input_action: false
+  decode_state: false
+  state_decoder_layers:
+  - 64
+  - 32
+  state_pred_type: deterministic
+  state_loss_coeff: 1.0
+  decode_only_past: false
+  sample_latent: true
+  subsample_elbos: null
+  subsample_decodes: null
+  vae_updates_per_batch: 25
+encoder:
+  name: gru
+  core: gru
+  inputs: oar
+  hidden_size: 64
+  context_size: 5
+  features: params
+  method: euler
+  steps: 1
+  dt: 0.1
+  use_env_dt: false
+  shared: false
+  initial_state: zero
+  burn_in: 0
+  observation_embedding: 32
+  action_embedding: 8
+  reward_embedding: 0
+loss:
+  kl_weight: 0.1
+  kl_prior: previous
+  kl_reduction: sum
+  target_encoders: true
+logger:
+  backend: csv

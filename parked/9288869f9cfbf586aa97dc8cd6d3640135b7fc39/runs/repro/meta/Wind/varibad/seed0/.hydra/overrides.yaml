@@ -1,0 +1,14 @@
+- experiment=meta
+- env=Wind
+- algo=varibad
+- encoder=gru
+- loss.kl_weight=0.1
+- encoder.context_size=5
+- algo.vae_updates_per_batch=25
+- optim.encoder_lr=1e-3
+- optim.decoder_lr=1e-3
+- frames.total=22500
+- eval.every_frames=1500
+- checkpoint.every_frames=1500
+- seed=0
+- resume=auto
