@@ -211,15 +211,20 @@ def test_each_results_plot_config_runs_on_runs_of_its_variants(path, tmp_path):
                                seed=seed, frames=frames, returns=returns,
                                irregular=task.endswith("-irregular"), **_fake_variant(variant))  # fmt: skip
     overrides = [f"runs=[{tmp_path / 'runs'}]", f"out_dir={tmp_path / 'out'}", "n_boot=200", "formats=[png]"]
+    # the config alone in its folder: beside a campaign's committed runs/ folder, Hydra would
+    # read the runs= override as a config group's
+    conf_dir = tmp_path / "conf_dir"
+    conf_dir.mkdir()
+    (conf_dir / path.name).write_text(path.read_text())
     if path.stem == "plot_precision":  # one through the documented command line (--config-dir)
         out = subprocess.run(
-            [sys.executable, str(ROOT / "recipes" / "plot.py"), "--config-dir", str(path.parent),
+            [sys.executable, str(ROOT / "recipes" / "plot.py"), "--config-dir", str(conf_dir),
              "--config-name", path.stem, *overrides],
             cwd=tmp_path, capture_output=True, text=True, timeout=180,
         )  # fmt: skip
         assert out.returncode == 0, out.stderr
     else:  # the others in this process (the same composition: the campaign's folder, then conf/)
-        with initialize_config_dir(config_dir=str(path.parent), version_base="1.3"):
+        with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
             composed = compose(path.stem, overrides=[f"hydra.searchpath=[file://{ROOT / 'conf'}]", *overrides])
         plot.report(composed)
     rows = list(csv.DictReader(open(tmp_path / "out" / "results.csv")))

@@ -337,7 +337,7 @@ def results_markdown(
             f"excludes 0: ahead (or behind). With {fewest} seeds a side (the fewest here) a "
             "bootstrap CI is optimistic: too narrow."
         )
-    shown = {t for t, _ in summary} if tasks is None else set(tasks)
+    shown = {t for t, _ in summary} & (set(tasks) if tasks is not None else {t for t, _ in summary})
     refs = [r for r in reference if r["task"] in shown]
     if refs:
         text.append("\nPublished results beside these (not runs of this library; their budgets "
