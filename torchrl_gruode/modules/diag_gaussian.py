@@ -16,6 +16,8 @@ import math
 import torch
 from torch import Tensor, nn
 
+from torchrl_gruode.argcheck import check
+
 __all__ = ["DiagGaussianParams"]
 
 
@@ -47,10 +49,9 @@ class DiagGaussianParams(nn.Module):
 
     def __init__(self, action_size: int, *, squash_mean: bool = False, init_std: float = 1.0, min_std: float = 1e-6):
         super().__init__()
-        if not (isinstance(init_std, int | float) and not isinstance(init_std, bool) and init_std > 0):
-            raise ValueError(f"init_std must be a number > 0, got init_std={init_std!r}")
-        if not (isinstance(min_std, int | float) and 0 <= min_std < init_std):
-            raise ValueError(f"min_std must be a number in [0, init_std), got min_std={min_std!r}")
+        number = isinstance(init_std, int | float) and not isinstance(init_std, bool)
+        check(init_std, "init_std", "a number > 0", number and init_std > 0)
+        check(min_std, "min_std", "a number in [0, init_std)", isinstance(min_std, int | float) and 0 <= min_std < init_std)
         self.squash_mean = bool(squash_mean)
         self.min_std = float(min_std)
         self.log_std = nn.Parameter(torch.full((action_size,), math.log(init_std)))

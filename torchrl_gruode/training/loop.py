@@ -36,6 +36,7 @@ __all__ = [
     "collect",
     "updates_due",
     "update",
+    "keep_model_metrics",
     "evaluate_now",
     "checkpoint",
     "log_scalars",
@@ -179,26 +180,39 @@ def update(run: TrainingRun, n_updates: int, stop=None) -> None:
     Examples:
         >>> update(TrainingRun(cfg=None, run_dir=Path(".")), 0)
     """
-    done = 0
     for _ in range(n_updates):
         if stop is not None and stop.requested:
             return
         metrics = run.guard.step(run.updater.step, run.buffer.sample())  # None: skipped
-        done += 1
         if metrics is not None and run.updater.num_updates % run.cfg.log_every_updates == 0:
             log_scalars(run.logger, {f"train/{k}": v for k, v in metrics.items()}, run.frames)
             run.history["losses"].append({k: float(v) for k, v in metrics.items()})
-    model_steps = run.agent.algorithm.model_updates(done) if done else 0
+    model_steps = run.agent.algorithm.model_updates(n_updates) if n_updates else 0
+    if model_steps == 0:  # most losses have no model of their own (no model_losses)
+        return
+    step = functools.partial(run.updater.step_model, losses=run.agent.loss.model_losses)
     last = None
     for _ in range(model_steps):
         if stop is not None and stop.requested:
             return
-        step = functools.partial(run.updater.step_model, losses=run.agent.loss.model_losses)
         metrics = run.guard.step(step, run.buffer.sample())  # None: skipped
         last = metrics if metrics is not None else last
     if last is not None:
-        log_scalars(run.logger, {f"train/model/{k}": v for k, v in last.items()}, run.frames)
-        run.history.setdefault("model", []).append({k: float(v) for k, v in last.items()})
+        keep_model_metrics(run, last)
+
+
+def keep_model_metrics(run: TrainingRun, metrics) -> None:
+    """Log a model step's metrics (``Updater.step_model``) under ``train/model/`` and keep them
+    in ``history["model"]``: the off-policy loop's (:func:`update`) and the on-policy one's.
+
+    Examples:
+        >>> run = TrainingRun(cfg=None, run_dir=Path("."))  # no logger: kept only
+        >>> keep_model_metrics(run, {"loss_kl": 0.5})
+        >>> run.history["model"]
+        [{'loss_kl': 0.5}]
+    """
+    log_scalars(run.logger, {f"train/model/{k}": v for k, v in metrics.items()}, run.frames)
+    run.history.setdefault("model", []).append({k: float(v) for k, v in metrics.items()})
 
 
 def evaluate_now(run: TrainingRun) -> dict:

@@ -264,14 +264,11 @@ def ppo_update(run: loop.TrainingRun, data: TensorDictBase, stop=None) -> int:
     """
     agent, algo = run.agent, run.agent.algorithm
     if algo.skip_first_update and run.frames == data.numel():  # counted: the run's first batch
-        if run.buffer is not None:
-            trials = split_trials(data, keep=_trial_keys(agent))
-            run.buffer.extend_trials(trials.select(*agent.loss.model_keys, keys.MASK))
+        _store_trials(run, split_trials(data, keep=_trial_keys(agent)))
         return 0
     rows = agent.loss.advantages(data)
     trials = split_trials(rows, keep=_trial_keys(agent))
-    if run.buffer is not None:  # the trials a model trains from later, these ones included
-        run.buffer.extend_trials(trials.select(*agent.loss.model_keys, keys.MASK))
+    _store_trials(run, trials)  # the trials a model trains from later, these ones included
     count = trials.shape[0]
     done = 0
     for _ in range(algo.ppo_epochs):
@@ -287,9 +284,14 @@ def ppo_update(run: loop.TrainingRun, data: TensorDictBase, stop=None) -> int:
     for batch in algo.model_batches(run.buffer):  # a model's own updates (VariBAD's VAE), logged each
         metrics = run.guard.step(model_step, batch)
         if metrics is not None:
-            loop.log_scalars(run.logger, {f"train/model/{k}": v for k, v in metrics.items()}, run.frames)
-            run.history.setdefault("model", []).append({k: float(v) for k, v in metrics.items()})
+            loop.keep_model_metrics(run, metrics)
     return done
+
+
+def _store_trials(run: loop.TrainingRun, trials: TensorDictBase) -> None:
+    """Add ``trials`` (what the model reads of them) to the run's trial buffer, if it has one."""
+    if run.buffer is not None:
+        run.buffer.extend_trials(trials.select(*run.agent.loss.model_keys, keys.MASK))
 
 
 def _count(run: loop.TrainingRun, data: TensorDictBase) -> None:
