@@ -59,6 +59,21 @@ def test_comparisons_and_markdown(summary):
         T.comparisons(summary, [("gruode",)])
 
 
+def test_a_single_seed_side_gets_no_interval(tmp_path):
+    # one seed a side: every resample is that seed, so a bootstrap "interval" would be a point
+    for variant, seeds in (("gruode", (0,)), ("gru", (0, 1))):
+        for seed in seeds:
+            write_fake_run(tmp_path / variant / f"seed{seed}", task="Wind", encoder=variant, seed=seed,
+                           frames=[1000, 2000], returns=[float(seed), 2.0 + seed])  # fmt: skip
+    summary = summarize(load_runs(tmp_path), k=1)
+    final = T.comparisons(summary, n_boot=200)[0]["metrics"]["final"]
+    assert final["diff"] == pytest.approx(2.0 - 2.5) and final["n"] == (1, 2)
+    assert np.isnan(final["ci"]).all() and np.isnan(final["p"])
+    text = T.results_markdown(summary, T.comparisons(summary, n_boot=200), n_boot=200)
+    assert "| Wind | GRU-ODE − GRU | -0.5 (no CI: 1 and 2 seeds) |" in text
+    assert "has no interval (no CI)" in text and "[nan" not in text
+
+
 def test_csvs_round_trip(summary, tmp_path):
     path = T.results_csv(summary, tmp_path / "results.csv")
     rows = {r["variant"]: r for r in csv.DictReader(open(path))}

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "MIN_SEEDS_CI",
     "METRICS",
     "align_curves",
     "at_frames_summary",
@@ -56,6 +57,9 @@ METRICS = {
     "last_k": "mean of the last k evaluations",
     "final": "final evaluation",
 }
+
+#: The fewest seeds a side for which :func:`compare` gives a bootstrap CI.
+MIN_SEEDS_CI = 2
 
 
 # --------------------------------------------------------------------------- per run
@@ -338,6 +342,10 @@ def compare(
 ) -> dict[str, dict[str, Any]]:
     """Per metric: ``diff`` = mean(a) - mean(b) over seeds, its bootstrap ``ci`` and Welch ``p``.
 
+    With fewer than :data:`MIN_SEEDS_CI` seeds on a side the ``ci`` (and ``p``) are NaN:
+    resampling one seed gives it back every time, so the interval would be a point that
+    only looks certain. ``n`` holds the seed counts of the two sides.
+
     Raises:
         KeyError: ``(task, a)`` or ``(task, b)`` is not in ``summary``.
 
@@ -347,6 +355,10 @@ def compare(
         >>> out = compare(s, "T", "x", "y", metrics=["final"])["final"]
         >>> out["diff"], bool(out["ci"][0] <= 2.0 <= out["ci"][1]), round(out["p"], 4)
         (2.0, True, 0.0705)
+        >>> one = compare({("T", "x"): {"final": describe([3.0])}, ("T", "y"): {"final": describe([1.0])}},
+        ...               "T", "x", "y", metrics=["final"])["final"]
+        >>> one["diff"], one["ci"], one["n"]
+        (2.0, (nan, nan), (1, 1))
     """
     for variant in (a, b):
         if (task, variant) not in summary:
@@ -361,9 +373,12 @@ def compare(
             out[metric] = {"diff": nan, "ci": (nan, nan), "p": nan, "n": (len(va), len(vb)),
                            "level": level}  # fmt: skip
             continue
+        # a side of one seed never varies under resampling: its "interval" would be a point
+        enough = min(len(va), len(vb)) >= MIN_SEEDS_CI
         out[metric] = {
             "diff": float(np.mean(va) - np.mean(vb)),
-            "ci": bootstrap_diff_ci(va, vb, level=level, n_boot=n_boot, seed=seed),
+            "ci": bootstrap_diff_ci(va, vb, level=level, n_boot=n_boot, seed=seed)
+            if enough else (float("nan"), float("nan")),
             "p": welch_t_test(va, vb)["p"],
             "n": (len(va), len(vb)),
             "level": level,

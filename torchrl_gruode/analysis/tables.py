@@ -34,7 +34,7 @@ from typing import Any
 
 from torchrl_gruode.analysis.curves import variant_name
 from torchrl_gruode.analysis.runs import order_tasks, order_variants
-from torchrl_gruode.analysis.statistics import METRICS, compare, describe
+from torchrl_gruode.analysis.statistics import METRICS, MIN_SEEDS_CI, compare, describe
 
 __all__ = [
     "DEFAULT_PAIRS",
@@ -218,7 +218,8 @@ def comparison_table(
 
     ``diff`` is mean(a) - mean(b) over seeds, ``[lo, hi]`` its bootstrap CI and ``p``
     Welch's two-sided p-value. The columns are the rows' metrics (the per-run ones, or
-    e.g. ``at 10000``); a metric a side has no value of reads ``-``.
+    e.g. ``at 10000``); a metric a side has no value of reads ``-``, and one with a single
+    seed on a side reads ``diff (no CI: n_a and n_b seeds)``.
 
     Examples:
         >>> from torchrl_gruode.analysis.statistics import describe
@@ -242,13 +243,26 @@ def comparison_table(
             if math.isnan(c["diff"]):
                 cells.append("-")
                 continue
-            p = "nan" if math.isnan(c["p"]) else f"{c['p']:.3f}"
             lo, hi = c["ci"]
+            if math.isnan(lo):  # too few seeds a side for an interval (statistics.compare)
+                n_a, n_b = c["n"]
+                cells.append(f"{_fmt(c['diff'], precision)} (no CI: {n_a} and {n_b} seeds)")
+                continue
+            p = "nan" if math.isnan(c["p"]) else f"{c['p']:.3f}"
             cells.append(f"{_fmt(c['diff'], precision)} [{_fmt(lo, precision)}, "
                          f"{_fmt(hi, precision)}], p={p}")  # fmt: skip
         pair = f"{variant_name(row['a'], names)} − {variant_name(row['b'], names)}"
         lines.append(f"| {row['task']} | {pair} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def _few_seeds_text(fewest: int) -> str:
+    """What the fewest seeds a side of a comparison table mean for its intervals."""
+    optimistic = "a bootstrap CI is optimistic: too narrow."
+    if fewest < MIN_SEEDS_CI:
+        return ("A difference with a single seed on a side has no interval (no CI): resampling "
+                f"one seed gives it back every time. With few seeds a side {optimistic}")  # fmt: skip
+    return f"With {fewest} seeds a side (the fewest here) {optimistic}"
 
 
 def comparisons_csv(rows: Sequence[Mapping[str, Any]], path: str | Path) -> Path:
@@ -334,8 +348,7 @@ def results_markdown(
             f"\nDifference of the means over seeds (first minus second) [{round(level * 100)}% "
             f"bootstrap CI, {n_boot} resamples of the seeds of each variant, seed {seed}], "
             "p = Welch's two-sided t-test. An interval that includes 0: level; one that "
-            f"excludes 0: ahead (or behind). With {fewest} seeds a side (the fewest here) a "
-            "bootstrap CI is optimistic: too narrow."
+            "excludes 0: ahead (or behind). " + _few_seeds_text(fewest)
         )
     shown = {t for t, _ in summary} & (set(tasks) if tasks is not None else {t for t, _ in summary})
     refs = [r for r in reference if r["task"] in shown]
