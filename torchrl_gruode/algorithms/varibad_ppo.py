@@ -104,23 +104,22 @@ class VariBADPPOLoss(BeliefDecoding, RL2Loss):
         reward_decoder, state_decoder, rew_loss_coeff, state_loss_coeff, input_prev_state,
             input_action, decode_only_past, sample_latent, subsample_elbos, subsample_decodes:
             the reconstruction terms, as :class:`~torchrl_gruode.objectives.VariBADLoss`.
+        elbo_with_rl: True (default): the ELBO terms join every PPO minibatch's. False: they
+            are stepped apart (:meth:`model_losses`, on past trials); ``VariBADPPO`` passes
+            False with a VAE buffer (``size_vae_buffer > 0``, its default).
         ppo_options: :class:`~torchrl_gruode.algorithms.rl2.RL2Loss`'s (``clip_epsilon``,
             ``gamma``, ``kl_weight``, ...).
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
         >>> loss = make_agent(2, 2, algo="varibad_ppo", encoder="gru", hidden_size=8, context_size=3).loss
-        >>> type(loss.ppo).__name__, loss.shared_encoder, loss.trial_keys[:2]
-        ('ClipPPOLoss', True, (('next', 'observation'), ('next', 'reward')))
+        >>> type(loss.ppo).__name__, loss.shared_encoder, loss.elbo_with_rl, loss.trial_keys[:2]
+        ('ClipPPOLoss', True, False, (('next', 'observation'), ('next', 'reward')))
     """
 
     #: The ELBO decodes each step's ``(s_{t+1}, r_{t+1})``, PPO reads the belief acted on: the
     #: on-policy loop keeps them.
     trial_keys = (("next", keys.OBSERVATION), ("next", keys.REWARD), BELIEF_AT_COLLECTION)
-
-    #: Whether the ELBO is stepped apart from PPO, on past trials (:meth:`model_losses`; VariBAD's
-    #: VAE buffer, ``size_vae_buffer > 0``): then :meth:`losses` holds the PPO terms only.
-    elbo_from_buffer: bool = False
 
     def __init__(
         self,
@@ -138,9 +137,12 @@ class VariBADPPOLoss(BeliefDecoding, RL2Loss):
         sample_latent: bool = True,
         subsample_elbos: int | None = None,
         subsample_decodes: int | None = None,
+        elbo_with_rl: bool = True,
         **ppo_options,
     ):
         super().__init__(actor_head, value_head, belief_encoder, None, **ppo_options)
+        #: False: :meth:`losses` holds the PPO terms only (the off-policy VariBADLoss's switch)
+        self.elbo_with_rl = bool(elbo_with_rl)
         self._init_decoding(
             reward_decoder=reward_decoder, state_decoder=state_decoder, rew_loss_coeff=rew_loss_coeff,
             state_loss_coeff=state_loss_coeff, input_prev_state=input_prev_state,
@@ -159,7 +161,7 @@ class VariBADPPOLoss(BeliefDecoding, RL2Loss):
         rows.set(BELIEF_AT_COLLECTION, features.detach())
 
     def losses(self, batch: TensorDictBase, *, actor: bool = True) -> TensorDictBase:
-        """The PPO terms on the detached belief (and, unless :attr:`elbo_from_buffer`, the ELBO
+        """The PPO terms on the detached belief (and, with :attr:`elbo_with_rl`, the ELBO
         terms) of a minibatch of trials.
 
         ``batch`` is RL2's (see :meth:`~torchrl_gruode.algorithms.rl2.RL2Loss.losses`) with
@@ -169,7 +171,7 @@ class VariBADPPOLoss(BeliefDecoding, RL2Loss):
         """
         mask = slice_mask(batch)
         acted = batch.get(BELIEF_AT_COLLECTION, None)
-        if self.elbo_from_buffer:  # the ELBO steps apart (model_losses): no encoder pass with gradients
+        if not self.elbo_with_rl:  # the ELBO steps apart (model_losses): no encoder pass with gradients
             if acted is None:
                 with torch.no_grad():
                     acted = self.belief_encoder.encode(batch, valid=mask).features
@@ -337,9 +339,9 @@ class VariBADPPO(RL2):
         reconstruction = {name: getattr(self, name) for name in ELBO_OPTIONS if name in _LOSS_OPTIONS}
         loss = VariBADPPOLoss(
             actor_head, critic_head, actor_encoder, reward_decoder=reward_decoder,
-            state_decoder=state_decoder, **reconstruction, **self.ppo_loss_options(loss_options),
+            state_decoder=state_decoder, elbo_with_rl=self.size_vae_buffer == 0, **reconstruction,
+            **self.ppo_loss_options(loss_options),
         )  # fmt: skip
-        loss.elbo_from_buffer = self.size_vae_buffer > 0
         return loss
 
     def make_trial_buffer(self, trial_steps: int) -> TrialBuffer | None:
