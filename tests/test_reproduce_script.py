@@ -167,3 +167,20 @@ def test_a_lock_held_by_a_live_instance_is_skipped_and_a_stale_one_taken_over(tm
     assert f"{name.format(2)}: it holds no PID" in out.stderr
     assert (locks / name.format(0) / "pid").read_text().strip() == str(instance.pid)
     assert (locks / name.format(1) / "pid").read_text().strip() not in ("", str(gone.pid))
+
+
+def test_status_counts_the_committed_runs_of_each_campaign_and_names_the_next(tmp_path):
+    script = write_script(tmp_path, SCRIPT.read_text())
+    runs = tmp_path / "docs" / "results" / "comparison" / "runs"
+    for label in ("Pendulum-V/gruode/seed0", "Pendulum-V/gru/seed0"):  # the first two it plans
+        (runs / label).mkdir(parents=True)
+        (runs / label / "summary.json").write_text("{}")
+    (runs / "Pendulum-V" / "gruode" / "seed1").mkdir(parents=True)  # a folder without a summary: not done
+    clean = {k: v for k, v in os.environ.items() if not k.endswith(("_FRAMES", "SEEDS", "_COMPARISON", "_PRECISION"))}
+    out = subprocess.run(["bash", str(script), "status", "comparison_classic", "meta"],
+                         capture_output=True, text=True, env=clean, timeout=60)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[0] == "comparison_classic: 2 of 80 runs done; next: comparison/runs/Pendulum-V/gruode/seed1"
+    assert lines[1] == "meta: 0 of 70 runs done; next: meta/runs/SemiCircle/gruode/seed0"
+    assert not (tmp_path / "runs").exists()  # it trained nothing and took no lock

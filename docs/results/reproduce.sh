@@ -20,6 +20,7 @@
 #   bash docs/results/reproduce.sh precision   # Pendulum-V, CartPole-V gruode: bf16 against comparison_classic's fp32 runs, 5 seeds
 #   bash docs/results/reproduce.sh meta        # meta-RL (issue 16): SemiCircle, Wind, HalfCheetahDir x the paper's baselines, 5 seeds
 #   bash docs/results/reproduce.sh figures     # curves, tables, bars and the latent figure from the runs
+#   bash docs/results/reproduce.sh status [campaign ...]  # per campaign: runs done of planned, the next one
 #
 # Several instances may run side by side: each run takes a lock folder in runs/repro/locks
 # holding the instance's PID. A lock whose instance is gone is taken over by the next
@@ -79,6 +80,10 @@ run() {  # $1: family, $2: label (folder), $3...: overrides
   local family=$1 label=$2; shift 2
   for seed in $SEEDS; do
     local dest="docs/results/$family/runs/$label/seed$seed"
+    if [ -n "${PLAN_ONLY:-}" ]; then  # `status`: name the run and whether it is done, run nothing
+      [ -f "$RESULTS_REPO/$dest/summary.json" ] && echo "done $dest" || echo "todo $dest"
+      continue
+    fi
     [ -f "$RESULTS_REPO/$dest/summary.json" ] && continue  # already done
     local dir="runs/repro/$family/$label/seed$seed"
     # a second instance of this script (on the other core) skips what this one runs
@@ -198,6 +203,7 @@ comparison_model_based() {
 # 690.3 / 741.0 and 273.5 / 305.0 ms), so the bf16 arm adds about 13 h of both cores. The first
 # 4 runs of this check, at the cpu preset, are in docs/results/precision/cpu_preset.
 require_bf16() {  # the bf16 arm only where it is bf16: elsewhere precision=bf16 falls back to fp32
+  [ -n "${PLAN_ONLY:-}" ] && return 0  # `status` lists the runs on any CPU
   python -c 'import sys; from torchrl_gruode.training.builders import bf16_supported
 sys.exit(0 if bf16_supported("cpu") else 1)' && return 0
   echo "precision: this CPU has no bf16 matrix units (AVX512-BF16 or AMX): its bf16 arm would run in fp32; run it on one that has them" >&2
@@ -407,7 +413,22 @@ peer_schedule() {
     optim.head_shortcut=false buffer.inside_episodes=false buffer.zero_first_inputs=false frames.random_actions=spec
 }
 
+status() {  # $@: campaigns (default: the result issues'); per campaign its done and planned runs
+  local campaign plan done_runs total next
+  for campaign in "${@:-comparison_classic comparison_irregular comparison_model_based meta precision}"; do
+    for campaign in $campaign; do
+      plan=$(PLAN_ONLY=1 "$campaign")
+      total=$(grep -c . <<< "$plan" || true)
+      done_runs=$(grep -c '^done ' <<< "$plan" || true)
+      next=$(grep -m 1 '^todo ' <<< "$plan" | cut -d' ' -f2- || true)
+      echo "$campaign: $done_runs of $total runs done${next:+; next: ${next#docs/results/}}"
+    done
+  done
+  echo "(runs under way or parked: bash docs/results/park.sh list)"
+}
+
 case "${1:-all}" in
+  status) shift; status "$@" ;;
   classic) for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do classic "$task"; done ;;
   irregular) for task in Pendulum-V CartPole-V; do irregular "$task"; done ;;
   all)  # the most telling runs first
@@ -464,5 +485,5 @@ print(latent_table([json.load(open(p)) for p in sys.argv[1:]]))' "${latent[@]}" 
     else
       echo "latent: no checkpoints in runs/repro/comparison/Pendulum-P (run 'reproduce.sh comparison_classic' first); keeping docs/results/latent as committed" >&2
     fi ;;
-  *) echo "usage: $0 all|classic|irregular|ablation|peer|peer_arms|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_notebook_v0_hidden|peer_torch_init|peer_schedule|precision|meta|comparison_classic|comparison_irregular|comparison_model_based|figures" >&2; exit 2 ;;
+  *) echo "usage: $0 status|all|classic|irregular|ablation|peer|peer_arms|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_notebook_v0_hidden|peer_torch_init|peer_schedule|precision|meta|comparison_classic|comparison_irregular|comparison_model_based|figures" >&2; exit 2 ;;
 esac
