@@ -22,7 +22,7 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from torchrl_gruode.envs import env_info
+from torchrl_gruode.envs import env_info, renders
 from torchrl_gruode.envs.meta import half_cheetah_dir_task_set, semicircle_task_set, wind_task_set
 from torchrl_gruode.training import evaluate
 from torchrl_gruode.training.config import env_spec
@@ -65,6 +65,7 @@ def run(cfg: DictConfig) -> dict:
     state_cfg = OmegaConf.create(read_state(ckpt)["config"])
     name, options = env_spec(state_cfg, evaluation=True)
     meta = env_info(name)["meta"]
+    check_applicable(cfg, name)  # before any episode is played
     max_steps = env_info(name)["max_steps"] * episodes_per_trial(state_cfg)  # a trial: k episodes
     overrides = {"task_set": cfg.task_set} if meta else {}
     options.update(overrides)
@@ -98,6 +99,30 @@ def run(cfg: DictConfig) -> dict:
     print(f"{name}: return {result['mean']:.2f} +- {result['std']:.2f} over {len(returns)} episodes")
     print(f"wrote {out}")
     return result
+
+
+def check_applicable(cfg: DictConfig, name: str) -> None:
+    """Raise where an option cannot apply to the checkpoint's task ``name``, or ``out`` is a folder.
+
+    Examples:
+        >>> check_applicable(OmegaConf.create({"all_tasks": True, "task_set": "eval", "video": False,
+        ...                                    "out": None}), "Pendulum-V")
+        Traceback (most recent call last):
+        ...
+        ValueError: all_tasks=true applies to meta-RL tasks only; the checkpoint's task 'Pendulum-V' is not one
+    """
+    if not env_info(name)["meta"]:
+        if cfg.all_tasks:
+            raise ValueError(f"all_tasks=true applies to meta-RL tasks only; the checkpoint's task {name!r} is not one")
+        if cfg.task_set != "eval":
+            raise ValueError(f"task_set={cfg.task_set!r} applies to meta-RL tasks only; the checkpoint's task "
+                             f"{name!r} is not one")  # fmt: skip
+    if cfg.video and not renders(name):
+        raise ValueError(f"video=true needs a task that renders (Pendulum, the PyBullet and the MuJoCo "
+                         f"tasks); the checkpoint's task {name!r} does not")  # fmt: skip
+    if cfg.out and Path(cfg.out).is_dir():
+        raise ValueError(f"out={cfg.out!r} is a folder; expected the path of the json file to write "
+                         f"(e.g. out={str(Path(cfg.out) / 'evaluation.json')!r})")  # fmt: skip
 
 
 def run_folder(ckpt: Path) -> Path:

@@ -34,6 +34,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_gruode import analysis as A
 from torchrl_gruode.envs import env_info
 from torchrl_gruode.training.restore import find_checkpoint, load_agent
+from torchrl_gruode.training.validate import LATENT_RULES, validate_config
 
 
 def analyse(ckpt_path: str | Path, **options: Any) -> dict[str, Any]:
@@ -45,8 +46,16 @@ def analyse(ckpt_path: str | Path, **options: Any) -> dict[str, Any]:
         ...
         FileNotFoundError: no checkpoint at ckpt_path='no/such/run'...
     """
-    defaults = OmegaConf.load(Path(__file__).parents[1] / "conf" / "latent.yaml")
-    o = {**OmegaConf.to_container(defaults), **options}
+    defaults = OmegaConf.to_container(OmegaConf.load(Path(__file__).parents[1] / "conf" / "latent.yaml"))
+    defaults.pop("hydra", None)
+    unknown = sorted(set(options) - set(defaults))
+    if unknown:
+        raise ValueError(f"latent.py takes no option {unknown}; its options are {sorted(defaults)} "
+                         "(conf/latent.yaml)")  # fmt: skip
+    o = {**defaults, **options}
+    validate_config(OmegaConf.create(o), LATENT_RULES)  # values, before any checkpoint is read
+    if o["projection"] == "umap":
+        check_umap_options(o["umap"] or {})
     state_path = find_checkpoint(ckpt_path)
     ckpt_dir = state_path.parent
     run_dir = ckpt_dir.parent.parent if ckpt_dir.parent.name == "checkpoints" else None
@@ -54,6 +63,7 @@ def analyse(ckpt_path: str | Path, **options: Any) -> dict[str, Any]:
     agent, env, cfg, state = load_agent(state_path, seed=o["seed"], expose_state=True)
     task, encoder = str(cfg.env.name), str(cfg.encoder.name)
     max_steps = int(o["max_steps"] or env_info(task)["max_steps"])
+    A.hidden_names(task, o["hidden"])  # a quantity the task does not have fails before the rollouts
     data = A.collect(agent.policy, env, episodes=o["episodes"], max_steps=max_steps,
                      context_key=o["context_key"])  # fmt: skip
     p = A.probe_rollouts(data, task, o["hidden"], controls=o["controls"], seed=o["seed"],
@@ -86,6 +96,30 @@ def analyse(ckpt_path: str | Path, **options: Any) -> dict[str, Any]:
     summary["files"] = [*map(str, files), str(out_dir / f"{o['name']}.json"),
                         str(out_dir / f"{o['name']}.npz")]  # fmt: skip
     return summary
+
+
+def check_umap_options(options: dict[str, Any]) -> None:
+    """Raise unless every key of ``options`` is a ``umap.UMAP`` argument (a misspelt one would
+    otherwise be dropped or fail only after the rollouts).
+
+    Examples:
+        >>> check_umap_options({"n_neighbors": 5})
+        >>> check_umap_options({"n_neighbours": 5})  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: umap.n_neighbours is not an option of umap.UMAP; its options are [...]
+    """
+    import inspect
+
+    try:
+        import umap
+    except ImportError:  # pragma: no cover - the projection names the install then
+        return
+    # compatibility_layout exists from umap-learn 0.6 on; older versions drop it (with a warning)
+    known = set(inspect.signature(umap.UMAP).parameters) | {"compatibility_layout"}
+    for key in options:
+        if key not in known:
+            raise ValueError(f"umap.{key} is not an option of umap.UMAP; its options are {sorted(known)}")
 
 
 def run(cfg: DictConfig) -> float:

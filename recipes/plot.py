@@ -19,6 +19,7 @@ compared pairs' differences at those frames and over ``at_window``, also in
 from __future__ import annotations
 
 import sys
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -26,10 +27,58 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from torchrl_gruode import analysis as A
+from torchrl_gruode.training.validate import PLOT_RULES, validate_config
 
 
 def _as_list(value: Any) -> list | None:
     return None if value is None else [value] if isinstance(value, str | int) else list(value)
+
+
+#: The keys of conf/plot.yaml (a campaign's plot config composes it and sets some of them).
+KEYS = ("runs", "out_dir", "mode", "name", "formats", "tasks", "labels", "label_keys", "names", "k",
+        "compare", "level", "n_boot", "seed", "clip", "precision", "bold_best", "at_frames",
+        "at_window", "reference", "references")  # fmt: skip
+
+
+def check_options(c: dict[str, Any]) -> None:
+    """Raise on an option plot.py does not have or a value out of range, before any run is read.
+
+    Examples:
+        >>> check_options({"mode": "curves", "n_boot": 0})
+        Traceback (most recent call last):
+        ...
+        ValueError: n_boot=0 is out of range: expected an integer >= 1
+        >>> check_options({"mode": "curves", "compare": ["gruode", "gru"]})  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: compare takes a list of pairs, e.g. compare=[[gruode,gru]]; got the entry 'gruode'...
+    """
+    unknown = sorted(set(c) - set(KEYS))
+    if unknown:
+        raise ValueError(f"plot.py takes no option {unknown}; its options are {sorted(KEYS)} (conf/plot.yaml)")
+    if c.get("mode") not in ("curves", "bars"):
+        raise ValueError(f"mode must be 'curves' or 'bars', got mode={c.get('mode')!r}")
+    validate_config(OmegaConf.create({k: v for k, v in c.items() if k in ("k", "n_boot", "level", "precision", "seed")}),
+                    PLOT_RULES)  # fmt: skip
+    for pair in c.get("compare") or ():
+        if isinstance(pair, str):
+            raise ValueError(f"compare takes a list of pairs, e.g. compare=[[gruode,gru]]; got the entry "
+                             f"{pair!r} in compare={c['compare']!r}")  # fmt: skip
+    for task, bounds in (c.get("clip") or {}).items():
+        if len(bounds) != 2 or not bounds[0] < bounds[1]:
+            raise ValueError(f"clip.{task}={list(bounds)!r}: expected [lo, hi] with lo < hi")
+
+
+def _warn_unmatched(runs, tasks, variants, pairs) -> None:
+    """Warn of each task, variant or compared variant named but in no run (a campaign's plot
+    config names all its arms while the campaign is under way: not an error)."""
+    have = {"task": sorted({r["task"] for r in runs}), "variant": sorted({r["variant"] for r in runs})}
+    named = {"task": tasks or [], "variant": [*(variants or []), *(v for p in pairs or () for v in p)]}
+    for field in ("task", "variant"):
+        missing = sorted(set(named[field]) - set(have[field]))
+        if missing:
+            warnings.warn(f"no run has {field} {missing} (left out); the runs have {field}s {have[field]}",
+                          stacklevel=3)  # fmt: skip
 
 
 def report(cfg: DictConfig) -> dict[str, Any]:
@@ -45,13 +94,13 @@ def report(cfg: DictConfig) -> dict[str, Any]:
         FileNotFoundError: no run with an evaluation under ...
     """
     c = OmegaConf.to_container(cfg, resolve=True)
-    if c["mode"] not in ("curves", "bars"):
-        raise ValueError(f"mode must be 'curves' or 'bars', got mode={c['mode']!r}")
+    check_options(c)
     formats = A.check_formats(_as_list(c["formats"]))
     runs = A.load_runs(_as_list(c["runs"]), _as_list(c["label_keys"]) or ())
     if not runs:
         raise FileNotFoundError(f"no run with an evaluation under {c['runs']}")
     tasks, variants = _as_list(c["tasks"]), _as_list(c["labels"])
+    _warn_unmatched(runs, tasks, variants, c["compare"])
     runs = A.select_runs(runs, tasks=tasks, variants=variants)
     refs = []
     for key in _as_list(c["reference"]) or []:

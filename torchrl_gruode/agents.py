@@ -12,6 +12,7 @@ the exploration policy, the parameter groups and the target updater
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -25,6 +26,7 @@ from torchrl.objectives import LossModule, SoftUpdate
 from torchrl_gruode import keys
 from torchrl_gruode.algorithms import ALGORITHMS, Algorithm, get_algorithm
 from torchrl_gruode.algorithms.heads import OutputLinear, bounded_spec, make_critic_head
+from torchrl_gruode.argcheck import check, is_real, non_negative_float, positive_int
 from torchrl_gruode.initialization import (
     ACTOR_LAST_BOUND,
     CRITIC_LAST_BOUND,
@@ -232,7 +234,7 @@ def make_agent(
         initial_state, burn_in: the encoder state at a slice start.
         observation_embedding, action_embedding, reward_embedding: embedding sizes;
             0 for the action or the reward drops that input (see :func:`fed_inputs`).
-        num_cells: hidden layers of actor and critic MLPs.
+        num_cells: hidden layers of actor and critic MLPs (``()``: linear heads).
         head_shortcut: the heads read their current inputs through a ReLU embedding,
             as pomdp-baselines' recurrent actor (``ReLU(W o_t)``, ``observation_embedding``
             features) and critic (``ReLU(W [o_t, a_t])``, as wide as the encoder's input
@@ -240,8 +242,9 @@ def make_agent(
             algorithms with heads of their own design (``Algorithm.head_shortcut`` False:
             PEARL, VariBAD, SLAC, VRM, RL2).
         gamma, kl_weight, kl_prior, kl_reduction, target_encoders: loss options
-            (``kl_weight=None``: the algorithm's ``default_kl_weight``, the paper's 0.5 for
-            SAC and TD3, 0 for RL2 and SLAC).
+            (``gamma`` in (0, 1]; ``kl_weight`` a finite number >= 0, or None: the
+            algorithm's ``default_kl_weight``, the paper's 0.5 for SAC and TD3, 0 for RL2
+            and SLAC).
         alpha_init, exploration_noise, policy_noise, noise_clip: algorithm options
             (SAC's initial entropy coefficient; TD3's noises): each goes to the
             algorithm that takes it and is ignored by the others; None keeps the
@@ -269,7 +272,23 @@ def make_agent(
         >>> agent = make_agent(2, 2, action_embedding=0, reward_embedding=8, hidden_size=8)
         >>> "prev_action" in agent.actor_encoder.in_keys, agent.actor_encoder.embed.out_features
         (False, 40)
+        >>> make_agent(3, 1, gamma=1.5)
+        Traceback (most recent call last):
+        ...
+        ValueError: gamma must be a real number in (0, 1], got gamma=1.5
     """
+    # the arguments, checked before anything is built
+    for name, size in (("observation_size", observation_size), ("action_size", action_size),
+                       ("hidden_size", hidden_size), ("context_size", context_size)):  # fmt: skip
+        positive_int(size, name)
+    cells_ok = isinstance(num_cells, Sequence) and not isinstance(num_cells, (str, bytes))
+    cells_ok = cells_ok and all(
+        isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in num_cells
+    )
+    check(num_cells, "num_cells", "a sequence of ints >= 1 (empty: linear heads)", cells_ok)
+    check(gamma, "gamma", "a real number in (0, 1]", is_real(gamma) and 0 < gamma <= 1)
+    if kl_weight is not None:  # None: the algorithm's default_kl_weight
+        non_negative_float(kl_weight, "kl_weight")
     common = dict(
         alpha_init=alpha_init, exploration_noise=exploration_noise, policy_noise=policy_noise,
         noise_clip=noise_clip,

@@ -6,7 +6,10 @@ that says what is allowed.
 
 from __future__ import annotations
 
-__all__ = ["check", "positive_int"]
+import math
+import numbers
+
+__all__ = ["check", "is_real", "non_negative_float", "positive_int"]
 
 
 def check(value, name: str, rule: str, ok: bool):
@@ -38,3 +41,29 @@ def positive_int(value, name: str) -> int:
     """
     ok = isinstance(value, int) and not isinstance(value, bool) and value >= 1
     return int(check(value, name, "an int >= 1", ok))
+
+
+def is_real(value) -> bool:
+    """Whether ``value`` is a real number (an ``int``, a ``float``, a NumPy scalar; not a bool).
+
+    Examples:
+        >>> is_real(0.5), is_real(2), is_real(True), is_real("0.5")
+        (True, True, False, False)
+    """
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def non_negative_float(value, name: str) -> float:
+    """``float(value)`` if it is a finite real number ``>= 0`` (not a bool or a string), else a
+    ``ValueError`` naming it.
+
+    Examples:
+        >>> non_negative_float(0, "weight")
+        0.0
+        >>> non_negative_float(float("nan"), "weight")
+        Traceback (most recent call last):
+        ...
+        ValueError: weight must be a finite real number >= 0, got weight=nan
+    """
+    ok = is_real(value) and math.isfinite(value) and value >= 0
+    return float(check(value, name, "a finite real number >= 0", ok))

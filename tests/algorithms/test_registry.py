@@ -159,6 +159,45 @@ def test_options_reach_the_algorithm_that_takes_them():
         make_agent(OBS, ACT, algo="sac", alpha_init=-1)
 
 
+@pytest.mark.parametrize(
+    "args, kwargs, message",
+    [
+        ((0, ACT), {}, r"observation_size must be an int >= 1, got observation_size=0"),
+        ((-1, ACT), {}, r"observation_size must be an int >= 1, got observation_size=-1"),
+        ((3.5, ACT), {}, r"observation_size must be an int >= 1, got observation_size=3\.5"),
+        ((OBS, 0), {}, r"action_size must be an int >= 1, got action_size=0"),
+        ((OBS, -1), {}, r"action_size must be an int >= 1, got action_size=-1"),
+        ((OBS, 1.0), {}, r"action_size must be an int >= 1, got action_size=1\.0"),
+        ((OBS, ACT), {"hidden_size": 0}, r"hidden_size must be an int >= 1, got hidden_size=0"),
+        ((OBS, ACT), {"context_size": 0}, r"context_size must be an int >= 1, got context_size=0"),
+        ((OBS, ACT), {"context_size": 2.0}, r"context_size must be an int >= 1, got context_size=2\.0"),
+        ((OBS, ACT), {"num_cells": (0,)}, r"num_cells must be a sequence of ints >= 1 \(empty: linear heads\), got num_cells=\(0,\)"),
+        ((OBS, ACT), {"num_cells": (8, -1)}, r"num_cells must be .*, got num_cells=\(8, -1\)"),
+        ((OBS, ACT), {"num_cells": (8.0,)}, r"num_cells must be .*, got num_cells=\(8\.0,\)"),
+        ((OBS, ACT), {"num_cells": 256}, r"num_cells must be .*, got num_cells=256"),
+        ((OBS, ACT), {"gamma": 1.5}, r"gamma must be a real number in \(0, 1\], got gamma=1\.5"),
+        ((OBS, ACT), {"gamma": 0}, r"gamma must be a real number in \(0, 1\], got gamma=0"),
+        ((OBS, ACT), {"gamma": float("nan")}, r"gamma must be a real number in \(0, 1\], got gamma=nan"),
+        ((OBS, ACT), {"gamma": "0.99"}, r"gamma must be a real number in \(0, 1\], got gamma='0\.99'"),
+        ((OBS, ACT), {"kl_weight": -1}, r"kl_weight must be a finite real number >= 0, got kl_weight=-1"),
+        ((OBS, ACT), {"kl_weight": float("inf")}, r"kl_weight must be a finite real number >= 0, got kl_weight=inf"),
+    ],
+)
+def test_make_agent_checks_its_arguments_before_building(monkeypatch, args, kwargs, message):
+    built = []
+    monkeypatch.setattr(torch.nn.Module, "__init__", lambda self, *a, **k: built.append(self))
+    with pytest.raises(ValueError, match=message):
+        make_agent(*args, **{"hidden_size": 8, **kwargs})
+    assert built == []  # nothing was built before the error
+
+
+def test_make_agent_good_sizes_still_build():
+    agent = make_agent(OBS, ACT, hidden_size=1, context_size=1, num_cells=[4], gamma=1, kl_weight=0)
+    assert agent.loss.value_estimator.gamma == 1 and agent.loss.kl_weight == 0.0
+    linear = make_agent(OBS, ACT, algo="td3", hidden_size=8, num_cells=())  # () is linear heads
+    assert [type(m).__name__ for m in linear.actor_head.module.mlp] == ["OutputLinear"]
+
+
 def test_parameter_groups_and_target_updaters():
     for algo, alpha in (("sac", 1), ("td3", 0)):
         agent = make_agent(OBS, ACT, algo=algo, encoder="gru", hidden_size=8)

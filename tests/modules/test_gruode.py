@@ -297,6 +297,34 @@ def test_constructor_errors_repeat_what_was_passed():
         GRUODEModule(3, 4, in_key="x", out_key="h", dt=-1.0)
 
 
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(input_size=0), r"input_size must be an int >= 1, got input_size=0"),
+        (dict(input_size=-1), r"input_size must be an int >= 1, got input_size=-1"),
+        (dict(input_size=3.5), r"input_size must be an int >= 1, got input_size=3\.5"),
+        (dict(hidden_size=0), r"hidden_size must be an int >= 1, got hidden_size=0"),
+        (dict(hidden_size=-2), r"hidden_size must be an int >= 1, got hidden_size=-2"),
+        (dict(hidden_size=4.0), r"hidden_size must be an int >= 1, got hidden_size=4\.0"),
+        (dict(hidden_size=True), r"hidden_size must be an int >= 1, got hidden_size=True"),
+        (dict(ode_hidden_size=0), r"ode_hidden_size must be an int >= 1, got ode_hidden_size=0"),
+        (dict(ode_hidden_size=2.5), r"ode_hidden_size must be an int >= 1, got ode_hidden_size=2\.5"),
+    ],
+)
+def test_sizes_must_be_positive_ints(kwargs, message):
+    sizes = dict(input_size=3, hidden_size=4) | kwargs
+    with pytest.raises(ValueError, match=message):
+        GRUODEModule(**sizes, in_key="x", out_key="h")
+    with pytest.raises(ValueError, match=message):
+        GRUODECell(**sizes)
+
+
+def test_good_sizes_still_build():
+    module = GRUODEModule(3, 4, in_key="x", out_key="h", ode_hidden_size=5)
+    assert module.hidden_size == 4 and module.cell.ode_func.lin1.out_features == 5
+    assert GRUODECell(1, 1, ode_hidden_size=None).ode_func.lin1.out_features == 1
+
+
 # ----------------------------------------------------------- inside TorchRL's loop
 
 

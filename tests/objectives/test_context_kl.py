@@ -91,3 +91,26 @@ def test_bad_options_and_inputs():
     td = contexts()
     with pytest.raises(ValueError, match="loc and scale shapes differ"):
         ContextKLLoss()(td.exclude("context_scale").set("context_scale", torch.ones(3, 6, 2)))
+
+
+@pytest.mark.parametrize(
+    "weight, shown",
+    [(-1, "-1"), (float("nan"), "nan"), (float("inf"), "inf"), ("abc", "'abc'"), (True, "True"), (None, "None")],
+)
+def test_weight_must_be_a_finite_number_at_least_zero(weight, shown):
+    with pytest.raises(ValueError, match=rf"weight must be a finite real number >= 0, got weight={shown}$"):
+        ContextKLLoss(weight=weight)
+
+
+@pytest.mark.parametrize("detach_prior, shown", [("no", "'no'"), (0, "0"), (None, "None")])
+def test_detach_prior_must_be_a_bool(detach_prior, shown):
+    with pytest.raises(ValueError, match=rf"detach_prior must be a bool, got detach_prior={shown}$"):
+        ContextKLLoss(detach_prior=detach_prior)
+
+
+def test_good_weight_and_detach_prior_still_work():
+    loss = ContextKLLoss(weight=0, detach_prior=True)
+    assert loss.weight == 0.0 and type(loss.weight) is float and loss.detach_prior is True
+    assert ContextKLLoss(weight=2).weight == 2.0
+    out = loss(contexts())
+    assert out["loss_kl_context"] == 0 and out["kl_context"] > 0

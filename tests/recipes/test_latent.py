@@ -101,3 +101,31 @@ def test_checkpoint_paths_resolve_to_the_same_state(tiny_runs):
     assert find_checkpoint(state) == state
     assert find_checkpoint(state.parent) == state
     assert find_checkpoint(state.parent.parent) == state
+
+
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"train_fraction": 1.5}, r"train_fraction=1.5 is out of range: expected a number in \(0, 1\)"),
+        ({"color_scale": "log"}, r"color_scale='log' is out of range: expected one of \['linear', 'symlog'\]"),
+        ({"projection": "tsne"}, r"projection='tsne' is out of range"),
+        ({"max_points": 0}, r"max_points=0 is out of range: expected an integer >= 2"),
+        ({"ridge_alpha": -1}, r"ridge_alpha=-1 is out of range: expected a finite number >= 0"),
+        ({"episodes": 1}, r"episodes=1 is out of range: expected an integer >= 2"),
+        ({"umap": {"n_neighbors": 0}}, r"umap.n_neighbors=0 is out of range: expected an integer >= 2"),
+        ({"umap": {"n_neighbours": 5}}, r"umap.n_neighbours is not an option of umap.UMAP"),
+        ({"episods": 3}, r"latent.py takes no option \['episods'\]"),
+    ],
+)
+def test_bad_options_fail_before_the_checkpoint_is_read(options, message):
+    # the path does not exist: an option checked late would raise FileNotFoundError instead
+    with pytest.raises(ValueError, match=message):
+        latent.analyse("no/such/run", **options)
+
+
+def test_a_context_key_or_quantity_the_run_lacks_is_named(tiny_runs, tmp_path):
+    run = tiny_runs["runs"]["gru", 0]
+    with pytest.raises(ValueError, match=r"context_key='foo' is not in the policy's rollout; it has \[.*actor_context_loc"):
+        latent.analyse(run, episodes=2, context_key="foo", out_dir=str(tmp_path))
+    with pytest.raises(ValueError, match="foo"):
+        latent.analyse(run, episodes=2, hidden=["foo"], out_dir=str(tmp_path))

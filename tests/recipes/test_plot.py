@@ -171,6 +171,32 @@ def test_no_runs_is_an_error(tmp_path):
         plot.report(config(f"runs={tmp_path}", "formats=[jpg]"))  # before any run is read
 
 
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("n_boot=0", r"n_boot=0 is out of range: expected an integer >= 1"),
+        ("level=1.5", r"level=1.5 is out of range: expected a number in \(0, 1\)"),
+        ("precision=-1", r"precision=-1 is out of range: expected an integer >= 0"),
+        ("compare=[gruode,gru]", r"compare takes a list of pairs, e.g. compare=\[\[gruode,gru\]\]"),
+        ("+lables=[gru]", r"plot.py takes no option \['lables'\]"),
+        ("+clip={Pendulum-V:[1,0]}", r"clip.Pendulum-V=\[1, 0\]: expected \[lo, hi\] with lo < hi"),
+    ],
+)
+def test_bad_options_fail_before_any_run_is_read(tmp_path, override, message):
+    # the folder does not exist: an option checked late would raise FileNotFoundError instead
+    with pytest.raises(ValueError, match=message):
+        plot.report(config(f"runs={tmp_path / 'missing'}", override))
+
+
+def test_names_of_no_run_are_left_out_with_a_warning(tmp_path):
+    write_fake_run(tmp_path / "runs" / "gru" / "seed0", task="Pendulum-V", encoder="gru", seed=0,
+                   frames=[1000, 2000], returns=[-900.0, -800.0])  # fmt: skip
+    with pytest.warns(UserWarning, match=r"no run has variant \['foo', 'pearl'\] \(left out\)"):
+        out = plot.report(config(f"runs={tmp_path / 'runs'}", f"out_dir={tmp_path / 'out'}",
+                                 "labels=[gru,foo]", "compare=[[gru,pearl]]", "formats=[png]"))  # fmt: skip
+    assert out["runs"] == 1 and out["comparisons"] == []
+
+
 def test_fixture_made_what_these_tests_assume(tiny_runs):
     assert tiny_runs["encoders"] == ENCODERS and tiny_runs["seeds"] == SEEDS
 

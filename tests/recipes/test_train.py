@@ -148,6 +148,12 @@ def test_evaluate_recipe_on_an_untrained_agent(tmp_path):
         gif.seek(i)
         total_ms += gif.info["duration"]
     assert total_ms == 200 * 50 and gif.size[0] > 100
+    # options that cannot apply fail before any episode (a folder for out, meta-only options)
+    for bad, message in ((f"out={tmp_path}", "is a folder; expected the path of the json file"),
+                         ("all_tasks=true", "all_tasks=true applies to meta-RL tasks only"),
+                         ("task_set=train", "task_set='train' applies to meta-RL tasks only")):  # fmt: skip
+        with pytest.raises(ValueError, match=message):
+            evaluate_recipe.run(config([f"ckpt_path={tmp_path}", bad], "evaluate"))
 
 
 def test_evaluate_recipe_sweeps_held_out_meta_tasks(tmp_path):
@@ -156,6 +162,8 @@ def test_evaluate_recipe_sweeps_held_out_meta_tasks(tmp_path):
         [f"ckpt_path={tmp_path}", "all_tasks=true", f"out={tmp_path / 'e.json'}"], "evaluate"
     )
     assert evaluate_recipe.run(cfg)["episodes"] == 20  # Wind holds out 20 tasks
+    with pytest.raises(ValueError, match="video=true needs a task that renders"):
+        evaluate_recipe.run(config([f"ckpt_path={tmp_path}", "video=true"], "evaluate"))
 
 
 def test_bad_configs_fail_before_training(tmp_path):
@@ -163,7 +171,7 @@ def test_bad_configs_fail_before_training(tmp_path):
         config(["env=Pendulum-X"])
     with pytest.raises(ConfigCompositionException, match="not_a_key"):
         config(["not_a_key=1"])
-    with pytest.raises(ValueError, match="unknown ODE solver method='rk5'"):
+    with pytest.raises(ValueError, match=r"encoder.method='rk5' is out of range: expected a registered solver \(euler, "):
         run(tmp_path, "encoder.method=rk5")
     with pytest.raises(ValueError, match="Unknown env name 'Pendulum-Q'"):
         run(tmp_path, "env.name=Pendulum-Q")

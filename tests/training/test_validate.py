@@ -127,6 +127,32 @@ def test_bad_values_stop_train_before_any_env_is_built(tmp_path):
     assert not list(tmp_path.iterdir())  # not even run_info.json
 
 
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["frames.total=200", "frames.per_batch=1000"], r"frames.per_batch=1000 is larger than frames.total=200"),
+        (["frames.total=200", "frames.per_batch=100", "frames.init_random=1000"],
+         r"frames.init_random=1000 is larger than frames.total=200: the run would end before its first update"),
+        (["buffer.size=10", "buffer.slice_len=16"], r"buffer.size=10 cannot hold one slice of buffer.slice_len=16"),
+        (["device=cuda:7"], r"device='cuda:7' is not available"),
+        (["device=foo"], r"device='foo' is not a device torch knows"),
+        (["loss.kl_prior=foo"], r"loss.kl_prior='foo' is out of range: expected one of \['previous', 'standard'\]"),
+        (["loss.kl_reduction=foo"], r"loss.kl_reduction='foo' is out of range"),
+        (["algo=pearl", "env=SemiCircle", "algo.meta_batch=0"], r"algo.meta_batch=0 is out of range"),
+        (["algo=varibad", "algo.vae_updates_per_batch=0"], r"algo.vae_updates_per_batch=0 is out of range"),
+    ],
+)  # fmt: skip
+def test_relations_between_keys_and_late_checks_now_fail_at_validation(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        validate_config(config(overrides))
+
+
+def test_relations_allow_what_runs_need():
+    validate_config(config(["frames.total=300", "frames.init_random=300", "frames.per_batch=100"]))  # an update block
+    validate_config(config(["algo=rl2", "env=SemiCircle", "frames.total=240", "frames.per_batch=240"]))
+    validate_config(config(["buffer.slice_len=-1", "buffer.size=10"]))  # whole episodes: no slice length
+
+
 def test_evaluate_rules_and_unknown_keys(tmp_path):
     evaluate = load_recipe("evaluate")
     with pytest.raises(ValueError, match=r"episodes=0 is out of range"):

@@ -63,6 +63,9 @@ def collect(
         for i in range(episodes):
             traj = env.rollout(max_steps, policy, auto_reset=True, break_when_any_done=True)
             n = len(traj)
+            if context_key not in traj.keys(True, True):
+                raise ValueError(f"context_key={context_key!r} is not in the policy's rollout; it has "
+                                 f"{sorted(map(str, traj.keys(True, True)))}")  # fmt: skip
             action = traj.get("action").reshape(n, -1).numpy()
             reward = traj.get(("next", "reward")).reshape(n, -1).numpy()
             rows["z"].append(traj.get(context_key).reshape(n, -1).numpy())

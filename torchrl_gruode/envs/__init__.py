@@ -33,7 +33,15 @@ from .meta import (
     wind_task_set,
 )
 from .observation import FULL_OBS_DIMS, OBSERVED_INDICES, PartialObservation, observed_indices
-from .registry import GYM_NAMESPACE, env_info, list_envs, make_env, make_gym_env, register_gym_envs
+from .registry import (
+    GYM_NAMESPACE,
+    env_info,
+    list_envs,
+    make_env,
+    make_gym_env,
+    register_gym_envs,
+    renders,
+)
 from .task_env import TaskEnv
 
 register_gym_envs()
@@ -58,6 +66,7 @@ __all__ = [
     "list_envs",
     "make_env",
     "make_gym_env",
+    "renders",
     "observed_indices",
     "register_gym_envs",
     "semicircle_task_set",

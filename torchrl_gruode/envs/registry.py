@@ -58,6 +58,7 @@ __all__ = [
     "make_env",
     "make_gym_env",
     "register_gym_envs",
+    "renders",
 ]
 
 Family = Literal["classic", "pybullet", "mujoco", "meta"]
@@ -292,6 +293,18 @@ _POINT_ROBOTS = ("SemiCircle", "Wind")
 _RENDERING_FAMILIES = ("pybullet", "mujoco")
 
 
+def renders(name: str) -> bool:
+    """Whether task ``name`` renders frames (``render_mode="rgb_array"``): Pendulum and the
+    PyBullet and MuJoCo tasks.
+
+    Examples:
+        >>> renders("Pendulum-V"), renders("HopperBLT-P"), renders("Wind")
+        (True, True, False)
+    """
+    info = env_info(name)
+    return info["family"] in _RENDERING_FAMILIES or info["system"] == "Pendulum"
+
+
 def _check_options(
     task: _Task, options: dict[str, Any], allowed: tuple[str, ...]
 ) -> dict[str, Any]:
@@ -316,7 +329,7 @@ def _check_options(
     if opts["render_mode"] is not None:
         if opts["render_mode"] != "rgb_array":
             raise ValueError(f"render_mode must be None or 'rgb_array', got {opts['render_mode']!r}.")
-        if spec.family not in _RENDERING_FAMILIES and task.system != "Pendulum":
+        if not renders(task.name):
             raise ValueError(
                 f"render_mode='rgb_array' is not supported on {task.name!r}: only Pendulum, "
                 "the PyBullet and the MuJoCo tasks render."

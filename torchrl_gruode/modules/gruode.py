@@ -22,6 +22,7 @@ from torchrl.data import Unbounded
 from torchrl.modules import recurrent_mode as _global_recurrent_mode
 
 from torchrl_gruode import keys
+from torchrl_gruode.argcheck import positive_int
 from torchrl_gruode.modules._gruode_scan import gruode_euler_scan
 from torchrl_gruode.modules._threads import single_thread
 from torchrl_gruode.ode import DEFAULT_DT, check_dt, check_steps, get_solver, step_size, tracing
@@ -41,6 +42,23 @@ class MissingKeyError(KeyError):
         return str(self.args[0]) if self.args else ""
 
 
+def _check_sizes(*, ode_hidden_size: int | None = None, **sizes) -> None:
+    """Raise a ``ValueError`` naming the first size that is not an ``int >= 1``
+    (``ode_hidden_size``: None or an ``int >= 1``).
+
+    Examples:
+        >>> _check_sizes(input_size=3, hidden_size=8, ode_hidden_size=None)
+        >>> _check_sizes(input_size=3, hidden_size=0)
+        Traceback (most recent call last):
+        ...
+        ValueError: hidden_size must be an int >= 1, got hidden_size=0
+    """
+    for name, value in sizes.items():
+        positive_int(value, name)
+    if ode_hidden_size is not None:
+        positive_int(ode_hidden_size, "ode_hidden_size")
+
+
 class ODEFunc(nn.Module):
     """The default vector field ``f_theta: h -> dh/dt``, Linear-Tanh-Linear.
 
@@ -58,6 +76,7 @@ class ODEFunc(nn.Module):
 
     def __init__(self, hidden_size: int, ode_hidden_size: int | None = None):
         super().__init__()
+        _check_sizes(hidden_size=hidden_size, ode_hidden_size=ode_hidden_size)
         inner = hidden_size if ode_hidden_size is None else ode_hidden_size
         self.lin1 = nn.Linear(hidden_size, inner)
         self.lin2 = nn.Linear(inner, hidden_size)
@@ -186,6 +205,9 @@ class GRUODECell(nn.Module):
         device: torch.device | str | None = None,
     ):
         super().__init__()
+        _check_sizes(
+            input_size=input_size, hidden_size=hidden_size, ode_hidden_size=ode_hidden_size
+        )
         self.solver = get_solver(method)
         check_steps(steps)
         self.input_size = input_size
@@ -558,6 +580,9 @@ class GRUODEModule(TensorDictModuleBase):
         flat_state: bool = False,
     ):
         super().__init__()
+        _check_sizes(
+            input_size=input_size, hidden_size=hidden_size, ode_hidden_size=ode_hidden_size
+        )
         if bidirectional:
             raise NotImplementedError(
                 "GRUODEModule(bidirectional=True) is not supported: a recurrent policy acts "

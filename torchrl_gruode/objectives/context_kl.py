@@ -12,6 +12,7 @@ from torch import Tensor
 from torchrl.objectives import LossModule
 
 from torchrl_gruode import keys
+from torchrl_gruode.argcheck import check, non_negative_float
 
 __all__ = ["ContextKLLoss", "gaussian_kl"]
 
@@ -53,7 +54,7 @@ class ContextKLLoss(LossModule):
     paper); ``kl_context`` is the unweighted value, detached, for logging.
 
     Keyword Args:
-        weight: the balance weight lambda.
+        weight: the balance weight lambda, a finite number >= 0.
         prior: ``"previous"`` or ``"standard"``.
         reduction: ``"sum"`` or ``"mean"`` over time, see above.
         detach_prior: stop gradients through the previous posterior used as prior.
@@ -101,12 +102,14 @@ class ContextKLLoss(LossModule):
         reduction: Literal["sum", "mean"] = "sum",
         detach_prior: bool = False,
     ):
+        weight = non_negative_float(weight, "weight")
+        check(detach_prior, "detach_prior", "a bool", isinstance(detach_prior, bool))
         super().__init__()
         if prior not in ("previous", "standard"):
             raise ValueError(f"prior must be 'previous' or 'standard', got prior={prior!r}")
         if reduction not in ("sum", "mean"):
             raise ValueError(f"reduction must be 'sum' or 'mean', got reduction={reduction!r}")
-        self.weight = float(weight)
+        self.weight = weight
         self.prior = prior
         self.reduction = reduction
         self.detach_prior = detach_prior

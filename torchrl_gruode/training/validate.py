@@ -3,8 +3,10 @@
 Keys and types are checked earlier, by Hydra itself, against the structured
 config (:mod:`torchrl_gruode.training.schema`); these rules check the values.
 
-One table per recipe (:data:`TRAIN_RULES`, :data:`EVALUATE_RULES`): a rule is a
-dotted key, a check and the allowed range in words, so a new rule is one line.
+One table per recipe (:data:`TRAIN_RULES`, :data:`EVALUATE_RULES`, :data:`LATENT_RULES`,
+:data:`PLOT_RULES`): a rule is a dotted key, a check and the allowed range in words, so a new
+rule is one line. Rules between keys (a budget smaller than its first batch, a buffer smaller
+than a slice) and the device are :data:`TRAIN_RELATIONS`, functions of the whole config.
 Keys absent from a config are skipped (a config group may not define them);
 ``null`` values are skipped too (``optim.encoder_lr: null`` means "same as lr").
 A list value (``optim.num_cells``) is checked entry by entry.
@@ -19,10 +21,12 @@ from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from torchrl_gruode.ode import SOLVERS
 from torchrl_gruode.training.allocator import ALLOCATORS
 
 __all__ = [
-    "Rule", "TRAIN_RULES", "EVALUATE_RULES", "validate_config",
+    "Rule", "TRAIN_RULES", "EVALUATE_RULES", "LATENT_RULES", "PLOT_RULES", "TRAIN_RELATIONS",
+    "validate_config", "check_device",
     "positive", "non_negative", "int_at_least", "in_unit_interval", "one_of",
 ]  # fmt: skip
 
@@ -141,10 +145,16 @@ TRAIN_RULES: tuple[Rule, ...] = (
     int_at_least("encoder.action_embedding", 0),
     int_at_least("encoder.reward_embedding", 0),
     int_at_least("encoder.steps", 1),
+    Rule("encoder.method", lambda v: v in SOLVERS, f"a registered solver ({', '.join(SOLVERS)}, "
+         "or one added with torchrl_gruode.ode.register_solver)"),  # fmt: skip
     non_negative("encoder.dt"),
     int_at_least("encoder.burn_in", 0),
     int_at_least("env.frame_stack", 1),
     non_negative("loss.kl_weight"),
+    one_of("loss.kl_prior", ["previous", "standard"]),
+    one_of("loss.kl_reduction", ["sum", "mean"]),
+    int_at_least("algo.meta_batch", 1),
+    int_at_least("algo.vae_updates_per_batch", 1),
     int_at_least("eval.episodes", 1),
     int_at_least("eval.every_frames", 1),
     int_at_least("checkpoint.every_frames", 1),
@@ -160,6 +170,110 @@ EVALUATE_RULES: tuple[Rule, ...] = (
     one_of("task_set", ["train", "eval"]),
 )
 
+#: The rules of ``conf/latent.yaml``.
+LATENT_RULES: tuple[Rule, ...] = (
+    int_at_least("episodes", 2),  # one held out at least
+    int_at_least("max_steps", 1),
+    Rule("train_fraction", lambda v: _number(v) and 0 < v < 1, "a number in (0, 1)"),
+    non_negative("ridge_alpha"),
+    one_of("projection", ["umap", "pca"]),
+    one_of("color_scale", ["linear", "symlog"]),
+    int_at_least("max_points", 2),
+    int_at_least("seed", 0),
+    int_at_least("umap.n_neighbors", 2),
+    non_negative("umap.min_dist"),
+    int_at_least("umap.n_epochs", 1),
+)
+
+#: The rules of ``conf/plot.yaml``.
+PLOT_RULES: tuple[Rule, ...] = (
+    int_at_least("k", 1),
+    int_at_least("n_boot", 1),
+    Rule("level", lambda v: _number(v) and 0 < v < 1, "a number in (0, 1)"),
+    int_at_least("precision", 0),
+    int_at_least("seed", 0),
+)
+
+
+def check_device(device) -> None:
+    """Raise unless ``device`` names a device this torch can use (a CUDA index below the count).
+
+    Examples:
+        >>> check_device("cpu")
+        >>> check_device("tpu:0")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: device='tpu:0' is not a device torch knows: ...
+    """
+    import torch
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as err:
+        raise ValueError(f"device={device!r} is not a device torch knows: {err}") from None
+    if dev.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise ValueError(f"device={device!r} is not available: this torch sees no CUDA GPU; use device=cpu")
+        if dev.index is not None and dev.index >= count:
+            raise ValueError(f"device={device!r} is not available: this torch sees {count} CUDA GPU(s), "
+                             f"cuda:0 to cuda:{count - 1}")  # fmt: skip
+    elif dev.type not in ("cpu", "meta") and not getattr(torch, dev.type, None):
+        raise ValueError(f"device={device!r} is not available in this torch build")
+
+
+def _get(cfg, key: str, default=None):
+    found, value = _lookup(cfg, key)
+    return value if found and value is not None else default
+
+
+def _budget_holds_a_batch(cfg) -> str | None:
+    total, per_batch = _get(cfg, "frames.total"), _get(cfg, "frames.per_batch")
+    if total is not None and per_batch is not None and per_batch > total:
+        return (f"frames.per_batch={per_batch} is larger than frames.total={total}: the first batch "
+                "alone would collect more than the budget; expected frames.per_batch <= frames.total")  # fmt: skip
+    return None
+
+
+def _updates_after_random_frames(cfg) -> str | None:
+    from torchrl_gruode.algorithms import ALGORITHMS, get_algorithm
+
+    name = str(_get(cfg, "algo.name", "sac"))
+    if name in ALGORITHMS and get_algorithm(name).training == "on_policy_rollouts":
+        return None  # on-policy: no random phase
+    total, random = _get(cfg, "frames.total"), _get(cfg, "frames.init_random")
+    if total is not None and random is not None and random > total and _get(cfg, "updates_per_frame", 1) > 0:
+        return (f"frames.init_random={random} is larger than frames.total={total}: the run would end "
+                "before its first update; expected frames.init_random <= frames.total (or "
+                "updates_per_frame=0 for a run without updates)")  # fmt: skip
+    return None
+
+
+def _buffer_holds_a_slice(cfg) -> str | None:
+    size, slice_len = _get(cfg, "buffer.size"), _get(cfg, "buffer.slice_len")
+    if size is not None and slice_len is not None and slice_len >= 1 and size < slice_len + 1:
+        return (f"buffer.size={size} cannot hold one slice of buffer.slice_len={slice_len} steps "
+                f"(and the step after it); expected buffer.size >= {slice_len + 1}")  # fmt: skip
+    return None
+
+
+def _device_available(cfg) -> str | None:
+    device = _get(cfg, "device")
+    if device is None:
+        return None
+    try:
+        check_device(device)
+    except ValueError as err:
+        return str(err)
+    return None
+
+
+#: Rules between the keys of ``conf/train.yaml`` (and the device): each returns the error's
+#: message, or None where the config is fine. :func:`validate_config` runs them after the rules.
+TRAIN_RELATIONS: tuple[Callable[[Any], str | None], ...] = (
+    _budget_holds_a_batch, _updates_after_random_frames, _buffer_holds_a_slice, _device_available,
+)
+
 
 def _lookup(cfg, key: str):
     """``(found, value)`` of a dotted key, without resolving what is not asked for."""
@@ -172,8 +286,11 @@ def _lookup(cfg, key: str):
     return True, node
 
 
-def validate_config(cfg, rules: Sequence[Rule] = TRAIN_RULES) -> None:
-    """Check every rule whose key is in ``cfg``; raise on the first value out of range.
+def validate_config(
+    cfg, rules: Sequence[Rule] = TRAIN_RULES, relations: Sequence[Callable[[Any], str | None]] | None = None
+) -> None:
+    """Check every rule whose key is in ``cfg``, then the ``relations`` (default: with
+    :data:`TRAIN_RULES`, :data:`TRAIN_RELATIONS`; else none); raise on the first that fails.
 
     Raises:
         ValueError: naming the key, the value and the allowed range.
@@ -189,7 +306,13 @@ def validate_config(cfg, rules: Sequence[Rule] = TRAIN_RULES) -> None:
         Traceback (most recent call last):
         ...
         ValueError: optim.num_cells[1]=0 is out of range: expected an integer >= 1
+        >>> validate_config(OmegaConf.create({"frames": {"total": 200, "per_batch": 1000}}))
+        Traceback (most recent call last):
+        ...
+        ValueError: frames.per_batch=1000 is larger than frames.total=200: the first batch alone would collect more than the budget; expected frames.per_batch <= frames.total
     """
+    if relations is None:
+        relations = TRAIN_RELATIONS if rules is TRAIN_RULES else ()
     for rule in rules:
         found, value = _lookup(cfg, rule.key)
         if not found or value is None:
@@ -204,3 +327,7 @@ def validate_config(cfg, rules: Sequence[Rule] = TRAIN_RULES) -> None:
         for name, item in items:
             if not rule.check(item):
                 raise ValueError(f"{name}={item!r} is out of range: expected {rule.allowed}")
+    for relation in relations:
+        message = relation(cfg)
+        if message is not None:
+            raise ValueError(message)
