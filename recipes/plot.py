@@ -53,7 +53,7 @@ def check_options(c: dict[str, Any]) -> None:
         ...
         ValueError: compare takes a list of pairs, e.g. compare=[[gruode,gru]]; got the entry 'gruode'...
     """
-    unknown = sorted(set(c) - set(KEYS))
+    unknown = sorted(set(c) - set(KEYS) - {"defaults", "hydra"})  # those two: the yaml loaded raw
     if unknown:
         raise ValueError(f"plot.py takes no option {unknown}; its options are {sorted(KEYS)} (conf/plot.yaml)")
     if c.get("mode") not in ("curves", "bars"):
