@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import numbers
 
-__all__ = ["check", "is_real", "non_negative_float", "positive_int"]
+__all__ = ["check", "check_device", "is_real", "non_negative_float", "positive_int"]
 
 
 def check(value, name: str, rule: str, ok: bool):
@@ -67,3 +67,30 @@ def non_negative_float(value, name: str) -> float:
     """
     ok = is_real(value) and math.isfinite(value) and value >= 0
     return float(check(value, name, "a finite real number >= 0", ok))
+
+
+def check_device(device) -> None:
+    """Raise unless ``device`` names a device this torch can use (a CUDA index below the count).
+
+    Examples:
+        >>> check_device("cpu")
+        >>> check_device("tpu:0")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: device='tpu:0' is not a device torch knows: ...
+    """
+    import torch
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as err:
+        raise ValueError(f"device={device!r} is not a device torch knows: {err}") from None
+    if dev.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise ValueError(f"device={device!r} is not available: this torch sees no CUDA GPU; use device=cpu")
+        if dev.index is not None and dev.index >= count:
+            raise ValueError(f"device={device!r} is not available: this torch sees {count} CUDA GPU(s), "
+                             f"cuda:0 to cuda:{count - 1}")  # fmt: skip
+    elif dev.type not in ("cpu", "meta") and not getattr(torch, dev.type, None):
+        raise ValueError(f"device={device!r} is not available in this torch build")

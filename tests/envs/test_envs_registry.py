@@ -224,3 +224,16 @@ def test_render_mode_gives_frames_where_the_task_renders():
         make_env("CartPole-V", render_mode="rgb_array")
     with pytest.raises(ValueError, match="render_mode must be None or 'rgb_array', got 'human'"):
         make_env("Pendulum-V", render_mode="human")
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"seed": -1}, r"seed must be None or an int >= 0, got seed=-1"),
+        ({"seed": 1.5}, r"seed must be None or an int >= 0, got seed=1.5"),
+        ({"device": "foo"}, r"device='foo' is not a device torch knows"),
+    ],
+)
+def test_make_env_checks_seed_and_device_first(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        make_env("Pendulum-V", **kwargs)

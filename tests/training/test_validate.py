@@ -161,3 +161,14 @@ def test_evaluate_rules_and_unknown_keys(tmp_path):
         evaluate.run(config(["ckpt_path=x", "task_set=test"], "evaluate"))
     with pytest.raises(ValueError, match=r"evaluate.py takes no \['env'\] key"):
         evaluate.run(config([f"ckpt_path={tmp_path}", "+env.name=CartPole-V"], "evaluate"))
+
+
+def test_a_logger_that_is_not_installed_fails_at_validation(monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "wandb" else real(name, *a))
+    with pytest.raises(ValueError, match=r"logger='wandb' needs wandb, which is not installed"):
+        validate_config(config(["logger=wandb"]))
+    with pytest.raises(ValueError, match=r"logger.backend='mlflow' is out of range"):
+        validate_config(OmegaConf.create({"logger": {"backend": "mlflow"}}))

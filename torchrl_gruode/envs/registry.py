@@ -32,6 +32,8 @@ import numpy as np
 import torch
 from torchrl.envs import CatFrames, Compose, InitTracker, RewardSum, StepCounter, TransformedEnv
 
+from torchrl_gruode.argcheck import check, check_device
+
 from .cartpole import ContinuousCartPoleEnv
 from .irregular import (
     DT_SAMPLINGS,
@@ -521,6 +523,9 @@ def make_env(
     """
     task = _task(name)
     opts = _check_options(task, options, (*_GYM_OPTIONS, "frame_stack", "random_actions", "prev_reward"))
+    if seed is not None:
+        check(seed, "seed", "None or an int >= 0", isinstance(seed, int | np.integer) and not isinstance(seed, bool) and seed >= 0)
+    check_device(device)
     frame_stack = opts.pop("frame_stack")
     random_actions = opts.pop("random_actions")
     unscaled = opts.pop("prev_reward") == "unscaled"

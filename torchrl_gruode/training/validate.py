@@ -21,12 +21,14 @@ from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+from torchrl_gruode.argcheck import check_device
 from torchrl_gruode.ode import SOLVERS
 from torchrl_gruode.training.allocator import ALLOCATORS
+from torchrl_gruode.training.logger import LOGGERS
 
 __all__ = [
     "Rule", "TRAIN_RULES", "EVALUATE_RULES", "LATENT_RULES", "PLOT_RULES", "TRAIN_RELATIONS",
-    "validate_config", "check_device",
+    "validate_config",
     "positive", "non_negative", "int_at_least", "in_unit_interval", "one_of",
 ]  # fmt: skip
 
@@ -160,6 +162,7 @@ TRAIN_RULES: tuple[Rule, ...] = (
     int_at_least("checkpoint.every_frames", 1),
     int_at_least("checkpoint.keep", 1),
     int_at_least("log_every_updates", 1),
+    one_of("logger.backend", LOGGERS),
     int_at_least("guard.skip_nonfinite", 0),
 )
 
@@ -193,33 +196,6 @@ PLOT_RULES: tuple[Rule, ...] = (
     int_at_least("precision", 0),
     int_at_least("seed", 0),
 )
-
-
-def check_device(device) -> None:
-    """Raise unless ``device`` names a device this torch can use (a CUDA index below the count).
-
-    Examples:
-        >>> check_device("cpu")
-        >>> check_device("tpu:0")  # doctest: +ELLIPSIS
-        Traceback (most recent call last):
-        ...
-        ValueError: device='tpu:0' is not a device torch knows: ...
-    """
-    import torch
-
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError) as err:
-        raise ValueError(f"device={device!r} is not a device torch knows: {err}") from None
-    if dev.type == "cuda":
-        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-        if count == 0:
-            raise ValueError(f"device={device!r} is not available: this torch sees no CUDA GPU; use device=cpu")
-        if dev.index is not None and dev.index >= count:
-            raise ValueError(f"device={device!r} is not available: this torch sees {count} CUDA GPU(s), "
-                             f"cuda:0 to cuda:{count - 1}")  # fmt: skip
-    elif dev.type not in ("cpu", "meta") and not getattr(torch, dev.type, None):
-        raise ValueError(f"device={device!r} is not available in this torch build")
 
 
 def _get(cfg, key: str, default=None):
@@ -268,10 +244,21 @@ def _device_available(cfg) -> str | None:
     return None
 
 
+def _logger_installed(cfg) -> str | None:
+    import importlib.util
+
+    backend = _get(cfg, "logger.backend")
+    if backend in ("tensorboard", "wandb") and importlib.util.find_spec(backend) is None:
+        return (f"logger={backend!r} needs {backend}, which is not installed: "
+                'pip install -e ".[log]" (or pick logger=csv)')  # fmt: skip
+    return None
+
+
 #: Rules between the keys of ``conf/train.yaml`` (and the device): each returns the error's
 #: message, or None where the config is fine. :func:`validate_config` runs them after the rules.
 TRAIN_RELATIONS: tuple[Callable[[Any], str | None], ...] = (
     _budget_holds_a_batch, _updates_after_random_frames, _buffer_holds_a_slice, _device_available,
+    _logger_installed,
 )
 
 
