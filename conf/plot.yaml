@@ -15,7 +15,7 @@ tasks: null            # panels / rows to show, in this order; null: all, in the
 labels: null           # variants to show, in this order; null: all (gruode, gru, lstm, mlp, ... first)
 label_keys: []         # dotted config keys added to the variant, e.g. [loss.target_encoders]
 names: {}              # raw variant -> its label in words, over the built-in rule (gruode: GRU-ODE)
-                       # (add entries with a +: '+names.gru+dt=GRU with dt'; clip likewise)
+                       # (entries need a +: '+names.gru=Plain GRU', '+names={gru+dt: GRU with dt}'; clip likewise)
 k: 5                   # last_k: the mean of each seed's last k evaluations
 compare: null          # pairs [a, b] compared (a - b) where a task has both; null: the defaults
                        # (torchrl_gruode.analysis.tables.DEFAULT_PAIRS: gruode - gru, gruode+dt - gruode, ...;
