@@ -53,7 +53,7 @@ def analyse(ckpt_path: str | Path, **options: Any) -> dict[str, Any]:
         raise ValueError(f"latent.py takes no option {unknown}; its options are {sorted(defaults)} "
                          "(conf/latent.yaml)")  # fmt: skip
     o = {**defaults, **options}
-    validate_config(OmegaConf.create(o), LATENT_RULES)  # values, before any checkpoint is read
+    validate_config(o, LATENT_RULES)  # values, before any checkpoint is read
     if o["projection"] == "umap":
         check_umap_options(o["umap"] or {})
     state_path = find_checkpoint(ckpt_path)

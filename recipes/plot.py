@@ -35,9 +35,7 @@ def _as_list(value: Any) -> list | None:
 
 
 #: The keys of conf/plot.yaml (a campaign's plot config composes it and sets some of them).
-KEYS = ("runs", "out_dir", "mode", "name", "formats", "tasks", "labels", "label_keys", "names", "k",
-        "compare", "level", "n_boot", "seed", "clip", "precision", "bold_best", "at_frames",
-        "at_window", "reference", "references")  # fmt: skip
+KEYS = tuple(k for k in OmegaConf.load(Path(__file__).parents[1] / "conf" / "plot.yaml") if k not in ("defaults", "hydra"))
 
 
 def check_options(c: dict[str, Any]) -> None:
@@ -58,8 +56,7 @@ def check_options(c: dict[str, Any]) -> None:
         raise ValueError(f"plot.py takes no option {unknown}; its options are {sorted(KEYS)} (conf/plot.yaml)")
     if c.get("mode") not in ("curves", "bars"):
         raise ValueError(f"mode must be 'curves' or 'bars', got mode={c.get('mode')!r}")
-    validate_config(OmegaConf.create({k: v for k, v in c.items() if k in ("k", "n_boot", "level", "precision", "seed")}),
-                    PLOT_RULES)  # fmt: skip
+    validate_config(c, PLOT_RULES)
     for pair in c.get("compare") or ():
         if isinstance(pair, str):
             raise ValueError(f"compare takes a list of pairs, e.g. compare=[[gruode,gru]]; got the entry "

@@ -2,13 +2,37 @@
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 from torchrl.record.loggers import Logger, get_logger
 
-__all__ = ["LOGGERS", "make_logger"]
+__all__ = ["LOGGERS", "make_logger", "missing_logger_package", "not_installed_message"]
 
 LOGGERS = ("csv", "tensorboard", "wandb", "none")
+#: The package each optional backend needs (the ``[log]`` extra).
+_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb"}
+
+
+def missing_logger_package(backend: str) -> str | None:
+    """The package ``backend`` needs and this environment lacks, or None.
+
+    Examples:
+        >>> missing_logger_package("csv") is None
+        True
+    """
+    package = _PACKAGES.get(backend)
+    return package if package is not None and importlib.util.find_spec(package) is None else None
+
+
+def not_installed_message(backend: str, package: str) -> str:
+    """The error that names the missing package of ``backend`` and how to install it.
+
+    Examples:
+        >>> print(not_installed_message("wandb", "wandb"))
+        logger='wandb' needs wandb, which is not installed: pip install -e ".[log]" (or pick logger=csv)
+    """
+    return f'logger={backend!r} needs {package}, which is not installed: pip install -e ".[log]" (or pick logger=csv)'
 
 
 def make_logger(
@@ -40,7 +64,4 @@ def make_logger(
     try:
         return get_logger(backend, logger_name=log_dir, experiment_name=exp_name, **kwargs)
     except ImportError as err:  # tensorboard / wandb are the optional [log] extra
-        raise ImportError(
-            f"logger={backend!r} needs {err.name or backend}, which is not installed: "
-            f'pip install -e ".[log]" (or pick logger=csv)'
-        ) from err
+        raise ImportError(not_installed_message(backend, err.name or backend)) from err

@@ -24,7 +24,7 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from torchrl_gruode.argcheck import check_device
 from torchrl_gruode.ode import SOLVERS
 from torchrl_gruode.training.allocator import ALLOCATORS
-from torchrl_gruode.training.logger import LOGGERS
+from torchrl_gruode.training.logger import LOGGERS, missing_logger_package, not_installed_message
 
 __all__ = [
     "Rule", "TRAIN_RULES", "EVALUATE_RULES", "LATENT_RULES", "PLOT_RULES", "TRAIN_RELATIONS",
@@ -245,13 +245,9 @@ def _device_available(cfg) -> str | None:
 
 
 def _logger_installed(cfg) -> str | None:
-    import importlib.util
-
     backend = _get(cfg, "logger.backend")
-    if backend in ("tensorboard", "wandb") and importlib.util.find_spec(backend) is None:
-        return (f"logger={backend!r} needs {backend}, which is not installed: "
-                'pip install -e ".[log]" (or pick logger=csv)')  # fmt: skip
-    return None
+    package = None if backend is None else missing_logger_package(backend)
+    return None if package is None else not_installed_message(backend, package)
 
 
 #: Rules between the keys of ``conf/train.yaml`` (and the device): each returns the error's
