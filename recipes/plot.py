@@ -57,6 +57,7 @@ def check_options(c: dict[str, Any]) -> None:
     if c.get("mode") not in ("curves", "bars"):
         raise ValueError(f"mode must be 'curves' or 'bars', got mode={c.get('mode')!r}")
     validate_config(c, PLOT_RULES)
+    A.check_label_keys(_as_list(c.get("label_keys")) or ())
     for pair in c.get("compare") or ():
         if isinstance(pair, str):
             raise ValueError(f"compare takes a list of pairs, e.g. compare=[[gruode,gru]]; got the entry "

@@ -180,6 +180,8 @@ def test_no_runs_is_an_error(tmp_path):
         ("compare=[gruode,gru]", r"compare takes a list of pairs, e.g. compare=\[\[gruode,gru\]\]"),
         ("+lables=[gru]", r"plot.py takes no option \['lables'\]"),
         ("+clip={Pendulum-V:[1,0]}", r"clip.Pendulum-V=\[1, 0\]: expected \[lo, hi\] with lo < hi"),
+        ("label_keys=[loss.target_encoder]", r"label_keys entry 'loss.target_encoder' is no key of the training "
+         r"config \(conf/train.yaml\); did you mean one of \['loss.target_encoders'"),
     ],
 )
 def test_bad_options_fail_before_any_run_is_read(tmp_path, override, message):

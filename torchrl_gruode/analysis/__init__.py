@@ -55,6 +55,7 @@ from torchrl_gruode.analysis.probe import (
     split_episodes,
 )
 from torchrl_gruode.analysis.runs import (
+    check_label_keys,
     find_runs,
     group_runs,
     load_run,
@@ -114,6 +115,7 @@ __all__ = [
     "latent_table",
     "curves_figure",
     "describe",
+    "check_label_keys",
     "find_runs",
     "group_runs",
     "hidden_names",

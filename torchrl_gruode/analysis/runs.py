@@ -40,6 +40,7 @@ __all__ = [
     "RETURN_CSV",
     "TASK_ORDER",
     "VARIANT_ORDER",
+    "check_label_keys",
     "find_runs",
     "group_runs",
     "load_run",
@@ -225,6 +226,48 @@ def variant_label(config: dict, label_keys: Sequence[str] = ()) -> str:
 
 
 _MISSING = object()
+
+
+def check_label_keys(label_keys: Sequence[str]) -> None:
+    """Raise on a ``label_keys`` entry that is no key of the training config.
+
+    A key is known when the training schema has it, or when it lies under a free-form node
+    of the schema (``env.options.*``), whose keys only the runs' configs know.
+
+    Examples:
+        >>> check_label_keys(["loss.target_encoders", "env.options.dynamics"])
+        >>> check_label_keys(["loss.target_encoder"])
+        Traceback (most recent call last):
+        ...
+        ValueError: label_keys entry 'loss.target_encoder' is no key of the training config (conf/train.yaml); did you mean one of ['loss.target_encoders']?
+    """
+    import difflib
+
+    from omegaconf import DictConfig, OmegaConf
+
+    schema = _schema_defaults()
+    for key in label_keys:
+        if not isinstance(key, str) or not key:
+            raise ValueError(f"label_keys entries are dotted config keys, got {key!r}")
+        if OmegaConf.select(schema, key, default=_MISSING) is not _MISSING:
+            continue
+        parts = key.split(".")
+        parents = (OmegaConf.select(schema, ".".join(parts[:i])) for i in range(1, len(parts)))
+        if any(isinstance(p, DictConfig) and OmegaConf.get_type(p) is dict for p in parents):
+            continue  # under a free-form node: the runs' configs say
+        known = _dotted_keys(schema)
+        close = difflib.get_close_matches(key, known, n=3)
+        hint = f"; did you mean one of {close}?" if close else ""
+        raise ValueError(f"label_keys entry {key!r} is no key of the training config (conf/train.yaml){hint}")
+
+
+def _dotted_keys(node, prefix: str = "") -> list[str]:
+    from omegaconf import DictConfig
+
+    keys = []
+    for k, v in node.items_ex(resolve=False) if isinstance(node, DictConfig) else ():
+        keys += [f"{prefix}{k}", *_dotted_keys(v, f"{prefix}{k}.")]
+    return keys
 
 
 def _schema_default(dotted: str) -> Any:
