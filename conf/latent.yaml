@@ -10,6 +10,8 @@ ckpt_path: ???         # a run folder (its checkpoints/latest), a checkpoints fo
 episodes: 70           # deterministic episodes of the run's eval env (70 x 0.3: 21 held out)
 max_steps: null        # steps per episode at most; null: the task's episode length
 hidden: null           # quantities to probe: names (theta_dot, theta, x, ...) or state indices;
+                       # on a pendulum also theta_from_start (the angle unwrapped along the
+                       # episode minus its first value, the paper's Fig. 3b);
                        # null: the task's first unobserved entry (Pendulum-V: the angle theta)
 context_key: actor_context_loc   # z_t: the actor context's Gaussian mean
 train_fraction: 0.7    # share of episodes the probe is fit on; the others score it

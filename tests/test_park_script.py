@@ -162,3 +162,41 @@ def test_unpark_uses_a_worktree_already_at_the_commit_and_names_its_dead_locks(r
     # neither lock has a live reproduce.sh: one holds no PID, the other pytest's own
     assert "gruode-sac_seed0 has no live instance (PID none)" in out.stderr
     assert f"gruode-sac_seed1 has no live instance (PID {os.getpid()})" in out.stderr
+
+
+def test_keep_commits_the_final_weights_of_finished_runs_the_figures_need(repo, tmp_path):
+    """The latent figure probes trained agents: `keep` (and so every park) commits the weights
+    of a finished Pendulum-P comparison run beside its committed results, so that a fresh
+    clone can remake the figure; optimiser state and buffer stay behind."""
+    import sys
+
+    import torch
+
+    main, commit = repo
+    wt = tmp_path / "frozen"
+    sh("git", "worktree", "add", "-q", "--detach", str(wt), commit, cwd=main)
+    done = fake_run(wt, "runs/repro/comparison/Pendulum-P/gruode/seed0", commit, 15000, finished=True)
+    latest = done / "checkpoints" / "step_0000015000" / "state.pt"
+    torch.save({"loss": {"w": torch.arange(3.0)}, "frames": 15000, "config": {"seed": 0},
+                "optimizer": {"m": torch.zeros(10)}}, latest)  # fmt: skip
+    pending = fake_run(wt, "runs/repro/comparison/Pendulum-P/gru/seed0", commit, 15000, finished=True)
+    torch.save({"loss": {}, "frames": 15000, "config": {}}, pending / "checkpoints" / "step_0000015000" / "state.pt")
+    fake_run(wt, "runs/repro/comparison/Pendulum-V/gruode/seed0", commit, 15000, finished=True)
+    for rel in ("Pendulum-P/gruode/seed0", "Pendulum-V/gruode/seed0"):  # what reproduce.sh committed
+        results = main / "docs/results/comparison/runs" / rel
+        results.mkdir(parents=True)
+        (results / "summary.json").write_text("{}")
+    env = {**os.environ, **GIT_ENV, "PYTHON": sys.executable}
+    out = subprocess.run(["bash", "docs/results/park.sh", "keep"], cwd=main, capture_output=True,
+                         text=True, env=env)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    kept = main / "docs/results/comparison/runs/Pendulum-P/gruode/seed0/checkpoint/state.pt"
+    state = torch.load(kept, weights_only=True)
+    assert sorted(state) == ["config", "frames", "loss"] and torch.equal(state["loss"]["w"], torch.arange(3.0))
+    assert out.stdout.count("kept the weights of") == 1  # gru: results not committed; Pendulum-V: not kept
+    assert not (main / "docs/results/comparison/runs/Pendulum-V/gruode/seed0/checkpoint").exists()
+    tracked = sh("git", "ls-files", "docs/results/comparison", cwd=main).split()
+    assert tracked == ["docs/results/comparison/runs/Pendulum-P/gruode/seed0/checkpoint/state.pt"]
+    again = subprocess.run(["bash", "docs/results/park.sh", "keep"], cwd=main, capture_output=True,
+                           text=True, env=env)  # fmt: skip
+    assert again.returncode == 0 and "kept" not in again.stdout

@@ -184,3 +184,21 @@ def test_status_counts_the_committed_runs_of_each_campaign_and_names_the_next(tm
     assert lines[0] == "comparison_classic: 2 of 80 runs done; next: comparison/runs/Pendulum-V/gruode/seed1"
     assert lines[1] == "meta: 0 of 70 runs done; next: meta/runs/SemiCircle/gruode/seed0"
     assert not (tmp_path / "runs").exists()  # it trained nothing and took no lock
+
+
+def test_the_constant_dt_control_integrates_the_irregular_intervals_mean(tmp_path):
+    """gruode - gruode-constant-dt isolates the per-step interval: the control's constant is
+    the mean interval of the env the arm trains on, so both integrate the same time on average."""
+    from torchrl_gruode.envs import make_env
+
+    lines = run_lines("comparison_irregular", tmp_path, SEEDS_COMPARISON="0")
+    controls = [(e, ov) for e, _, ov in lines if ov[0].endswith("/gruode-constant-dt")]
+    assert len(controls) == 4
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        for experiment, ov in controls:
+            cfg = compose("train", overrides=[f"experiment={experiment}", *ov[1:], "seed=0"])
+            assert not cfg.encoder.use_env_dt
+            name, options = env_spec(cfg)
+            env = make_env(name, seed=0, **options)
+            steps = env.rollout(2000, break_when_any_done=False)["next", "dt"]
+            assert abs(steps.mean().item() - cfg.encoder.dt) < 0.05 * cfg.encoder.dt, (name, cfg.encoder.dt)

@@ -5,6 +5,7 @@
 #   bash docs/results/park.sh park [WORKTREE ...]  # commit every unfinished run's latest checkpoint
 #   bash docs/results/park.sh unpark [DIR]         # restore them, each into a worktree at its commit
 #   bash docs/results/park.sh list                 # what is parked: commit, run, checkpoint
+#   bash docs/results/park.sh keep [WORKTREE ...]  # commit the weights the figures need (park does it too)
 #
 # A run is unfinished when its folder (runs/repro/...) has a checkpoint (checkpoints/latest)
 # and no summary.json. `park` copies, per unfinished run, its run_info.json, train.log, Hydra
@@ -23,6 +24,14 @@
 # there that no live instance holds (a run with one is skipped until it is removed).
 # Then start reproduce.sh from that worktree as before (RESULTS_REPO=<this checkout>): each
 # run takes up from its checkpoint (resume=auto).
+#
+# `keep` commits, for each finished run whose figures are made from its trained agent (KEEP:
+# the folders under runs/repro, by default comparison/Pendulum-P, whose contexts the latent
+# figure probes), the weights of its final checkpoint (recipes/latent.py and evaluate.py read
+# them; no optimiser state, no buffer: about 2 MB for GRU-ODE) into
+# docs/results/<run>/checkpoint/state.pt beside the results reproduce.sh committed, so that
+# `reproduce.sh figures` remakes those figures on a fresh clone. A run whose results are not
+# committed yet, or whose weights already are, is left alone.
 #
 # Park while the trainings are paused (pkill -STOP -f recipes/train.py; pkill -CONT after):
 # a checkpoint written during the copy is retried, but a paused run cannot move on meanwhile.
@@ -64,9 +73,36 @@ copy_run() {  # $1: run folder, $2: destination folder; the run's latest checkpo
   return 1
 }
 
+KEEP=${KEEP:-comparison/Pendulum-P}
+
+keep() {  # $@: worktrees; commit the final weights of the finished runs under KEEP
+  local wt run rel family dest pattern summary n=0 kept=()
+  [ $# -gt 0 ] || set -- $(git worktree list --porcelain | sed -n 's/^worktree //p')
+  for wt in "$@"; do
+    for pattern in $KEEP; do
+      [ -d "$wt/runs/repro/$pattern" ] || continue
+      while IFS= read -r summary; do
+        run=$(dirname "$summary")
+        rel=${run#"$wt"/runs/repro/}
+        family=${rel%%/*}
+        dest="docs/results/$family/runs/${rel#*/}"
+        [ -f "$dest/summary.json" ] || continue  # its results are not committed (yet)
+        [ -f "$dest/checkpoint/state.pt" ] && continue
+        "${PYTHON:-python}" -c 'import sys; from torchrl_gruode.training.restore import export_weights
+export_weights(sys.argv[1], sys.argv[2])' "$run" "$dest/checkpoint"
+        echo "kept the weights of $rel in $dest/checkpoint"
+        kept+=("$dest/checkpoint")
+        n=$((n + 1))
+      done < <(find "$wt/runs/repro/$pattern" -name summary.json | sort)
+    done
+  done
+  [ "$n" -eq 0 ] || commit_retrying . "results: the final weights of $n runs (park.sh keep)" "${kept[@]}"
+}
+
 park() {  # $@: worktrees
   local staging wt run rel commit n=0
   [ $# -gt 0 ] || set -- $(git worktree list --porcelain | sed -n 's/^worktree //p')
+  keep "$@"
   staging=$(mktemp -d)
   for wt in "$@"; do
     [ -d "$wt/runs/repro" ] || continue
@@ -162,5 +198,6 @@ case ${1:-} in
   park) shift; park "$@" ;;
   unpark) shift; unpark "$@" ;;
   list) list ;;
-  *) echo "usage: $0 park [WORKTREE ...] | unpark [DIR] | list" >&2; exit 2 ;;
+  keep) shift; keep "$@" ;;
+  *) echo "usage: $0 park [WORKTREE ...] | unpark [DIR] | list | keep [WORKTREE ...]" >&2; exit 2 ;;
 esac

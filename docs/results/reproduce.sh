@@ -163,7 +163,10 @@ comparison_irregular() {  # first gruode with the env's dt and its constant-dt c
 irregular_arm() {  # $1: an arm of comparison_irregular; its encoder overrides
   case $1 in
     gruode+dt) echo "encoder=gruode encoder.use_env_dt=true" ;;
-    gruode-constant-dt) echo "encoder=gruode encoder.use_env_dt=false" ;;
+    # the control integrates the intervals' mean (delta = 0.05 s on all four tasks) at every
+    # step, not the regular tasks' encoder.dt=0.1: against gruode+dt it differs only in
+    # seeing each step's own interval, not in the time it integrates on average
+    gruode-constant-dt) echo "encoder=gruode encoder.use_env_dt=false encoder.dt=0.05" ;;
     gru+dt) echo "encoder=gru encoder.inputs=oard encoder.use_env_dt=false" ;;
     gru) echo "encoder=gru encoder.use_env_dt=false" ;;
   esac
@@ -456,24 +459,27 @@ case "${1:-all}" in
       label_keys=[loss.target_encoders] out_dir=docs/results/ablation
     # the campaigns' tables and figures (comparisons, meta-RL), once their runs are committed
     [ -d docs/results/comparison/runs/Pendulum-V ] &&
-      python recipes/plot.py --config-dir docs/results/comparison --config-name plot_classic
+      python recipes/plot.py --config-dir docs/results/plots --config-name comparison_classic
     [ -d docs/results/comparison/runs/Pendulum-V-irregular ] &&
-      python recipes/plot.py --config-dir docs/results/comparison --config-name plot_irregular
-    [ -d docs/results/meta/runs ] && python recipes/plot.py --config-dir docs/results/meta --config-name plot_meta
+      python recipes/plot.py --config-dir docs/results/plots --config-name comparison_irregular
+    [ -d docs/results/meta/runs ] && python recipes/plot.py --config-dir docs/results/plots --config-name meta
     [ -d docs/results/precision/runs ] &&
-      python recipes/plot.py --config-dir docs/results/precision --config-name plot_precision
+      python recipes/plot.py --config-dir docs/results/plots --config-name precision
     # the latent figures (Fig. 3) of the comparison runs on Pendulum-P: the contexts of GRU-ODE,
     # GRU and the memoryless encoder (the control), velocity and position panels on the paper's
     # logarithmic colour scale, 70 episodes (21 held out) per seed, and the probe table over
-    # seeds with the observation controls. The checkpoints (runs/repro) are not committed: on a
-    # fresh clone there are none, and the committed figures and tables stay as they are.
+    # seeds with the observation controls. The agents: the final weights committed beside each
+    # run's results (docs/results/park.sh keep, at every park), else the run's own checkpoint
+    # in runs/repro on the machine that trained it; with neither, the committed figures and
+    # tables stay as they are.
     latent=()
     for enc in gruode gru mlp; do
       for seed in ${SEEDS_COMPARISON:-0 1 2 3 4}; do
-        ckpt=runs/repro/comparison/Pendulum-P/$enc/seed$seed
-        [ -d "$ckpt/checkpoints" ] || continue
+        ckpt=docs/results/comparison/runs/Pendulum-P/$enc/seed$seed/checkpoint
+        [ -f "$ckpt/state.pt" ] || ckpt=runs/repro/comparison/Pendulum-P/$enc/seed$seed
+        [ -f "$ckpt/state.pt" ] || [ -d "$ckpt/checkpoints" ] || continue
         python recipes/latent.py ckpt_path="$ckpt" out_dir=docs/results/latent/comparison/$enc \
-          name=latent_seed$seed hidden=[theta_dot,theta] color_scale=symlog
+          name=latent_seed$seed hidden=[theta_dot,theta_from_start] color_scale=symlog
         latent+=("docs/results/latent/comparison/$enc/latent_seed$seed.json")
       done
     done
@@ -483,7 +489,7 @@ print(latent_table([json.load(open(p)) for p in sys.argv[1:]]))' "${latent[@]}" 
         > docs/results/latent/comparison/probe.md
       cat docs/results/latent/comparison/probe.md
     else
-      echo "latent: no checkpoints in runs/repro/comparison/Pendulum-P (run 'reproduce.sh comparison_classic' first); keeping docs/results/latent as committed" >&2
+      echo "latent: no weights in docs/results/comparison/runs/Pendulum-P/*/seed*/checkpoint nor checkpoints in runs/repro/comparison/Pendulum-P (run 'reproduce.sh comparison_classic' first); keeping docs/results/latent as committed" >&2
     fi ;;
   *) echo "usage: $0 status|all|classic|irregular|ablation|peer|peer_arms|peer_init_only|peer_hidden|peer_notebook|peer_notebook_v0|peer_notebook_v0_hidden|peer_torch_init|peer_schedule|precision|meta|comparison_classic|comparison_irregular|comparison_model_based|figures" >&2; exit 2 ;;
 esac

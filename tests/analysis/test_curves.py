@@ -137,3 +137,14 @@ def test_the_legend_fits_the_figure_below_the_panels(tmp_path, tasks):
     assert legend.x0 >= 0 and legend.x1 <= fig.bbox.width and legend.y0 >= 0
     assert all(legend.y1 <= ax.get_tightbbox(renderer).y0 + 1 for ax in fig.axes)
     assert len({C.variant_color(v) for v in variants}) == len(variants)
+
+
+def test_every_named_variant_has_a_colour_of_its_own():
+    from torchrl_gruode.analysis.curves import PALETTE, _colors
+
+    assert len(set(PALETTE.values())) == len(PALETTE)  # one colour per variant, across figures
+    # a variant with config keys keeps its encoder's colour unless the figure has the encoder
+    pair = _colors(["gruode loss.target_encoders=True", "gruode loss.target_encoders=False"])
+    assert pair["gruode loss.target_encoders=True"] == PALETTE["gruode"]
+    assert pair["gruode loss.target_encoders=False"] != PALETTE["gruode"]
+    assert _colors(["gruode", "gruode precision=bf16"])["gruode precision=bf16"] != PALETTE["gruode"]

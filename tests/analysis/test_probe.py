@@ -84,3 +84,22 @@ def test_hidden_quantities_of_the_classic_tasks():
     theta = np.array([0.3, -2.9, 3.1])
     states = np.stack([np.cos(theta), np.sin(theta), np.ones(3)], -1)
     np.testing.assert_allclose(P.hidden_values(states, "Pendulum-V", ["theta"])[:, 0], theta)
+
+
+def test_theta_from_start_unwraps_the_angle_of_each_episode():
+    # the paper's Fig. 3b colours by the angle difference from the initial position: a
+    # pendulum spinning through +-pi keeps a growing value, and each episode starts at 0
+    t = np.arange(100) * 0.1
+    theta = np.concatenate([1.0 + 0.5 * t, -2.0 - 0.3 * t])  # two episodes, both cross pi
+    episode = np.repeat([0, 1], 100)
+    wrapped = np.arctan2(np.sin(theta), np.cos(theta))
+    states = np.stack([np.cos(wrapped), np.sin(wrapped), np.zeros_like(wrapped)], -1)
+    out = P.hidden_values(states, "Pendulum-P", ["theta_from_start", "theta"], episode=episode)
+    np.testing.assert_allclose(out[:100, 0], 0.5 * t, atol=1e-9)
+    np.testing.assert_allclose(out[100:, 0], -0.3 * t, atol=1e-9)
+    np.testing.assert_allclose(out[:, 1], wrapped)
+    assert P.hidden_names("Pendulum-P", ["theta_dot", "theta_from_start"]) == ["theta_dot", "theta_from_start"]
+    with pytest.raises(ValueError, match="theta_from_start needs the episode of each row"):
+        P.hidden_values(states, "Pendulum-P", ["theta_from_start"])
+    with pytest.raises(ValueError, match="unknown hidden quantity 'theta_from_start' for CartPole-P"):
+        P.hidden_names("CartPole-P", ["theta_from_start"])

@@ -59,8 +59,10 @@ def test_recipe_on_a_tiny_run(tiny_runs, tmp_path):
     from torchrl_gruode.analysis import latent_table
 
     rows = latent_table([saved, json.loads((tmp_path / "again" / "latent.json").read_text())]).splitlines()
-    assert len(rows) == 2 + 1 + len(saved["controls"])
-    assert rows[2] == f"| Pendulum-P | GRU-ODE | z_t | 0, 0 | 1, 1 | {saved['probe_r2']:.3f} ± 0.000 |"
+    assert rows[0].startswith("Held-out R² of a linear (ridge) probe, mean ± std over the seeds (std with ddof=1")
+    assert rows[2].endswith("| angular velocity (`theta_dot`) |")
+    assert len(rows) == 4 + 1 + len(saved["controls"])
+    assert rows[4] == f"| Pendulum-P | GRU-ODE | z_t | 0, 0 | 1, 1 | {saved['probe_r2']:.3f} ± 0.000 |"
     assert rows[-1].startswith("| Pendulum-P | GRU-ODE | dtheta_t | 0, 0 | 1, 1 | ")
     assert float(rows[-1].split("|")[6].split("±")[0]) > 0.95
 

@@ -215,16 +215,16 @@ def _fake_variant(variant: str) -> dict:
             "config": config}  # fmt: skip
 
 
-CAMPAIGN_PLOTS = sorted((ROOT / "docs" / "results").glob("*/plot_*.yaml"))
+CAMPAIGN_PLOTS = sorted((ROOT / "docs" / "results" / "plots").glob("*.yaml"))
 
 
 def test_the_campaigns_have_their_plot_configs():
-    assert {p.stem for p in CAMPAIGN_PLOTS} == {"plot_classic", "plot_irregular", "plot_meta", "plot_precision"}
+    assert {p.stem for p in CAMPAIGN_PLOTS} == {"comparison_classic", "comparison_irregular", "meta", "precision"}
 
 
 @pytest.mark.parametrize("path", CAMPAIGN_PLOTS, ids=lambda p: p.stem)
 def test_each_results_plot_config_runs_on_runs_of_its_variants(path, tmp_path):
-    """docs/results/<family>/plot_*.yaml (the tables and figures of the result issues) on fake
+    """docs/results/plots/*.yaml (the tables and figures of the result issues) on fake
     runs of every task and variant it names: every variant gets its row, every pair its
     comparison, before any real run of the campaign has finished."""
     cfg = yaml.safe_load(path.read_text())
@@ -239,12 +239,8 @@ def test_each_results_plot_config_runs_on_runs_of_its_variants(path, tmp_path):
                                seed=seed, frames=frames, returns=returns,
                                irregular=task.endswith("-irregular"), **_fake_variant(variant))  # fmt: skip
     overrides = [f"runs=[{tmp_path / 'runs'}]", f"out_dir={tmp_path / 'out'}", "n_boot=200", "formats=[png]"]
-    # the config alone in its folder: beside a campaign's committed runs/ folder, Hydra would
-    # read the runs= override as a config group's
-    conf_dir = tmp_path / "conf_dir"
-    conf_dir.mkdir()
-    (conf_dir / path.name).write_text(path.read_text())
-    if path.stem == "plot_precision":  # one through the documented command line (--config-dir)
+    conf_dir = path.parent  # docs/results/plots: no runs/ folder, which Hydra would take for a group
+    if path.stem == "precision":  # one through the documented command line (--config-dir)
         out = subprocess.run(
             [sys.executable, str(ROOT / "recipes" / "plot.py"), "--config-dir", str(conf_dir),
              "--config-name", path.stem, *overrides],
@@ -262,7 +258,7 @@ def test_each_results_plot_config_runs_on_runs_of_its_variants(path, tmp_path):
     stems = {"bars"} if cfg.get("mode") == "bars" else set()
     assert {p.stem for p in (tmp_path / "out").glob("*.png")} == {"curves"} | stems
     assert not list((tmp_path / "out").glob("*.pdf"))  # formats=[png]: no PDF
-    if path.stem == "plot_meta":  # the paper's reference returns, listed beside the table
+    if path.stem == "meta":  # the paper's reference returns, listed beside the table
         text = (tmp_path / "out" / "results.md").read_text()
         for row in ("| SemiCircle | Oracle, paper | 103.3 |", "| SemiCircle | Markovian, paper | 12.4 |",
                     "| Wind | Oracle, paper | 63.7 |", "| Wind | Markovian, paper | 18.4 |"):  # fmt: skip

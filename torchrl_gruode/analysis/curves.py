@@ -56,7 +56,7 @@ __all__ = [
 #: One colour per variant, the same in every figure.
 PALETTE: dict[str, str] = {
     "gruode": "#1f77b4",  # blue
-    "gruode+dt": "#17becf",  # cyan: GRU-ODE integrating the observed interval
+    "gruode+dt": "#637939",  # dark olive: GRU-ODE integrating the observed interval
     "gru": "#ff7f0e",  # orange
     "gru+dt": "#d62728",  # red
     "lstm": "#2ca02c",  # green
@@ -66,7 +66,7 @@ PALETTE: dict[str, str] = {
     "oracle": "#000000",
     "gruode-td3": "#9467bd",  # purple
     "gru-td3": "#e377c2",  # pink
-    "lstm-td3": "#2ca02c",
+    "lstm-td3": "#74c476",  # light green
     "peer_lstm-td3": "#393b79",  # indigo: pomdp-baselines' own LSTM-TD3, run here
     "mlp-td3": "#c7c7c7",
     # the paper's baselines (their algorithm on the encoder they read, or their own)
@@ -82,8 +82,8 @@ PALETTE: dict[str, str] = {
 }
 #: Colours for variants :data:`PALETTE` does not name (picked by a hash of the name).
 _SPARE = (
-    "#393b79", "#e6550d", "#31a354", "#843c39", "#7b4173", "#3182bd", "#8c6d31", "#637939",
-    "#636363", "#d6616b", "#ce6dbd", "#6baed6", "#fd8d3c", "#74c476",
+    "#393b79", "#e6550d", "#31a354", "#843c39", "#7b4173", "#3182bd", "#8c6d31", "#17becf",
+    "#636363", "#d6616b", "#ce6dbd", "#6baed6", "#fd8d3c", "#9edae5",
 )  # fmt: skip
 
 #: Encoders and algorithms in words.
@@ -194,9 +194,16 @@ def variant_color(variant: str, taken: Sequence[str] = ()) -> str:
 
 
 def _colors(variants: Sequence[str]) -> dict[str, str]:
+    """Each variant's colour in one figure: its own (:data:`PALETTE`); a variant with config
+    keys (``gruode loss.target_encoders=False``) takes its encoder's colour when no other
+    variant of the figure has it, else a spare one."""
     colors: dict[str, str] = {}
     for v in variants:
-        colors[v] = variant_color(v, taken=[*PALETTE.values(), *colors.values()])
+        base = v.split(" ")[0]
+        if v not in PALETTE and base in PALETTE and PALETTE[base] not in colors.values() and base not in variants:
+            colors[v] = PALETTE[base]
+        else:
+            colors[v] = variant_color(v, taken=[*PALETTE.values(), *colors.values()])
     return colors
 
 
@@ -367,15 +374,23 @@ def bars_figure(
         >>> fig = bars_figure(s)
         >>> len(fig.axes), fig.axes[0].get_ylabel()
         (1, 'final evaluation (mean ± std, ddof=1)')
+        >>> len(bars_figure(s, tasks=["Pendulum-P-irregular", "Pendulum-V-irregular"]).axes)  # no empty panel
+        1
     """
     from torchrl_gruode.analysis.statistics import METRICS
 
     if metric not in METRICS:
         raise ValueError(f"metric must be one of {list(METRICS)}, got metric={metric!r}")
-    tasks = order_tasks({t for t, _ in summary}, tasks) if tasks is None else list(tasks)
-    variants = (
-        order_variants({v for _, v in summary}, variants) if variants is None else list(variants)
-    )
+    # as curves_figure: a task or variant no run has gets no panel or bar (a campaign's
+    # config names every arm while its runs are still coming in)
+    tasks = order_tasks({t for t, _ in summary}, tasks) if tasks is None else [
+        t for t in tasks if any(k[0] == t for k in summary)
+    ]  # fmt: skip
+    variants = order_variants({v for _, v in summary}, variants) if variants is None else [
+        v for v in variants if any(k[1] == v for k in summary)
+    ]  # fmt: skip
+    if not tasks:
+        raise ValueError("no run of the tasks asked for: nothing to draw")
     colors = _colors(variants)
     fig = _new_figure(max(3.0, 0.9 + 0.75 * max(len(variants), 1)) * len(tasks), 3.8)
     handles: dict[str, Any] = {}

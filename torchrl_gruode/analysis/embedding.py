@@ -118,7 +118,10 @@ def latent_figure(
     fig = Figure(figsize=(4.4 * k, 7.6))
     axes = fig.subplots(2, k, squeeze=False)
     test = np.asarray(result["test_mask"])
-    for j, name in enumerate(names):
+    from torchrl_gruode.analysis.probe import quantity_label
+
+    for j, raw in enumerate(names):
+        name = quantity_label(raw)
         ax = axes[0, j]
         values = hidden[:, j]
         if color_scale == "symlog":

@@ -36,12 +36,46 @@ __all__ = [
     "probe",
     "probe_features",
     "probe_rollouts",
+    "quantity_label",
     "r2_score",
     "ridge_fit",
     "ridge_predict",
     "split_episodes",
     "state_names",
 ]
+
+#: Quantities computed from a pendulum's state rather than read from it: ``theta`` =
+#: atan2(sin, cos), and ``theta_from_start`` (the paper's Fig. 3b, "angle difference from
+#: the initial position"): the angle unwrapped along the episode, minus its first value.
+DERIVED_PENDULUM = ("theta", "theta_from_start")
+
+#: Words for the quantities' names, for figure labels and table headers.
+QUANTITY_LABELS: dict[str, str] = {
+    "cos_theta": "cos of the angle",
+    "sin_theta": "sin of the angle",
+    "theta": "angle",
+    "theta_dot": "angular velocity",
+    "theta_from_start": "angle from the start",
+    "x": "cart position",
+    "x_dot": "cart velocity",
+    "y": "y position",
+    "rollout_flag": "rollout flag",
+    "goal_x": "goal x",
+    "goal_y": "goal y",
+    "wind_x": "wind x",
+    "wind_y": "wind y",
+}
+
+
+def quantity_label(name: str) -> str:
+    """Words for a probed quantity (the name itself where none are known).
+
+    Examples:
+        >>> quantity_label("theta_dot"), quantity_label("s7")
+        ('angular velocity', 's7')
+    """
+    return QUANTITY_LABELS.get(name, name)
+
 
 #: Names of the full-observation entries of the classic systems.
 STATE_NAMES: dict[str, tuple[str, ...]] = {
@@ -243,7 +277,7 @@ def probe_rollouts(
         (['theta_dot'], 1.0, True)
     """
     names = hidden_names(task, hidden)
-    y = hidden_values(np.asarray(data["state"]), task, names)
+    y = hidden_values(np.asarray(data["state"]), task, names, episode=np.asarray(data["episode"]))
     split = {"train_fraction": train_fraction, "alpha": alpha, "seed": seed}
     result = probe(data["z"], y, data["episode"], **split)
     found: dict[str, list[float]] = {}
@@ -395,7 +429,7 @@ def hidden_names(task: str, hidden: str | int | Sequence[str | int] | None = Non
             if not 0 <= int(h) < len(names):
                 raise ValueError(f"hidden index {h} out of range for {task}: 0..{len(names) - 1}")
             out.append(names[int(h)])
-        elif h in names or (h == "theta" and info["system"] == "Pendulum"):
+        elif h in names or (h in DERIVED_PENDULUM and info["system"] == "Pendulum"):
             out.append(h)
         else:
             raise ValueError(
@@ -404,19 +438,40 @@ def hidden_names(task: str, hidden: str | int | Sequence[str | int] | None = Non
     return out
 
 
-def hidden_values(states: np.ndarray, task: str, names: Sequence[str]) -> np.ndarray:
+def hidden_values(
+    states: np.ndarray, task: str, names: Sequence[str], episode: np.ndarray | None = None
+) -> np.ndarray:
     """The quantities ``names`` of full observations ``states [N, state_dim]``: ``[N, len(names)]``.
+
+    ``theta_from_start`` needs ``episode`` (``[N]``, the episode of each row, rows of an
+    episode in time order): it is the angle unwrapped along each episode minus its first
+    value, so it passes +-pi without a jump.
 
     Examples:
         >>> s = np.array([[0.0, 1.0, 2.5]])  # cos, sin, theta_dot
         >>> hidden_values(s, "Pendulum-V", ["theta", "theta_dot"]).round(4).tolist()
         [[1.5708, 2.5]]
+        >>> th = np.array([3.0, -3.0, -2.5, 0.0])  # 3.0 -> -3.0 is +0.28 rad across pi
+        >>> s = np.stack([np.cos(th), np.sin(th), np.zeros(4)], -1)
+        >>> hidden_values(s, "Pendulum-P", ["theta_from_start"], episode=np.array([0, 0, 0, 1])).round(3).ravel().tolist()
+        [0.0, 0.283, 0.783, 0.0]
     """
     all_names = state_names(task)
     cols = []
     for name in names:
         if name == "theta" and "cos_theta" in all_names:
             cols.append(np.arctan2(states[:, 1], states[:, 0]))
+        elif name == "theta_from_start" and "cos_theta" in all_names:
+            if episode is None:
+                raise ValueError("theta_from_start needs the episode of each row (episode=...)")
+            theta = np.arctan2(states[:, 1], states[:, 0])
+            episode = np.asarray(episode)
+            out = np.empty_like(theta)
+            for e in np.unique(episode):
+                rows = np.flatnonzero(episode == e)
+                unwrapped = np.unwrap(theta[rows])
+                out[rows] = unwrapped - unwrapped[0]
+            cols.append(out)
         else:
             cols.append(states[:, all_names.index(name)])
     return np.stack(cols, axis=-1).astype(np.float64)

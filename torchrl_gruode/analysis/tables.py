@@ -485,7 +485,9 @@ def latent_table(summaries: Sequence[Mapping[str, Any]], *, precision: int = 3) 
         ...          "r2": {"theta_dot": 0.9 + s / 100},
         ...          "controls": {"o_t": {"theta_dot": 0.1}}} for s in (0, 1)]
         >>> print(latent_table(runs))
-        | Task | Encoder | Features | Seeds | Held-out episodes | theta_dot |
+        Held-out R² of a linear (ridge) probe, mean ± std over the seeds (std with ddof=1; one seed: the value alone).
+        <BLANKLINE>
+        | Task | Encoder | Features | Seeds | Held-out episodes | angular velocity (`theta_dot`) |
         |---|---|---|---|---:|---:|
         | Pendulum-P | GRU | z_t | 0, 1 | 21, 21 | 0.905 ± 0.007 |
         | Pendulum-P | GRU | o_t | 0, 1 | 21, 21 | 0.100 ± 0.000 |
@@ -495,8 +497,13 @@ def latent_table(summaries: Sequence[Mapping[str, Any]], *, precision: int = 3) 
     groups: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
     for s in summaries:
         groups.setdefault((str(s["task"]), str(s["encoder"])), []).append(s)
+    from torchrl_gruode.analysis.probe import quantity_label
+
     quantities = list(dict.fromkeys(q for s in summaries for q in s["r2"]))
-    lines = ["| Task | Encoder | Features | Seeds | Held-out episodes | " + " | ".join(quantities) + " |",
+    header = " | ".join(f"{quantity_label(q)} (`{q}`)" if quantity_label(q) != q else q for q in quantities)
+    lines = ["Held-out R² of a linear (ridge) probe, mean ± std over the seeds (std with ddof=1; one "
+             "seed: the value alone).\n",
+             "| Task | Encoder | Features | Seeds | Held-out episodes | " + header + " |",
              "|---|---|---|---|---:|" + "---:|" * len(quantities)]  # fmt: skip
     for (task, encoder), runs in groups.items():
         seeds = ", ".join(str(r["seed"]) for r in runs)

@@ -12,6 +12,7 @@ from torchrl_gruode.agents import Agent, make_agent
 from torchrl_gruode.training.builders import make_task_env
 from torchrl_gruode.training.checkpoint import (
     CheckpointError,
+    _save_file,
     latest_checkpoint,
     list_checkpoints,
     safe_load,
@@ -19,7 +20,7 @@ from torchrl_gruode.training.checkpoint import (
 from torchrl_gruode.training.config import agent_kwargs, env_spec
 from torchrl_gruode.training.on_policy import make_trial_env
 
-__all__ = ["find_checkpoint", "read_state", "load_agent", "episodes_per_trial"]
+__all__ = ["find_checkpoint", "read_state", "load_agent", "episodes_per_trial", "export_weights"]
 
 
 def find_checkpoint(path: str | Path) -> Path:
@@ -139,3 +140,36 @@ def episodes_per_trial(cfg) -> int:
         1
     """
     return int(OmegaConf.select(cfg, "algo.episodes_per_trial", default=1) or 1)
+
+
+#: What :func:`export_weights` keeps of a checkpoint: what :func:`load_agent` reads.
+WEIGHTS_KEYS = ("loss", "frames", "config")
+
+
+def export_weights(path: str | Path, dest: str | Path) -> Path:
+    """Write ``dest/state.pt``: the weights, frame count and config of a checkpoint, nothing else.
+
+    A training checkpoint also holds the optimisers' state, the collector's, the RNG streams
+    and, beside it, the replay buffer: what a resume needs, several times what an analysis
+    needs. The exported file is what :func:`load_agent` (and so ``recipes/latent.py`` and
+    ``recipes/evaluate.py``) reads, small enough to commit beside a run's results so that
+    the figures made from trained agents can be remade on a fresh clone
+    (``docs/results/park.sh keep``). ``path``: anything :func:`find_checkpoint` takes.
+
+    Examples:
+        >>> import tempfile, torch
+        >>> src, dest = Path(tempfile.mkdtemp()), Path(tempfile.mkdtemp()) / "weights"
+        >>> torch.save({"loss": {"w": torch.ones(2)}, "frames": 7, "config": {"seed": 0},
+        ...             "optimizer": {"state": torch.zeros(1000)}}, src / "state.pt")
+        >>> out = export_weights(src, dest)
+        >>> sorted(read_state(out)), out.relative_to(dest).as_posix()
+        (['config', 'frames', 'loss'], 'state.pt')
+    """
+    state = read_state(find_checkpoint(path))
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    out = dest / "state.pt"
+    tmp = dest / "state.pt.tmp"
+    _save_file({k: state[k] for k in WEIGHTS_KEYS if k in state}, tmp)
+    tmp.replace(out)
+    return out

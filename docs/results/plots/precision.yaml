@@ -1,6 +1,6 @@
 # recipes/plot.py config of the bf16 issue's learning check (issue 14; run from the repository
 # root once `reproduce.sh precision` has committed runs):
-#   python recipes/plot.py --config-dir docs/results/precision --config-name plot_precision
+#   python recipes/plot.py --config-dir docs/results/plots --config-name precision
 # GRU-ODE SAC with bf16 matrix products (docs/results/precision/runs) against the fp32 GRU-ODE
 # runs of the comparisons (docs/results/comparison/runs/<task>/gruode: the same commit,
 # settings, budget and seeds). bf16 becomes the default only if the CIs of bf16 - fp32 on the

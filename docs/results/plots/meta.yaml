@@ -1,6 +1,6 @@
 # recipes/plot.py config of the meta-RL tables and figure (issue 16; run from the repository
 # root once `reproduce.sh meta` has committed runs to docs/results/meta/runs):
-#   python recipes/plot.py --config-dir docs/results/meta --config-name plot_meta
+#   python recipes/plot.py --config-dir docs/results/plots --config-name meta
 # Variants: gruode (GRU-ODE SAC), gru (GRU SAC, no KL: RMF), pearl, gru-varibad (off-policy
 # VariBAD), oracle (SAC on the -F task), gru-rl2, gru-varibad_ppo (on-policy VariBAD).
 defaults:
