@@ -118,6 +118,7 @@ def test_the_model_based_baselines_run_as_their_code(tmp_path):
             assert "loss.kl_weight=0" in ov, ov
         else:
             assert "algo=vrm" in ov and "algo.decode_from=prior" in ov and "algo.cell_reads_action=false" in ov
+            assert "algo.separate_scale_nets=true" in ov
             assert ("encoder.burn_in=64" in ov) == task.startswith("CartPole"), ov
 
 

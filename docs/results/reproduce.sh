@@ -178,13 +178,14 @@ irregular_arm() {  # $1: an arm of comparison_irregular; its encoder overrides
 # (vrm+dt; SLAC's actor reads it as an input, its model as the interval), 5 seeds. SLAC without
 # the context KL (loss.kl_weight=0: it is not SLAC's); VRM with a 64-step burn-in on CartPole's
 # 64-step slices (VRM's code warms each window's states on up to 64 steps before it), decoding
-# x_t from a prior sample and its cells reading [phi(x), z] without a_{t-1}, as its vrdm.py. One update
+# x_t from a prior sample, its cells reading [phi(x), z] without a_{t-1} and a scale MLP of its own
+# per Gaussian, as its vrdm.py. One update
 # costs about 1.7 (VRM) and 1.8 (SLAC) GRU-ODE updates (benchmarks/baseline_speed.py).
 comparison_model_based() {
   local task seed budget vrm unscaled=+env.options.prev_reward=unscaled slac="algo=slac encoder=gru loss.kl_weight=0"
   for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
     budget=$(comparison_budget "$task")
-    vrm="algo=vrm algo.decode_from=prior algo.cell_reads_action=false"  # as VRM's vrdm.py
+    vrm="algo=vrm algo.decode_from=prior algo.cell_reads_action=false algo.separate_scale_nets=true"  # as VRM's vrdm.py
     # VRM's code warms a sampled window's states on up to 64 steps before it (Pendulum: whole episodes)
     case $task in CartPole*) vrm="$vrm encoder.burn_in=64" ;; esac
     for seed in ${SEEDS_COMPARISON:-0 1 2 3 4}; do

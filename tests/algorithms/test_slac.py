@@ -1,5 +1,7 @@
 """SLAC: the ELBO's terms against torch.distributions, resets and dt in the model, where gradients go,
-the ELBO learning a fixed batch, pre-training, bad options, and tiny runs through recipes/train.py."""
+the ELBO learning a fixed batch, pre-training, bad options, and tiny runs through recipes/train.py;
+Han et al.'s port's choices (Tanh, a predicted observation scale, decoding from the prior, 5000
+pre-training updates) as the defaults, SLAC's one option away, and burn-in warming the filter."""
 
 from __future__ import annotations
 
@@ -7,6 +9,7 @@ import importlib.util
 import json
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -24,8 +27,10 @@ from torchrl_gruode.objectives.slac import (
     gaussian_log_likelihood,
     latent_elbo,
 )
+from torchrl_gruode.training import loop
 from torchrl_gruode.training.builders import Updater, make_optimizer
 from torchrl_gruode.training.config import agent_kwargs
+from torchrl_gruode.training.guard import NonFiniteGuard
 
 ROOT = Path(__file__).resolve().parents[2]
 OBS, ACT = 2, 1
@@ -119,8 +124,10 @@ def test_gaussian_mlp_scale_is_positive_and_model_checks_sizes():
     assert (scale > 0).all()
     with pytest.raises(ValueError, match=r"layers must be a sequence of layer sizes >= 1, got layers=\[0\]"):
         SLACModel(OBS, ACT, layers=(0,))
-    with pytest.raises(ValueError, match="observation_std must be > 0, got observation_std=0"):
+    with pytest.raises(ValueError, match="observation_std must be > 0 or None, got observation_std=0"):
         SLACModel(OBS, ACT, observation_std=0)
+    with pytest.raises(ValueError, match=r"activation='elu' is not supported; expected one of \('tanh', 'relu'\)"):
+        SLACModel(OBS, ACT, activation="elu")
 
 
 def test_a_reset_cuts_the_history_and_dt_enters_the_transitions():
@@ -252,6 +259,8 @@ def test_options_are_checked():
         ({"model_kl_weight": -1.0}, "model_kl_weight must be a finite number >= 0, got model_kl_weight=-1.0"),
         ({"observation_std": float("nan")}, "observation_std must be a finite number > 0, got observation_std=nan"),
         ({"pretrain_updates": -1}, "pretrain_updates must be an int >= 0, got pretrain_updates=-1"),
+        ({"activation": "gelu"}, r"activation='gelu' is not supported; expected one of \('tanh', 'relu'\)"),
+        ({"decode_from": "mean"}, r"decode_from='mean' is not supported; expected one of \('prior', 'posterior'\)"),
     ):  # fmt: skip
         with pytest.raises(ValueError, match=message):
             SLAC(**kwargs)
@@ -261,6 +270,140 @@ def test_options_are_checked():
                          make_agent(OBS, ACT, encoder="gru", hidden_size=6).critic_encoder,
                          action_spec=bounded_spec(None, ACT))  # fmt: skip
     assert isinstance(agent.loss, SLACLoss) and len(agent.encoders) == 1
+
+
+def _activations(model):
+    return {type(m).__name__ for m in model.modules() if isinstance(m, (torch.nn.Tanh, torch.nn.ReLU))}
+
+
+def test_the_defaults_are_han_et_al_s_port_and_slac_s_choices_one_option_away():
+    """alternatives/run_experiment_slac.py: model_act_fn = nn.Tanh, sigx = 'auto', 5000
+    pre-training updates; alternatives/slac.py decodes x from (z_p, d), the prior's z1."""
+    algo = SLAC()
+    assert (algo.activation, algo.observation_std, algo.decode_from, algo.pretrain_updates) == (
+        "tanh", None, "prior", 5000)  # fmt: skip
+    loss = tiny_agent().loss
+    model = loss.model
+    assert loss.pretrain_updates == 5000 and _activations(model) == {"Tanh"}
+    assert model.decode_from == "prior" and model.observation_decoder.fixed_scale is None
+    assert _activations(loss.qvalue_network) == {"ReLU"}  # the port's critic stays ReLU
+    slac = tiny_agent(activation="relu", observation_std=math.sqrt(0.1), decode_from="posterior",
+                      pretrain_updates=1000).loss  # fmt: skip
+    assert _activations(slac.model) == {"ReLU"} and slac.model.decode_from == "posterior"
+    assert slac.model.observation_decoder.fixed_scale == pytest.approx(math.sqrt(0.1))
+    assert slac.pretrain_updates == 1000
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=["algo=slac"])
+        kw = agent_kwargs(cfg)
+        assert (kw["activation"], kw["observation_std"], kw["decode_from"], kw["pretrain_updates"]) == (
+            "tanh", None, "prior", 5000)  # fmt: skip
+        cfg = compose("train", overrides=["algo=slac", "algo.activation=relu", "algo.observation_std=0.316",
+                                          "algo.decode_from=posterior"])  # fmt: skip
+        kw = agent_kwargs(cfg)
+        assert (kw["activation"], kw["observation_std"], kw["decode_from"]) == ("relu", 0.316, "posterior")
+
+
+def test_the_predicted_observation_scale_varies_and_learns():
+    torch.manual_seed(0)
+    model = SLACModel(OBS, ACT, z1_size=2, z2_size=3, layers=(8,))
+    batch = window()
+    obs, act = batch["observation"], shift_right(batch["action"])
+    mask = batch["collector", "mask"]
+    seq = model.infer(obs, act, batch["is_init"])
+    loc, scale = model.decode_observation(seq)
+    assert scale.shape == obs.shape and (scale >= 0.01).all() and scale.std() > 0  # per step, per dim
+    terms = latent_elbo(model, seq, obs, act, shift_right(batch["next", "reward"]), mask)
+    torch.testing.assert_close(terms["observation_nll"],
+                               -Normal(loc, scale).log_prob(obs).sum(-1)[mask].sum() / 2)  # fmt: skip
+    terms["observation_nll"].backward()
+    last = model.observation_decoder.mlp[-1]
+    assert last.out_features == 2 * OBS  # the mean and the scale
+    assert last.weight.grad[OBS:].abs().sum() > 0  # the scale's rows learn from the likelihood
+    fixed = SLACModel(OBS, ACT, z1_size=2, z2_size=3, layers=(8,), observation_std=0.3)
+    assert fixed.observation_decoder.mlp[-1].out_features == OBS
+
+
+@pytest.mark.parametrize("decode_from", ["prior", "posterior"])
+def test_the_decoders_read_the_chosen_z1_sample(decode_from):
+    torch.manual_seed(0)
+    model = SLACModel(OBS, ACT, z1_size=2, z2_size=3, layers=(8,), decode_from=decode_from)
+    batch = window()
+    obs, act = batch["observation"], shift_right(batch["action"])
+    seq = model.infer(obs, act, batch["is_init"])
+    z1 = seq.z1_prior if decode_from == "prior" else seq.z1
+    torch.testing.assert_close(model.decode_observation(seq), model.observation_decoder(torch.cat([z1, seq.z2], -1)))
+    # the reward: the previous step's posterior latent, the current step's chosen z1 (the port's
+    # f_zda2mur(cat[z_p, prev_z_q, d, prev_d, a]))
+    expected = model.reward_decoder(shift_right(seq.latent), act, torch.cat([z1, seq.z2], -1))
+    torch.testing.assert_close(model.decode_reward(seq, act), expected)
+    assert not torch.allclose(seq.z1_prior, seq.z1)
+    # the prior sample is the prior's (N(0, I) at first steps): a reparameterised draw
+    eps = (seq.z1_prior - seq.prior_loc) / seq.prior_scale
+    assert eps.abs().max() < 6 and eps.std() > 0.3
+    # the same seed gives the same posterior samples whatever the decoders read
+    torch.manual_seed(0)
+    other = SLACModel(OBS, ACT, z1_size=2, z2_size=3, layers=(8,), decode_from="posterior")
+    other.load_state_dict(model.state_dict())
+    torch.manual_seed(1)
+    a = model.infer(obs, act, batch["is_init"]).latent
+    torch.manual_seed(1)
+    torch.testing.assert_close(other.infer(obs, act, batch["is_init"]).latent, a)
+    # the observation likelihood trains the prior only when the decoder reads the prior's sample
+    model.zero_grad()
+    latent_elbo(model, seq, obs, act, shift_right(batch["next", "reward"]), batch["collector", "mask"])[
+        "observation_nll"
+    ].backward()
+    prior_grad = sum(p.grad.abs().sum() for p in model.z1_prior.parameters() if p.grad is not None)
+    assert (prior_grad > 0) == (decode_from == "prior")
+
+
+def test_burn_in_warms_the_filter_outside_the_elbo():
+    torch.manual_seed(0)
+    burn = 2
+    loss = tiny_agent(pretrain_updates=0, burn_in=burn).loss
+    cold = tiny_agent(pretrain_updates=0).loss
+    cold.model.load_state_dict(loss.model.state_dict())
+    batch = window(2, 7, seed=4)  # a reset at (0, 3): loss step 1 of sequence 0
+    rest = batch[:, burn:]
+
+    def seq_of(module, b, seed=3):
+        torch.manual_seed(seed)
+        return module.infer(b)
+
+    warm, restart = seq_of(loss, batch), seq_of(cold, rest)
+    assert warm.latent.shape == restart.latent.shape == (2, 7 - burn, 5)
+    # the first loss step carries on from the burn-in: not a first step, a learned prior
+    assert warm.first.tolist() == [[False, True, False, False, False], [False] * 5]
+    assert restart.first[:, 0].all() and (restart.prior_scale[:, 0] == 1).all()
+    assert (warm.prior_scale[:, 0] != 1).any() and warm.initial is not None and not warm.initial.requires_grad
+    assert not torch.allclose(warm.posterior_loc[:, 0], restart.posterior_loc[:, 0])
+    # the burn-in's observations move the first loss step's posterior; after the reset nothing of them
+    other = batch.clone()
+    other["observation"][:, :burn] += 1.0
+    moved = seq_of(loss, other)
+    assert not torch.allclose(moved.posterior_loc[:, 0], warm.posterior_loc[:, 0])
+    torch.testing.assert_close(moved.posterior_loc[0, 1:], warm.posterior_loc[0, 1:])
+    # the ELBO covers the loss steps only: observation and KL terms on T - burn_in steps, the
+    # reward term also at the first loss step (it now has a previous step)
+    torch.manual_seed(3)
+    seq = loss.infer(batch)
+    out = loss.model_terms(batch, seq)
+    mask = batch["collector", "mask"][:, burn:]
+    model = loss.model
+    obs = batch["observation"][:, burn:]
+    obs_ll = gaussian_log_likelihood(obs, *model.decode_observation(seq))
+    torch.testing.assert_close(out["observation_nll"], -obs_ll[mask].sum() / 2)
+    kl = kl_divergence(Normal(seq.posterior_loc, seq.posterior_scale), Normal(seq.prior_loc, seq.prior_scale))
+    torch.testing.assert_close(out["kl_latent"], kl.sum(-1)[mask].sum() / 2)
+    reward = shift_right(batch["next", "reward"])[:, burn:]
+    act = shift_right(batch["action"])[:, burn:]  # the first loss step's a_{t-1}: the burn-in's last
+    rew_ll = gaussian_log_likelihood(reward, *model.decode_reward(seq, act))
+    with_prev = mask & ~seq.first
+    assert with_prev.sum() == 10 - 2 - 1  # 2 padded, the reset
+    torch.testing.assert_close(out["reward_nll"], -rew_ll[with_prev].sum() / 2)
+    # the whole update runs, its critic on the loss steps' latents
+    result = loss.losses(batch)
+    assert all(torch.isfinite(result[k]) for k in MODEL_LOSSES + RL_TERMS)
 
 
 def _load_train():
@@ -313,3 +456,27 @@ def test_bad_config_values_fail_clearly(tmp_path):
     with pytest.raises(ValueError, match="model_lr must be a finite number > 0, got model_lr=-1.0"):
         _load_train()(cfg, tmp_path)
 
+
+
+def test_the_pretraining_block_is_made_before_sacs_first_update():
+    """loop.update (the off-policy loop's update phase): 5 pre-training updates, 2 RL updates a
+    phase: the first phase makes its 2 updates and 3 model steps (SLAC.model_updates), all
+    pre-training ones, as the port's one block; the next phase's updates are SAC's."""
+    torch.manual_seed(3)
+    agent = tiny_agent(pretrain_updates=5)
+    seeds = iter(range(100))
+    run = loop.TrainingRun(
+        cfg=SimpleNamespace(log_every_updates=1), run_dir=Path("."), agent=agent,
+        buffer=SimpleNamespace(sample=lambda: window(seed=next(seeds))),
+        updater=Updater(agent, make_optimizer(agent, lr=3e-4)), guard=NonFiniteGuard(skip=0),
+    )  # fmt: skip
+    loop.update(run, 2)
+    assert run.updater.num_updates == 2 and int(agent.loss.model_updates) == 5
+    assert ["loss_qvalue" in row for row in run.history["losses"]] == [False, False]
+    assert [row["model_updates"] for row in run.history["model"]] == [5]  # the block's last step
+    assert agent.algorithm.model_updates(2, agent.loss) == 0
+    loop.update(run, 2)
+    assert ["loss_qvalue" in row for row in run.history["losses"]] == [False, False, True, True]
+    assert len(run.history["model"]) == 1
+    with pytest.raises(RuntimeError, match="SLACLoss has made its 5 pre-training updates"):
+        agent.loss.model_losses(window())

@@ -1,6 +1,7 @@
 """VRM: the ELBO's terms against torch.distributions and closed forms, the model's filtering (resets,
-dt, acting = training pass), the ELBO learning a fixed batch, the first-impression model frozen after
-pre-training, where gradients go, bad options, and tiny runs through recipes/train.py."""
+dt, acting = training pass, separate scale nets), the ELBO learning a fixed batch, the first-impression
+model frozen after pre-training, the pre-training block before SAC's first update, true window-start
+inputs, where gradients go, bad options, and tiny runs through recipes/train.py."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import importlib.util
 import json
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -21,8 +23,11 @@ from torchrl_gruode.algorithms import VRM
 from torchrl_gruode.algorithms.heads import bounded_spec
 from torchrl_gruode.modules.vrm_model import VariationalRNN, VRMEncoder
 from torchrl_gruode.objectives.vrm import MODEL_TERMS, VRMLoss, vrnn_elbo
-from torchrl_gruode.training.builders import Updater, make_optimizer
+from torchrl_gruode.training import loop
+from torchrl_gruode.training.builders import TRAJ_KEY, Updater, make_optimizer, make_replay_buffer
 from torchrl_gruode.training.config import agent_kwargs
+from torchrl_gruode.training.guard import NonFiniteGuard
+from torchrl_gruode.training.window_start import ZeroWindowStart
 
 ROOT = Path(__file__).resolve().parents[2]
 OBS, ACT = 2, 1
@@ -135,27 +140,59 @@ def test_resets_cut_the_history_and_dt_enters_the_recurrence():
         timed.scan(x, a, is_init)
 
 
-@pytest.mark.parametrize("cell", ["lstm", "gru"])
-def test_the_scan_matches_pytorch_cells_and_the_posterior_module(cell):
+@pytest.mark.parametrize("cell, separate", [("lstm", False), ("gru", False), ("lstm", True)])
+def test_the_scan_matches_pytorch_cells_and_the_posterior_module(cell, separate):
     """The scan's step (precomputed input projections, written-out cell equations) against the
-    modules called plainly: posterior(d, a, dt, phi), then nn.LSTMCell / nn.GRUCell."""
+    modules called plainly: posterior(d, a, dt, phi), then nn.LSTMCell / nn.GRUCell; also with
+    separate mean and scale MLPs (VRM's code)."""
     torch.manual_seed(8)
-    model = tiny_model(cell=cell, use_dt=True)
+    model = tiny_model(cell=cell, use_dt=True, separate_scale_nets=separate)
     x, a, is_init, _ = model_batch(seed=8)
     dt = torch.rand(*x.shape[:2], 1) * 0.1
     out = model.scan(x, a, is_init, dt, sample=False)
     trans, phi = torch.cat([a, dt], -1), model.features(x)
     state = (torch.zeros(2, 4), torch.zeros(2, 4))
-    states, q_locs = [], []
+    states, q_locs, q_scales = [], [], []
     for t in range(x.shape[1]):
         keep = (~is_init[:, t]).float()
         state = (state[0] * keep, state[1] * keep)
-        q_loc, _ = model.posterior(state[0], trans[:, t], phi[:, t])
+        q_loc, q_scale = model.posterior(state[0], trans[:, t], phi[:, t])
         inp = torch.cat([phi[:, t], q_loc, trans[:, t]], -1)
         state = model.cell(inp, state) if cell == "lstm" else (model.cell(inp, state[0]), state[1])
-        states.append(state[0]), q_locs.append(q_loc)
+        states.append(state[0]), q_locs.append(q_loc), q_scales.append(q_scale)
     torch.testing.assert_close(out.state, torch.stack(states, 1), rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(out.posterior_loc, torch.stack(q_locs, 1), rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(out.posterior_scale, torch.stack(q_scales, 1), rtol=1e-5, atol=1e-6)
+
+
+def test_separate_scale_nets_are_vrm_codes_mean_and_scale_mlps():
+    """separate_scale_nets=True: each Gaussian is a mean MLP and a scale MLP of the same sizes
+    (vrdm.py's f_da2mu_p / f_da2sig_p, ...), scale = softplus(scale MLP) + min_scale; the ELBO
+    trains both; the option reaches the agent's models and the recipes' config."""
+    torch.manual_seed(12)
+    model = tiny_model(separate_scale_nets=True)
+    shared = tiny_model()
+    for name in ("prior", "posterior", "decoder"):
+        net, one = getattr(model, name), getattr(shared, name)
+        assert net.mlp[-1].out_features == net.scale_mlp[-1].out_features == one.mlp[-1].out_features // 2
+        widths = [[m.out_features for m in mlp if isinstance(m, torch.nn.Linear)] for mlp in (net.mlp, net.scale_mlp)]
+        assert widths[0] == widths[1]
+        assert not hasattr(one, "scale_mlp")
+        inputs = torch.randn(3, net.mlp[0].in_features)
+        loc, scale = net(inputs)
+        torch.testing.assert_close(loc, net.mlp(inputs))
+        torch.testing.assert_close(scale, torch.nn.functional.softplus(net.scale_mlp(inputs)) + net.min_scale)
+    x, a, is_init, mask = model_batch(seed=12)
+    terms = vrnn_elbo(model.scan(x, a, is_init), x, mask, observation_size=OBS)
+    params = [p for name in ("prior", "posterior", "decoder") for p in getattr(model, name).scale_mlp.parameters()]
+    grads = torch.autograd.grad(sum(terms.values()), params)
+    assert all(g.abs().sum() > 0 for g in grads)
+    agent = tiny_agent(separate_scale_nets=True)
+    assert all(m.separate_scale_nets for m in agent.actor_encoder.models)
+    assert not any(m.separate_scale_nets for m in tiny_agent().actor_encoder.models)
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=["algo=vrm", "algo.separate_scale_nets=true"])
+    assert cfg.algo.separate_scale_nets is True and agent_kwargs(cfg)["separate_scale_nets"] is True
 
 
 def test_vrm_codes_options_decode_the_prior_and_keep_the_action_out_of_the_cell():
@@ -287,6 +324,67 @@ def test_a_sequential_update_counts_once_and_keeps_the_phases():
     assert not _changed(fim1, fim) and _changed(klm0, klm) and _changed(actor0, groups["actor"])
 
 
+def test_the_pretraining_block_is_made_before_sacs_first_update():
+    """loop.update (the off-policy loop's update phase): with 6 pre-training updates and 4 RL updates
+    a phase, the first phase makes its 4 updates and then 2 model steps (VRM.model_updates), all
+    pre-training ones; the next phase's updates are SAC's and add no model step."""
+    torch.manual_seed(13)
+    agent = tiny_agent(pretrain_updates=6, model_lr=1e-2)
+    seeds = iter(range(100))
+    run = loop.TrainingRun(
+        cfg=SimpleNamespace(log_every_updates=1), run_dir=Path("."), agent=agent,
+        buffer=SimpleNamespace(sample=lambda: window(seed=next(seeds))),
+        updater=Updater(agent, make_optimizer(agent, lr=3e-4)), guard=NonFiniteGuard(skip=0),
+    )  # fmt: skip
+    fim, klm = (list(m.parameters()) for m in agent.actor_encoder.models)
+    actor0, klm0 = _snapshot(agent.parameter_groups()["actor"]), _snapshot(klm)
+    loop.update(run, 4)
+    rows = run.history["losses"]
+    assert run.updater.num_updates == 4 and int(agent.loss.model_updates) == 6  # the whole block
+    assert ["loss_qvalue" in row for row in rows] == [False] * 4
+    assert [row["model_updates"] for row in rows] == [1, 2, 3, 4]
+    model_rows = run.history["model"]  # the block's last step, logged under train/model/
+    assert len(model_rows) == 1 and model_rows[0]["model_updates"] == 6
+    assert "loss_qvalue" not in model_rows[0] and "grad_norm_model" in model_rows[0]
+    assert not _changed(actor0, agent.parameter_groups()["actor"]) and not _changed(klm0, klm)
+    assert agent.algorithm.model_updates(4, agent.loss) == 0
+    fim1 = _snapshot(fim)
+    loop.update(run, 3)  # SAC from the next phase on, with the keep-learning model
+    assert ["loss_qvalue" in row for row in rows] == [False] * 4 + [True] * 3
+    assert [row["model_updates"] for row in rows[4:]] == [7, 8, 9] and len(run.history["model"]) == 1
+    assert not _changed(fim1, fim) and _changed(klm0, klm)
+    # a first phase with more updates than the block: its later updates are SAC's, no model step
+    other = tiny_agent(pretrain_updates=2)
+    assert other.algorithm.model_updates(4, other.loss) == 2  # before any update: the block is still due
+    other.loss.model_updates.fill_(4)
+    assert other.algorithm.model_updates(4, other.loss) == 0
+    with pytest.raises(RuntimeError, match="made its 2 pre-training updates"):
+        other.loss.model_losses(window())
+
+
+def test_the_models_read_the_true_inputs_at_a_window_start():
+    """buffer.zero_first_inputs=true zeroes a window's first previous action and reward
+    (pomdp-baselines); VRM's code reads the stored ones: bind_replay_buffer takes the transform off."""
+    n = 30
+    step = torch.arange(n)
+    data = TensorDict(
+        {TRAJ_KEY: torch.zeros(n, dtype=torch.long), "step": step, "is_init": (step == 0).unsqueeze(-1),
+         "prev_action": (step + 1).float().unsqueeze(-1), "prev_reward": (step + 1).float().unsqueeze(-1)},
+        [n],
+    )  # fmt: skip
+    rb = make_replay_buffer(size=100, num_slices=50, slice_len=4, zero_first_inputs=True, inside_episodes=True)
+    rb.extend(data)
+    assert (rb.sample()["prev_reward"][:, 0] == 0).all()
+    agent = tiny_agent()
+    agent.algorithm.bind_replay_buffer(agent.loss, rb)
+    assert not any(isinstance(t, ZeroWindowStart) for t in rb.transform)
+    batch = rb.sample()
+    assert (batch["step"][:, 0] > 0).any()  # windows inside the episode
+    for key in ("prev_action", "prev_reward"):
+        torch.testing.assert_close(batch[key], (batch["step"] + 1).float().unsqueeze(-1))
+    agent.algorithm.bind_replay_buffer(agent.loss, make_replay_buffer(size=10, num_slices=1, slice_len=2))  # none
+
+
 def _grads(loss, batch, terms):
     out = loss.losses(batch)
     total = sum(out[k] for k in terms)
@@ -386,7 +484,7 @@ TINY_RUN = [
     "updates_per_frame=0.02", "buffer.num_slices=3", "buffer.slice_len=8", "buffer.size=10000",
     "eval.every_frames=400", "eval.episodes=1", "checkpoint.every_frames=400", "progress=false",
     "log_every_updates=1", "optim.num_cells=[16,16]", "algo.latent_size=3", "algo.rnn_size=8",
-    "algo.model_layers=[16]", "algo.decoder_layers=[16]", "algo.pretrain_updates=2",
+    "algo.model_layers=[16]", "algo.decoder_layers=[16]", "algo.pretrain_updates=6",
 ]  # fmt: skip
 
 
@@ -398,6 +496,7 @@ def test_a_tiny_run_through_the_recipe(tmp_path, env):
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("train", overrides=overrides)
     assert cfg.algo.name == "vrm" and cfg.algo.model_lr == 8e-4 and cfg.algo.cell == "lstm"
+    assert cfg.buffer.zero_first_inputs  # the preset's; VRM's bind_replay_buffer takes it off
     kwargs = agent_kwargs(cfg)  # the models read dt exactly on the irregular task
     assert kwargs["dt_key"] == ("dt" if irregular else None)
     enc = make_agent(1, 1, **kwargs).actor_encoder
@@ -405,11 +504,13 @@ def test_a_tiny_run_through_the_recipe(tmp_path, env):
     summary = train(cfg, tmp_path)
     losses = summary["history"]["losses"]  # one row per update (log_every_updates=1)
     assert summary["frames"] == 400 and summary["updates"] == len(losses) == 8  # 2 phases of 4
-    assert ["loss_qvalue" in row for row in losses] == [False] * 2 + [True] * 6  # 2 pre-training
+    # the 6 pre-training updates in the first phase: its 4 updates, then 2 model steps; SAC after
+    assert ["loss_qvalue" in row for row in losses] == [False] * 4 + [True] * 4
     for row in losses:
         for key in MODEL_LOSSES:
             assert math.isfinite(row[key]), (key, row)
-    assert [row["model_updates"] for row in losses] == list(range(1, 9))
+    assert [row["model_updates"] for row in losses] == [1, 2, 3, 4, 7, 8, 9, 10]
+    assert [row["model_updates"] for row in summary["history"]["model"]] == [6]
     assert json.loads((tmp_path / "summary.json").read_text())["final_eval"]["frames"] == 400
     if not irregular:  # recipes/evaluate.py reads the checkpoint (the models' states as primers)
         evaluate = _load("evaluate")
@@ -420,8 +521,9 @@ def test_a_tiny_run_through_the_recipe(tmp_path, env):
 
 
 def test_a_resumed_run_replays_the_uninterrupted_one(tmp_path):
-    """Cut after the first update phase (2 pre-training updates, 2 of SAC): the resumed run's
-    losses are the uninterrupted run's (the pre-training count travels with the checkpoint)."""
+    """Cut after the first update phase (the 6 pre-training updates: 4, then 2 model steps): the
+    resumed run's losses are the uninterrupted run's, with no more model steps (the pre-training
+    count travels with the checkpoint)."""
     train = _load("train")
     overrides = [*TINY_RUN, "env=Pendulum-V", "eval.every_frames=200", "checkpoint.every_frames=200"]
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
@@ -431,6 +533,7 @@ def test_a_resumed_run_replays_the_uninterrupted_one(tmp_path):
     keys = ("observation_nll", "reward_nll", "kl_latent", "loss_qvalue")
     rows = [[tuple(row.get(k) for k in keys) for row in run["history"]["losses"]] for run in (whole, resumed)]
     assert len(rows[0]) == 8 and rows[0] == rows[1]
+    assert whole["history"]["model"] == resumed["history"]["model"] and len(whole["history"]["model"]) == 1
 
 
 def test_bad_config_values_fail_clearly(tmp_path):

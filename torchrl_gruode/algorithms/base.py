@@ -262,11 +262,12 @@ class Algorithm:
         """Polyak averaging of the loss's target networks at rate ``tau``, or None without targets."""
         return SoftUpdate(loss, tau=tau) if self.has_targets else None
 
-    def model_updates(self, rl_updates: int) -> int:
+    def model_updates(self, rl_updates: int, loss: LossModule | None = None) -> int:
         """How many steps of a model's own loss (``loss.model_losses``, taken by
         ``Updater.step_model``) follow a collected batch's ``rl_updates`` RL updates in the
         off-policy loop, each on a fresh replay-buffer sample: 0 by default (the models
-        train inside the RL updates); off-policy VariBAD's ``vae_updates_per_batch``.
+        train inside the RL updates); off-policy VariBAD's ``vae_updates_per_batch``; SLAC's
+        and VRM's pre-training updates still due (``loss``: the run's loss, which counts them).
 
         Examples:
             >>> from torchrl_gruode.algorithms import get_algorithm

@@ -12,6 +12,18 @@ net over the last observations and actions). The loss is
 exactly when the encoder does (``experiment=irregular``, i.e.
 ``encoder.use_env_dt=true``), so the buffer stores it for both.
 
+**Han et al.'s port** (VRM's repository, ``alternatives/slac.py`` and
+``alternatives/run_experiment_slac.py``) sets the model's defaults here: Tanh MLPs
+(``activation``, ``model_act_fn = nn.Tanh``), a predicted observation scale
+(``observation_std=None``, ``sigx='auto'``), decoders that read the prior's ``z1``
+sample (``decode_from="prior"``, ``f_zd2mux(cat[z_p, d])``) and 5000 pre-training updates
+(``pretrain_updates``, ``for _ in range(5000)``); SLAC's image-model choices are one
+option away (``activation=relu``, ``observation_std=0.316``, ``decode_from=posterior``).
+Neither has burn-in; with the encoder's ``burn_in`` the model's filter is warmed on
+those steps too, outside the ELBO (:class:`~torchrl_gruode.objectives.slac.SLACLoss`).
+A known difference from the port: its model reads ``x_t = (o_t, r_t)``, this one the
+observation (the reward has its own decoder, as in SLAC).
+
 The recipes' options are :class:`SLACConfig` (``conf/algo/slac.yaml``), registered
 here with :func:`~torchrl_gruode.training.schema.register_algo_config`.
 """
@@ -35,7 +47,7 @@ from torchrl_gruode.algorithms.base import register_algorithm
 from torchrl_gruode.algorithms.heads import fp32_output
 from torchrl_gruode.algorithms.sac import SAC
 from torchrl_gruode.modules.encoders import ContextEncoder
-from torchrl_gruode.modules.slac_model import SLACModel
+from torchrl_gruode.modules.slac_model import ACTIVATIONS, DECODE_FROM, SLACModel
 from torchrl_gruode.objectives.recurrent import CRITIC_CONTEXT
 from torchrl_gruode.objectives.slac import SLACLoss
 from torchrl_gruode.training.schema import SACConfig, register_algo_config
@@ -63,9 +75,10 @@ class SLAC(SAC):
     the critic reads ``concat(z1_t, z2_t)`` and the action. Parameter groups: SAC's
     (``actor``, ``critic``, ``encoders``, ``alpha``) and ``model``, which learns at
     ``model_lr`` (:meth:`learning_rates`). Defaults are SLAC's where it states them
-    (latent sizes 32 and 256, MLPs [256, 256], model learning rate 1e-4, decoder scale
-    ``sqrt(0.1)``); SLAC pre-trains its model for 100k updates, far beyond this
-    library's classic budgets, hence ``pretrain_updates=1000``.
+    (latent sizes 32 and 256, MLPs [256, 256], model learning rate 1e-4) and Han et al.'s
+    port of SLAC to vector observations for the rest (Tanh MLPs, a predicted observation
+    scale, decoding from the prior's ``z1``, 5000 pre-training updates; SLAC's pixel code
+    pre-trains for 100k, far beyond this library's classic budgets).
 
     Keyword Args:
         alpha_init: SAC's initial entropy coefficient (SLAC's ``initial_log_alpha=0`` and Han et
@@ -79,12 +92,17 @@ class SLAC(SAC):
             code (``alternatives/slac.py``) averages the KL over ``z1``'s dimensions and
             divides the log-likelihood by ``observation_size + 1``, i.e. weighs the summed KL
             by ``(observation_size + 1) / z1_size``; 1: the ELBO as SLAC writes it.
-        observation_std: the observation decoder's fixed scale.
-        pretrain_updates: the first updates train the model only. With
-            ``frames.init_updates=true`` (the first update phase also makes the random
-            frames' updates: 1000 on Pendulum) they run in one block after the random
-            phase, as SLAC's; otherwise over the first update phases, collection going on
-            with the untrained actor.
+        activation: the model's MLPs' activation, ``"tanh"`` (the port's) or ``"relu"``
+            (SLAC's image model).
+        observation_std: the observation decoder's fixed scale (SLAC's image decoder:
+            ``sqrt(0.1)``), or None (the default): predicted with the mean, as the port's
+            ``sigx='auto'``.
+        decode_from: the ``z1_t`` the decoders read, ``"prior"`` (a sample of the prior, the
+            port's) or ``"posterior"`` (SLAC's ELBO).
+        pretrain_updates: the first updates train the model only (5000, the port's), all in
+            one block in the first update phase, after the random frames, as SLAC's and the
+            port's: that phase's updates, then the rest as model steps (:meth:`model_updates`,
+            logged under ``train/model/``); SAC's first update is the next phase's first.
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
@@ -94,6 +112,9 @@ class SLAC(SAC):
         (1, ['actor', 'alpha', 'critic', 'encoders', 'model'], {'model': 0.001})
         >>> agent.loss.model_kl_weight == (3 + 1) / 2  # Han et al.'s: (observation_size + 1) / z1_size
         True
+        >>> model = agent.loss.model
+        >>> model.activation, model.decode_from, model.observation_decoder.fixed_scale, agent.loss.pretrain_updates
+        ('tanh', 'prior', None, 5000)
         >>> SLAC(z2_size=0)
         Traceback (most recent call last):
         ...
@@ -115,8 +136,10 @@ class SLAC(SAC):
         model_layers: Sequence[int] = (256, 256),
         model_lr: float = 1e-4,
         model_kl_weight: float | None = None,
-        observation_std: float = math.sqrt(0.1),
-        pretrain_updates: int = 1000,
+        activation: str = "tanh",
+        observation_std: float | None = None,
+        decode_from: str = "prior",
+        pretrain_updates: int = 5000,
     ):
         super().__init__(alpha_init=alpha_init)
         self.z1_size = _int_at_least(z1_size, 1, "z1_size")
@@ -131,7 +154,13 @@ class SLAC(SAC):
         )):  # fmt: skip
             raise ValueError(f"model_kl_weight must be a finite number >= 0, got model_kl_weight={model_kl_weight!r}")
         self.model_kl_weight = None if model_kl_weight is None else float(model_kl_weight)
-        self.observation_std = _positive(observation_std, "observation_std")
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"activation={activation!r} is not supported; expected one of {tuple(ACTIVATIONS)}")
+        self.activation = activation
+        self.observation_std = None if observation_std is None else _positive(observation_std, "observation_std")
+        if decode_from not in DECODE_FROM:
+            raise ValueError(f"decode_from={decode_from!r} is not supported; expected one of {DECODE_FROM}")
+        self.decode_from = decode_from
         self.pretrain_updates = _int_at_least(pretrain_updates, 0, "pretrain_updates")
 
     def make_critic_head(
@@ -176,7 +205,8 @@ class SLAC(SAC):
         model = SLACModel(
             observation_size, action_spec.shape[-1],
             z1_size=self.z1_size, z2_size=self.z2_size, layers=self.model_layers,
-            observation_std=self.observation_std, use_dt=actor_encoder.dt_key is not None,
+            activation=self.activation, observation_std=self.observation_std, decode_from=self.decode_from,
+            use_dt=actor_encoder.dt_key is not None,
         )  # fmt: skip
         loss = SLACLoss(
             actor_head, critic_head, actor_encoder, model=model,
@@ -197,6 +227,20 @@ class SLAC(SAC):
         """The learning rates of this algorithm's own groups: ``{"model": model_lr}``."""
         return {"model": self.model_lr}
 
+    def model_updates(self, rl_updates: int, loss: SLACLoss | None = None) -> int:
+        """The pre-training updates still due after an update phase's ``rl_updates`` RL updates
+        (``loss.block_updates_left``; 0 without the loss), made at once by the off-policy loop:
+        the whole pre-training falls in the first update phase, before SAC's first update.
+
+        Examples:
+            >>> from torchrl_gruode.agents import make_agent
+            >>> agent = make_agent(3, 1, algo="slac", z1_size=2, z2_size=4, model_layers=(8,),
+            ...                    num_cells=(8,), pretrain_updates=30)
+            >>> agent.algorithm.model_updates(10, agent.loss), agent.algorithm.model_updates(0, agent.loss)
+            (30, 0)
+        """
+        return 0 if loss is None else loss.block_updates_left(rl_updates)
+
 
 def _option(name: str, *, algo: bool = False) -> Any:
     """A config field that is a ``make_agent`` argument (the schema's ``agent`` metadata), whose
@@ -216,8 +260,8 @@ class SLACConfig(SACConfig):
     Examples:
         >>> from omegaconf import OmegaConf
         >>> cfg = OmegaConf.structured(SLACConfig)
-        >>> cfg.name, cfg.z1_size, cfg.model_layers
-        ('slac', 32, [256, 256])
+        >>> cfg.name, cfg.z1_size, cfg.model_layers, cfg.activation, cfg.observation_std, cfg.decode_from
+        ('slac', 32, [256, 256], 'tanh', None, 'prior')
     """
 
     name: str = _option("name", algo=True)
@@ -227,7 +271,9 @@ class SLACConfig(SACConfig):
     model_layers: List[int] = _option("model_layers")  # noqa: UP006
     model_lr: float = _option("model_lr")
     model_kl_weight: Optional[float] = _option("model_kl_weight")  # noqa: UP045 (null: Han et al.'s balance)
-    observation_std: float = _option("observation_std")
+    activation: str = _option("activation")  # tanh (Han et al.'s port) | relu (SLAC's image model)
+    observation_std: Optional[float] = _option("observation_std")  # noqa: UP045 (null: predicted, the port's)
+    decode_from: str = _option("decode_from")  # prior (the port's) | posterior (SLAC's ELBO)
     pretrain_updates: int = _option("pretrain_updates")
 
 

@@ -136,7 +136,7 @@ class VariBAD(SAC):
             vae_updates_per_batch = positive_int(vae_updates_per_batch, "vae_updates_per_batch")
         self.vae_updates_per_batch = vae_updates_per_batch
 
-    def model_updates(self, rl_updates: int) -> int:
+    def model_updates(self, rl_updates: int, loss=None) -> int:
         """The ELBO steps after a batch's ``rl_updates`` SAC updates: ``vae_updates_per_batch``
         (0 when it is None or no SAC update was made)."""
         return 0 if self.vae_updates_per_batch is None or rl_updates == 0 else self.vae_updates_per_batch

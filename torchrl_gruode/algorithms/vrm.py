@@ -5,19 +5,43 @@ Two variational RNNs of the observation-reward-action sequence
 priors and posteriors, an LSTM state ``d_t``, a Gaussian decoder of ``(o_t, r_t)``), each
 trained by its ELBO only; SAC's actor and critic read the observation and the two
 models' states ``concat(d^fim_t, d^klm_t)``, detached
-(:class:`~torchrl_gruode.objectives.vrm.VRMLoss`). VRM's controller reads ``x_t = (o_t, r_t)``
-next to the states; the heads here read ``o_t``, as every head of the library (``r_t`` is in
-both states).
+(:class:`~torchrl_gruode.objectives.vrm.VRMLoss`).
 
-**The pre-training phase in this library's loop.** VRM collects random-action steps,
-trains the *first-impression* model on them (5000 updates at once) and then freezes it,
-while the *keep-learning* model and SAC train from then on. Here an update is one
-loss: the first ``pretrain_updates`` updates (they start once ``frames.init_random``
-frames are collected) train the first-impression model only; from update
-``pretrain_updates + 1`` on, its parameters receive no gradient (so Adam leaves them
-unchanged) and each update trains the keep-learning model and SAC together. The recipe's
-loop keeps collecting meanwhile, with the actor as initialised (``frames.init_updates=true``
-makes the first update phase hold the random frames' updates, nearer VRM's one block).
+**The pre-training block.** VRM's code (``run_experiment.py``) takes 1000 random-action
+steps, then, at the next step, trains the *first-impression* model 5000 times in one go on
+the episodes collected so far, and from then on trains the *keep-learning* model and SAC at
+every step, the first-impression model staying as it is. Here an update is one loss: the
+first ``pretrain_updates`` updates train the first-impression model only, and all of them
+are made in the first update phase (once ``frames.init_random`` frames are collected): that
+phase's RL updates are pre-training ones, and :meth:`VRM.model_updates` adds the rest of the
+block right after them, each a step of ``loss.model_losses`` (one pre-training update,
+:class:`~torchrl_gruode.objectives.model_phases.ModelPhases`:
+``Updater.step_model``, logged under ``train/model/``) on a fresh sample. SAC's first update
+is therefore the next phase's first: the untrained actor collects one batch
+(``frames.per_batch``) in between, where VRM's code makes SAC's first update right after the
+block (should the first phase hold more updates than ``pretrain_updates``, its later ones are
+already SAC's). From then on the first-impression
+model's parameters receive no gradient (so Adam leaves them unchanged) and each update
+trains the keep-learning model and SAC together. The count is the loss's ``model_updates``
+buffer, saved in checkpoints, so a run resumed inside the block finishes it.
+
+**Window starts.** VRM's code cuts each training window out of its stored episode as it is
+(``vrdm.py``'s ``train_st`` and ``preprocess_sac``: ``x = (o, r)`` and the actions at the
+sampled steps, the states warmed on up to 64 steps before), so a window that starts inside
+its episode reads its true previous action and reward. ``buffer.zero_first_inputs=true``
+(the ``authors_update`` preset, pomdp-baselines' windows:
+:class:`~torchrl_gruode.training.window_start.ZeroWindowStart`) would zero them at every
+window's first step, and the ELBO would then reconstruct ``r = 0`` there and the prior and
+posterior read ``a = 0``. :meth:`VRM.bind_replay_buffer` therefore takes that transform off
+the run's buffer: with ``algo=vrm`` the option has no effect. Nothing else of VRM reads the
+previous action and reward (the heads read the observation and the states). With whole
+episodes (Pendulum's recipe) every window starts at its episode's start anyway.
+
+**Known differences from VRM's code** (``vrdm.py``). Its actor, value and Q networks read
+``concat(d^fim_t, d^klm_t, x_t)`` with ``x_t = (o_t, r_t)`` (``include_obs``); the heads here
+read ``o_t`` and the two states, as every head of the library, so ``r_t`` reaches them
+through the states only. Its Gaussians (prior, posterior, decoder) have a mean MLP and a
+scale MLP each; the models here share one MLP for both unless ``separate_scale_nets=True``.
 
 **dt** (irregular tasks): with ``experiment=irregular`` (``encoder.use_env_dt=true``) both
 models read the step's interval as an extra input of the recurrence (the prior and the
@@ -47,6 +71,7 @@ from torchrl_gruode.algorithms.sac import SAC
 from torchrl_gruode.modules.vrm_model import CELLS, DECODE_FROM, VRMEncoder
 from torchrl_gruode.objectives.vrm import VRMLoss
 from torchrl_gruode.training.schema import SACConfig, register_algo_config
+from torchrl_gruode.training.window_start import ZeroWindowStart
 
 __all__ = ["VRM", "VRMConfig"]
 
@@ -100,12 +125,15 @@ class VRM(SAC):
             KL over ``z``'s dimensions and the log-likelihood over ``x = (o, r)``'s, which
             weighs the summed KL by that ratio: 2 / 64 on Pendulum-V); 1: the ELBO as the
             paper writes it.
-        pretrain_updates: the first updates train the first-impression model only (see the
-            module's docstring); 0 freezes it at its initialisation.
+        pretrain_updates: the first updates train the first-impression model only, all in the
+            first update phase (:meth:`model_updates`; the module's docstring); 0 freezes it at
+            its initialisation.
         decode_from: ``"posterior"`` (the paper's ELBO) or ``"prior"`` (VRM's public code,
             a one-step prediction): the sample of ``z_t`` the decoder reads.
         cell_reads_action: the models' cells read ``a_{t-1}`` (False: VRM's code, whose cell
             reads ``[phi(x_t), z_t]``).
+        separate_scale_nets: the models' prior, posterior and decoder predict their scales by
+            MLPs of their own (VRM's code); False: one MLP gives a Gaussian's mean and scale.
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
@@ -141,6 +169,7 @@ class VRM(SAC):
         pretrain_updates: int = 5000,
         decode_from: str = "posterior",
         cell_reads_action: bool = True,
+        separate_scale_nets: bool = False,
     ):
         super().__init__(alpha_init=alpha_init)
         self.latent_size = _int_at_least(latent_size, 1, "latent_size")
@@ -159,6 +188,7 @@ class VRM(SAC):
             raise ValueError(f"decode_from={decode_from!r} is not supported; expected one of {DECODE_FROM}")
         self.decode_from = decode_from
         self.cell_reads_action = bool(cell_reads_action)
+        self.separate_scale_nets = bool(separate_scale_nets)
 
     def make_encoder(
         self, observation_size: int, action_size: int, *, name: str = "actor", dt_key=None, **encoder_options
@@ -169,7 +199,8 @@ class VRM(SAC):
         return VRMEncoder(
             observation_size, action_size, latent_size=self.latent_size, rnn_size=self.rnn_size,
             cell=self.cell, layers=self.model_layers, decoder_layers=self.decoder_layers,
-            decode_from=self.decode_from, cell_reads_action=self.cell_reads_action, dt_key=dt_key, name=name,
+            decode_from=self.decode_from, cell_reads_action=self.cell_reads_action,
+            separate_scale_nets=self.separate_scale_nets, dt_key=dt_key, name=name,
         )  # fmt: skip
 
     def make_loss(
@@ -201,6 +232,44 @@ class VRM(SAC):
             pretrain_updates=self.pretrain_updates, action_spec=action_spec,
             alpha_init=self.alpha_init, **loss_options,
         )  # fmt: skip
+
+    def model_updates(self, rl_updates: int, loss: VRMLoss | None = None) -> int:
+        """The pre-training updates still due after an update phase's ``rl_updates`` RL updates
+        (``loss.block_updates_left``; 0 without the loss): the off-policy loop makes them at
+        once, so the whole block falls in the first update phase, before SAC's first update
+        (see the module's docstring).
+
+        Examples:
+            >>> from torchrl_gruode.agents import make_agent
+            >>> agent = make_agent(3, 1, algo="vrm", latent_size=2, rnn_size=4, model_layers=(8,),
+            ...                    decoder_layers=(8,), num_cells=(8,), pretrain_updates=50)
+            >>> agent.algorithm.model_updates(20, agent.loss), agent.algorithm.model_updates(0, agent.loss)
+            (50, 0)
+            >>> _ = agent.loss.model_updates.fill_(20)  # the phase's 20 updates were pre-training ones
+            >>> agent.algorithm.model_updates(20, agent.loss)
+            30
+        """
+        return 0 if loss is None else loss.block_updates_left(rl_updates)
+
+    def bind_replay_buffer(self, loss: VRMLoss, buffer, env=None) -> None:
+        """Take :class:`~torchrl_gruode.training.window_start.ZeroWindowStart`
+        (``buffer.zero_first_inputs=true``) off ``buffer``'s transforms: the models read the true
+        previous action and reward at a window's first step, as in VRM's code (see the module's
+        docstring). Nothing else changes.
+
+        Examples:
+            >>> from torchrl_gruode.training import make_replay_buffer
+            >>> buffer = make_replay_buffer(size=100, num_slices=2, slice_len=4, zero_first_inputs=True)
+            >>> VRM().bind_replay_buffer(None, buffer)
+            >>> len(buffer.transform)
+            0
+        """
+        transform = getattr(buffer, "transform", None)
+        if transform is None:
+            return
+        for i in reversed(range(len(transform))):
+            if isinstance(transform[i], ZeroWindowStart):
+                transform.pop(i)
 
     def make_exploration_policy(
         self,
@@ -261,6 +330,7 @@ class VRMConfig(SACConfig):
     pretrain_updates: int = _option("pretrain_updates")
     decode_from: str = _option("decode_from")  # posterior (the paper's ELBO) | prior (VRM's code)
     cell_reads_action: bool = _option("cell_reads_action")  # false: VRM's code's cell [phi(x), z]
+    separate_scale_nets: bool = _option("separate_scale_nets")  # true: VRM's code's mean and scale MLPs
 
 
 register_algo_config(VRMConfig)

@@ -16,12 +16,18 @@ Two options follow VRM's public code (``vrdm.py``) where it differs from the pap
 ``decode_from="prior"`` decodes ``x_t`` from a sample of the prior ``p(z_t | d_{t-1},
 a_{t-1})`` (its ``forward_generative``: a one-step prediction) instead of the posterior's
 (``"posterior"``, the default, the paper's ELBO), and ``cell_reads_action=False`` feeds the
-cell ``[phi(x_t), z_t]`` only (its ``rnn``: the action reaches ``d`` through ``z``).
+cell ``[phi(x_t), z_t]`` only (its ``rnn``: the action reaches ``d`` through ``z``). A third
+follows its networks: each Gaussian (prior, posterior, decoder) is by default one MLP whose
+outputs' two halves are the mean and the scale's pre-activation; VRM's code has a separate
+MLP of the same sizes for each (``f_da2mu_p`` / ``f_da2sig_p``, ``f_daphi2mu_q`` /
+``f_daphi2sig_q``, ``f_dz2mux`` / ``f_dz2sigx``): ``separate_scale_nets=True``.
 
 Hidden layers use ``tanh`` (VRM's ``feedforward_actfun_rnn``); predicted scales are
-``softplus(.) + min_scale``. The state is zero at an episode start (``is_init``) and at a
-window start (no state crosses a window; the loss's ``burn_in`` warms it up), where the
-prior is the learned one at ``d = 0`` (``a_{-1} = 0``), as in VRM.
+``softplus(.) + min_scale``. The state is zero at an episode start (``is_init``; there
+``a_{-1} = 0`` and the prior is the learned one at ``d = 0``, as in VRM) and at a window start
+(no state crosses a window; the loss's ``burn_in`` warms it up), whose step reads the previous
+action and reward the batch holds: :class:`~torchrl_gruode.algorithms.VRM` keeps them the true
+ones, as VRM's code does (see its ``bind_replay_buffer``).
 
 **Irregular observation times** (``use_dt=True``): the interval ``dt_t`` between
 observations ``t - 1`` and ``t`` is an extra input of the recurrence: of the prior and
@@ -87,19 +93,65 @@ def _flat(v: Tensor | None) -> Tensor | None:
 
 
 class _GaussianNet(nn.Module):
-    """A diagonal Gaussian: a tanh MLP of the concatenated inputs gives ``(loc, softplus + min)``."""
+    """A diagonal Gaussian of the concatenated inputs: ``(loc, softplus(.) + min_scale)``.
 
-    def __init__(self, in_features: int, out_features: int, layers: Sequence[int], min_scale: float):
+    One tanh MLP with ``2 * out_features`` outputs (the mean, then the scale's), or with
+    ``separate=True`` two tanh MLPs of the same sizes, one for the mean (``mlp``) and one for
+    the scale (``scale_mlp``), as VRM's code. Either way the first layers read the same inputs,
+    so :meth:`first_layer` gives them as one linear map (the two stacked), which the scan
+    splits to precompute the parts that do not depend on the recurrence.
+
+    Examples:
+        >>> net = _GaussianNet(3, 2, (8,), 1e-3, separate=True)
+        >>> loc, scale = net(torch.zeros(4, 1), torch.zeros(4, 2))
+        >>> loc.shape, bool((scale > 0).all()), net.first_layer()[0].shape
+        (torch.Size([4, 2]), True, torch.Size([16, 3]))
+    """
+
+    def __init__(self, in_features: int, out_features: int, layers: Sequence[int], min_scale: float,
+                 *, separate: bool = False):  # fmt: skip
         super().__init__()
         self.min_scale = float(min_scale)
-        self.mlp = MLP(
-            in_features=in_features, out_features=2 * out_features, num_cells=list(layers),
-            activation_class=nn.Tanh,
-        )  # fmt: skip
+        self.separate = bool(separate)
+        width = out_features if self.separate else 2 * out_features
+        self.mlp = MLP(in_features=in_features, out_features=width, num_cells=list(layers), activation_class=nn.Tanh)
+        if self.separate:
+            self.scale_mlp = MLP(
+                in_features=in_features, out_features=out_features, num_cells=list(layers), activation_class=nn.Tanh
+            )
+
+    def first_layer(self) -> tuple[Tensor, Tensor]:
+        """``(weight, bias)`` of the first layer(s): the mean's rows, then the scale's (separate)."""
+        first = self.mlp[0]
+        if not self.separate:
+            return first.weight, first.bias
+        other = self.scale_mlp[0]
+        return torch.cat([first.weight, other.weight], 0), torch.cat([first.bias, other.bias], 0)
+
+    def later_layers(self) -> tuple[tuple[nn.Module, ...], ...]:
+        """The layers after the first: one tuple, or the mean's and the scale's (separate)."""
+        if not self.separate:
+            return (tuple(self.mlp)[1:],)
+        return tuple(self.mlp)[1:], tuple(self.scale_mlp)[1:]
+
+    def finish(self, first: Tensor, later: tuple | None = None) -> tuple[Tensor, Tensor]:
+        """``(loc, scale)`` from the first layer's output ``first`` (``later``: :meth:`later_layers`,
+        if already taken)."""
+        later = self.later_layers() if later is None else later
+        if self.separate:
+            loc, raw = first.chunk(2, -1)
+            for layer in later[0]:
+                loc = layer(loc)
+            for layer in later[1]:
+                raw = layer(raw)
+        else:
+            for layer in later[0]:
+                first = layer(first)
+            loc, raw = first.chunk(2, -1)
+        return loc, nn.functional.softplus(raw) + self.min_scale
 
     def forward(self, *inputs: Tensor) -> tuple[Tensor, Tensor]:
-        loc, raw = self.mlp(torch.cat(inputs, -1)).chunk(2, -1)
-        return loc, nn.functional.softplus(raw) + self.min_scale
+        return self.finish(nn.functional.linear(torch.cat(inputs, -1), *self.first_layer()))
 
 
 @dataclass
@@ -148,6 +200,9 @@ class VariationalRNN(nn.Module):
             sample of ``z_t`` the decoder reads.
         cell_reads_action: the cell reads ``a_{t-1}`` next to ``[phi(x_t), z_t]``
             (False: VRM's code; ``dt`` is still read with ``use_dt``).
+        separate_scale_nets: the prior, the posterior and the decoder each predict their scale
+            by an MLP of its own, of the mean's sizes (VRM's code); False (default): one MLP
+            gives the mean and the scale (its outputs' two halves).
 
     Examples:
         >>> model = VariationalRNN(3, 1, latent_size=2, rnn_size=4, layers=(8,), decoder_layers=(8,))
@@ -175,12 +230,14 @@ class VariationalRNN(nn.Module):
         min_scale: float = 1e-3,
         decode_from: str = "posterior",
         cell_reads_action: bool = True,
+        separate_scale_nets: bool = False,
     ):
         super().__init__()
         if decode_from not in DECODE_FROM:
             raise ValueError(f"decode_from={decode_from!r} is not supported; expected one of {DECODE_FROM}")
         self.decode_from = decode_from
         self.cell_reads_action = bool(cell_reads_action)
+        self.separate_scale_nets = separate = bool(separate_scale_nets)
         self.input_size = _check_size(input_size, "input_size")
         self.action_size = _check_size(action_size, "action_size")
         self.latent_size = _check_size(latent_size, "latent_size")
@@ -198,12 +255,13 @@ class VariationalRNN(nn.Module):
         self.features = MLP(
             in_features=input_size, out_features=feature_size, num_cells=list(layers), activation_class=nn.Tanh
         )
-        self.prior = _GaussianNet(rnn_size + step, latent_size, layers, min_scale)
-        self.posterior = _GaussianNet(rnn_size + step + feature_size, latent_size, layers, min_scale)
+        self.prior = _GaussianNet(rnn_size + step, latent_size, layers, min_scale, separate=separate)
+        self.posterior = _GaussianNet(rnn_size + step + feature_size, latent_size, layers, min_scale,
+                                      separate=separate)  # fmt: skip
         cell_cls = nn.LSTMCell if cell == "lstm" else nn.GRUCell
         cell_step = step - (0 if self.cell_reads_action else action_size)  # [a_{t-1}], [dt_t]
         self.cell = cell_cls(feature_size + latent_size + cell_step, rnn_size)
-        self.decoder = _GaussianNet(rnn_size + latent_size, input_size, decoder_layers, min_scale)
+        self.decoder = _GaussianNet(rnn_size + latent_size, input_size, decoder_layers, min_scale, separate=separate)
 
     @property
     def num_states(self) -> int:
@@ -231,21 +289,21 @@ class VariationalRNN(nn.Module):
         part of the posterior's first layer and the ``(phi, a, [dt])`` part of the cell's input
         projection (with its input bias)."""
         r, f, z = self.rnn_size, phi.shape[-1], self.latent_size
-        first = self.posterior.mlp[0]
-        post = nn.functional.linear(torch.cat([trans, phi], -1), first.weight[:, r:], first.bias)
+        weight, bias = self.posterior.first_layer()
+        post = nn.functional.linear(torch.cat([trans, phi], -1), weight[:, r:], bias)
         w = self.cell.weight_ih  # columns: phi, z, trans (the order of the cell's input)
         w_in = torch.cat([w[:, :f], w[:, f + z :]], 1)
         cell_trans = trans if self.cell_reads_action else trans[..., self.action_size :]
         return post, nn.functional.linear(torch.cat([phi, cell_trans], -1), w_in, self.cell.bias_ih)
 
     def _step_weights(self) -> tuple:
-        """The recurrence's own weights: the ``d`` columns of the posterior's first layer, the
+        """The recurrence's own weights: the ``d`` columns of the posterior's first layer(s), the
         ``z`` columns of the cell's input projection (contiguous, once per pass) and the
         posterior's later layers."""
         f = self.feature_size
-        w_d = self.posterior.mlp[0].weight[:, : self.rnn_size].contiguous()
+        w_d = self.posterior.first_layer()[0][:, : self.rnn_size].contiguous()
         w_z = self.cell.weight_ih[:, f : f + self.latent_size].contiguous()
-        return w_d, w_z, tuple(self.posterior.mlp)[1:]
+        return w_d, w_z, self.posterior.later_layers()
 
     def _step(self, post_x, cell_x, state, eps, weights):
         """One step from the precomputed inputs: ``(q_loc, q_scale, z, next state)``.
@@ -257,11 +315,7 @@ class VariationalRNN(nn.Module):
         w_d, w_z, rest = weights
         h = state[0]
         linear = nn.functional.linear
-        out = post_x + linear(h, w_d)
-        for layer in rest:
-            out = layer(out)
-        loc, raw = out.chunk(2, -1)
-        q_scale = nn.functional.softplus(raw) + self.posterior.min_scale
+        loc, q_scale = self.posterior.finish(post_x + linear(h, w_d), rest)
         z = loc if eps is None else loc + q_scale * eps
         gx = cell_x + linear(z, w_z)
         gh = linear(h, self.cell.weight_hh, self.cell.bias_hh)
@@ -375,8 +429,8 @@ class VRMEncoder(TensorDictModuleBase):
         action_size: features of the action.
 
     Keyword Args:
-        latent_size, rnn_size, cell, layers, decoder_layers, decode_from, cell_reads_action:
-            each model's sizes and options (:class:`VariationalRNN`).
+        latent_size, rnn_size, cell, layers, decoder_layers, decode_from, cell_reads_action,
+            separate_scale_nets: each model's sizes and options (:class:`VariationalRNN`).
         dt_key: where the interval is read (irregular tasks), or None: the models ignore it.
         name: prefix of the keys it writes (``"<name>_context"``, ``"<name>_vrm_*"``).
         observation_key, prev_action_key, prev_reward_key: what it reads.
@@ -405,6 +459,7 @@ class VRMEncoder(TensorDictModuleBase):
         decoder_layers: Sequence[int] = (128, 128),
         decode_from: str = "posterior",
         cell_reads_action: bool = True,
+        separate_scale_nets: bool = False,
         dt_key: NestedKey | None = None,
         name: str = "actor",
         observation_key: NestedKey = keys.OBSERVATION,
@@ -416,7 +471,7 @@ class VRMEncoder(TensorDictModuleBase):
         self.action_size = _check_size(action_size, "action_size")
         sizes = dict(latent_size=latent_size, rnn_size=rnn_size, cell=cell, layers=layers,
                      decoder_layers=decoder_layers, use_dt=dt_key is not None, decode_from=decode_from,
-                     cell_reads_action=cell_reads_action)  # fmt: skip
+                     cell_reads_action=cell_reads_action, separate_scale_nets=separate_scale_nets)  # fmt: skip
         self.first_impression = VariationalRNN(observation_size + 1, action_size, **sizes)
         self.keep_learning = VariationalRNN(observation_size + 1, action_size, **sizes)
         self.rnn_size = rnn_size

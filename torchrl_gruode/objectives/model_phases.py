@@ -59,6 +59,46 @@ class ModelPhases:
         """The model's terms of a pre-training update."""
         raise NotImplementedError(f"{type(self).__name__} must implement pretrain_terms")
 
+    def block_updates_left(self, rl_updates: int) -> int:
+        """The pre-training updates still due after an update phase's ``rl_updates`` RL updates
+        (0 after a phase without any): what an algorithm's ``model_updates`` returns so that
+        the off-policy loop makes the whole pre-training in one block, in the first update
+        phase, before the first RL update (SLAC's and VRM's codes' schedule). Each is a step of
+        :meth:`model_losses`; the count is the ``model_updates`` buffer, so a run resumed
+        inside the block finishes it.
+
+        Examples:
+            >>> import torch
+            >>> from torch import nn
+            >>> class Toy(ModelPhases, nn.Module):
+            ...     def __init__(self):
+            ...         super().__init__()
+            ...         self.init_model_phases(pretrain_updates=5)
+            ...     def pretrain_terms(self, batch):
+            ...         return {"loss_model": torch.ones(())}
+            >>> toy = Toy()
+            >>> toy.block_updates_left(2), toy.block_updates_left(0)
+            (5, 0)
+            >>> _ = [toy.model_losses(TensorDict({}, [])) for _ in range(2)]
+            >>> toy.block_updates_left(2)
+            3
+        """
+        return 0 if rl_updates == 0 else max(0, self.pretrain_updates - int(self.model_updates))
+
+    def model_losses(self, batch: TensorDictBase, **_) -> TensorDict:
+        """One pre-training update's terms and count (what ``Updater.step_model`` steps in the
+        block :meth:`block_updates_left` asks for).
+
+        Raises:
+            RuntimeError: pre-training is over (an update now trains the RL terms too).
+        """
+        if not self.pretraining:
+            raise RuntimeError(
+                f"{type(self).__name__} has made its {self.pretrain_updates} pre-training updates: "
+                "an update now trains the RL terms"
+            )
+        return self.losses(batch, actor=False)
+
     def reused_states(self):
         """The detached model states of the critic pass, during the actor pass of a
         sequential update; else None (compute them)."""

@@ -9,7 +9,10 @@
 
 with the KL of the two diagonal Gaussians in closed form (``N(0, I)`` the prior
 at a first step) and the likelihoods those of the decoders' Gaussians, one
-reparameterised sample per step. Padded steps are left out; ``r_t`` is the
+reparameterised sample per step. The decoders read ``z1_t`` as the model's
+``decode_from`` says: by default a sample of its prior (Han et al.'s port of SLAC to
+vector observations), ``"posterior"`` the posterior sample (SLAC's ELBO, as written
+above). Padded steps are left out; ``r_t`` is the
 reward received on arriving at step ``t`` (``("next", "reward")`` of step
 ``t - 1``). As SLAC's code, the terms are summed over the steps of a window
 and averaged over windows; the negative ELBO trains the model only.
@@ -27,7 +30,18 @@ target encoders (only the Q heads' Polyak copies).
 
 **Pre-training.** For its first ``pretrain_updates`` updates the loss returns the
 model's terms only (SLAC pre-trains its model on the random-action data
-before the RL updates start); the count is a buffer of the loss, saved with it.
+before the RL updates start; Han et al.'s port for 5000 updates); the count is a
+buffer of the loss, saved with it.
+
+**Burn-in** (``burn_in``, the recipes' ``encoder.burn_in``): the first ``burn_in``
+steps of a window warm the model's filter, as they warm the actor's encoder: the
+model filters them without gradient, and the window's loss steps carry on from the
+last one's latent (:meth:`SLACModel.infer`'s ``initial``) instead of restarting from
+the first-step distributions. They are left out of the ELBO: its observation and KL
+terms cover the ``T - burn_in`` loss steps, as without warming; its reward term
+gains the first loss step, which now has a previous step (``r`` received on arriving
+there, decoded from the last burn-in latent). SLAC and Han et al.'s port have no
+burn-in (a window always starts afresh): ``burn_in=0``, the default, is theirs.
 """
 
 from __future__ import annotations
@@ -205,25 +219,49 @@ class SLACLoss(ModelPhases, RecurrentSACLoss):
         return list(self.model.parameters())
 
     # --------------------------------------------------------------- model
-    def infer(self, batch: TensorDictBase) -> LatentSequence:
-        """The model's posterior over a ``[slices, time]`` batch (after ``burn_in`` steps)."""
+    def _model_inputs(self, batch: TensorDictBase) -> tuple[Tensor, Tensor, Tensor, Tensor | None, Tensor]:
+        """``(observation, a_{t-1}, is_init, dt, r_t)`` of the whole window (burn-in included),
+        the previous action and reward shifted before the burn-in is cut off."""
         k = self.tensor_keys
-        batch = batch[:, self.burn_in :]
-        action = batch.get(k.action)
         dt = batch.get(k.dt) if self.model.use_dt else None
-        return self.model.infer(batch.get(k.observation), shift_right(action), batch.get(k.is_init), dt)
+        return (batch.get(k.observation), shift_right(batch.get(k.action)), batch.get(k.is_init), dt,
+                shift_right(batch.get(("next", k.reward))))  # fmt: skip
+
+    def infer(self, batch: TensorDictBase) -> LatentSequence:
+        """The model's posterior over the loss steps of a ``[slices, time]`` batch, the filter
+        warmed (no gradient) on the first ``burn_in`` steps (see the module's docstring).
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> from torchrl_gruode.agents import make_agent
+            >>> loss = make_agent(2, 1, algo="slac", encoder="gru", hidden_size=4, z1_size=2, z2_size=3,
+            ...                   model_layers=(4,), num_cells=(4,), burn_in=2).loss
+            >>> batch = TensorDict({"observation": torch.randn(3, 6, 2), "action": torch.zeros(3, 6, 1),
+            ...                     "is_init": torch.zeros(3, 6, 1, dtype=torch.bool),
+            ...                     ("next", "reward"): torch.zeros(3, 6, 1)}, [3, 6])
+            >>> seq = loss.infer(batch)
+            >>> seq.latent.shape[1], seq.first.any().item()  # 4 loss steps, carried on from the burn-in
+            (4, False)
+        """
+        obs, action, is_init, dt, _ = self._model_inputs(batch)
+        n, initial = self.burn_in, None
+        if n:
+            with torch.no_grad():
+                warm = self.model.infer(obs[:, :n], action[:, :n], is_init[:, :n], None if dt is None else dt[:, :n])
+            initial = warm.latent[:, -1]
+        return self.model.infer(obs[:, n:], action[:, n:], is_init[:, n:], None if dt is None else dt[:, n:],
+                                initial=initial)  # fmt: skip
 
     def model_terms(self, batch: TensorDictBase, seq: LatentSequence | None = None) -> dict[str, Tensor]:
-        """The model's weighted ``loss_*`` terms and their unweighted values (:data:`MODEL_TERMS`)."""
-        k = self.tensor_keys
+        """The model's weighted ``loss_*`` terms and their unweighted values (:data:`MODEL_TERMS`),
+        over the loss steps (after ``burn_in``)."""
         seq = self.infer(batch) if seq is None else seq
-        batch = batch[:, self.burn_in :]
-        mask = slice_mask(batch, k.mask)
-        dt = batch.get(k.dt) if self.model.use_dt else None
-        terms = latent_elbo(
-            self.model, seq, batch.get(k.observation), shift_right(batch.get(k.action)),
-            shift_right(batch.get(("next", k.reward))), mask, dt,
-        )  # fmt: skip
+        obs, action, _, dt, reward = self._model_inputs(batch)
+        n = self.burn_in
+        mask = slice_mask(batch, self.tensor_keys.mask)[:, n:]
+        terms = latent_elbo(self.model, seq, obs[:, n:], action[:, n:], reward[:, n:], mask,
+                            None if dt is None else dt[:, n:])  # fmt: skip
         return {
             "loss_observation_reconstruction": terms["observation_nll"],
             "observation_nll": terms["observation_nll"].detach(),

@@ -187,7 +187,7 @@ def update(run: TrainingRun, n_updates: int, stop=None) -> None:
         if metrics is not None and run.updater.num_updates % run.cfg.log_every_updates == 0:
             log_scalars(run.logger, {f"train/{k}": v for k, v in metrics.items()}, run.frames)
             run.history["losses"].append({k: float(v) for k, v in metrics.items()})
-    model_steps = run.agent.algorithm.model_updates(n_updates) if n_updates else 0
+    model_steps = run.agent.algorithm.model_updates(n_updates, loss=run.agent.loss) if n_updates else 0
     if model_steps == 0:  # most losses have no model of their own (no model_losses)
         return
     step = functools.partial(run.updater.step_model, losses=run.agent.loss.model_losses)
