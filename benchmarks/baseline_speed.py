@@ -23,7 +23,7 @@ The last line printed is ``<arm>_over_gruode=<ratio>`` for every other arm timed
 ``vrm_pretrain`` for ``vrm-pretrain``). Run it with nothing else busy (see update_speed.py)::
 
     python benchmarks/baseline_speed.py [--task Pendulum-V] [--arms gruode,gru,vrm,slac]
-        [--repeats 10] [--warmup 3] [--threads 1] [--tiny]
+        [--repeats 10] [--warmup 3] [--threads 1] [--device cpu] [--tiny]
 
 ``--tiny`` (tests): 4 slices of 8 steps, hidden 16, small models.
 """
@@ -79,9 +79,9 @@ TINY_ALGO = {  # the models' sizes (their own keys)
 }  # fmt: skip
 
 
-def arm_config(task: str, arm: str, tiny: bool):
-    """The recipe's config of ``arm`` on ``task``."""
-    overrides = [f"env={task}", *ARMS[arm]]
+def arm_config(task: str, arm: str, tiny: bool, device: str = "cpu"):
+    """The recipe's config of ``arm`` on ``task`` (its agent on ``device``)."""
+    overrides = [f"env={task}", *ARMS[arm], f"device={device}"]
     if tiny:
         overrides += TINY + TINY_ALGO.get(arm.split("-")[0], [])
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
@@ -130,12 +130,14 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--tiny", action="store_true", help="tiny sizes (tests)")
+    parser.add_argument("--device", default="cpu", help="the agents' and the batch's device (cuda: the paper's Table 5 was one GPU)")
     args = parser.parse_args()
+    device = torch.device(args.device)
     arms = parse_arms(args.arms)
     if args.threads > 0:
         torch.set_num_threads(args.threads)
 
-    configs = {arm: arm_config(args.task, arm, args.tiny) for arm in arms}
+    configs = {arm: arm_config(args.task, arm, args.tiny, args.device) for arm in arms}
     configure_allocator(configs[arms[0]].allocator)  # the recipe's (allocator_speed.py: what it saves)
     built = {arm: build(cfg, args.seed) for arm, cfg in configs.items()}
     # one batch for all, from the first arm's buffer settings (the task family's, shared by
@@ -143,16 +145,16 @@ def main() -> None:
     keys = sorted({k for _, ks in built.values() for k in ks}, key=str)
     first = configs[arms[0]]
     frames = 20 * env_info(env_spec(first)[0])["max_steps"]
-    batch = sample_batch(first, keys, seed=args.seed, frames=frames)
+    batch = sample_batch(first, keys, seed=args.seed, frames=frames).to(device)
     print(
-        f"torch={torch.__version__} threads={torch.get_num_threads()} task={args.task} "
+        f"torch={torch.__version__} device={device} threads={torch.get_num_threads()} task={args.task} "
         f"batch {list(batch.shape)} (valid steps {int(batch.get(('collector', 'mask')).sum())}); "
         f"warmup {args.warmup}, repeats {args.repeats}, round-robin"
     )
     times: dict[str, list[float]] = {arm: [] for arm in arms}
     for i in range(args.warmup + args.repeats):
         for arm, (updater, _) in built.items():
-            t = time_unit(updater, batch, torch.device("cpu"))
+            t = time_unit(updater, batch, device)
             if i >= args.warmup:
                 times[arm].append(t)
     print("update (ms)        median      min      max")

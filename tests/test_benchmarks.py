@@ -92,7 +92,8 @@ def test_update_speed_prints_both_precisions_and_the_bf16_ratios_last():
 
 def test_baseline_speed_times_every_arm_and_prints_the_ratios_to_gruode_last():
     out = run_benchmark("baseline_speed.py", "--tiny", "--repeats", "1", "--warmup", "1",
-                        "--threads", "1")  # fmt: skip
+                        "--threads", "1", "--device", "cpu")  # fmt: skip
+    assert "device=cpu " in out
     med = {arm: number_after(rf"  {arm} +", out) for arm in ("gruode", "gru", "vrm", "slac")}
     med["vrm_pretrain"] = number_after(r"  vrm-pretrain +", out)
     last = dict(item.split("=") for item in out.strip().splitlines()[-1].split())

@@ -112,6 +112,9 @@ def test_resumed_run_reproduces_the_uninterrupted_one(tmp_path):
     assert [e["mean"] for e in resumed["history"]["eval"]] == pytest.approx(
         [e["mean"] for e in full["history"]["eval"]], rel=1e-4
     )
+    # the updates' wall clock adds up over the two starts (the checkpoint carries it)
+    assert 0 < first["update_seconds"] < resumed["update_seconds"]
+    assert resumed["ms_per_update"] == pytest.approx(1e3 * resumed["update_seconds"] / resumed["updates"])
 
 
 def test_checkpoint_is_complete_and_atomic(tmp_path):

@@ -177,9 +177,25 @@ def update(run: TrainingRun, n_updates: int, stop=None) -> None:
     VariBAD's ELBO steps with ``vae_updates_per_batch``), each on a fresh sample; the
     last one's metrics are logged under ``train/model/`` and kept in ``history["model"]``.
 
+    The wall-clock seconds spent here add up in ``history["seconds"]["update"]`` (checkpoints
+    keep it, so a resumed run's total is the whole run's): the cost of a method's updates
+    in the run itself, as the paper's Table 5 compares them.
+
     Examples:
-        >>> update(TrainingRun(cfg=None, run_dir=Path(".")), 0)
+        >>> run = TrainingRun(cfg=None, run_dir=Path("."))
+        >>> update(run, 0)
+        >>> run.history["seconds"]["update"] >= 0
+        True
     """
+    start = time.perf_counter()
+    try:
+        _update(run, n_updates, stop)
+    finally:
+        seconds = run.history.setdefault("seconds", {})
+        seconds["update"] = seconds.get("update", 0.0) + time.perf_counter() - start
+
+
+def _update(run: TrainingRun, n_updates: int, stop) -> None:
     for _ in range(n_updates):
         if stop is not None and stop.requested:
             return
