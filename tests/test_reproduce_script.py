@@ -76,6 +76,9 @@ def test_meta_runs_seed_by_seed_over_the_tasks_meta_tasks_names(tmp_path):
     wind = run_lines("meta", tmp_path, META_TASKS="Wind", SEEDS_META="3")
     assert [ov[0] for _, _, ov in wind] == [f"meta/Wind/{v}" for v in ("gruode", "gru", "pearl", "varibad", "oracle")]
     assert {s for _, s, _ in wind} == {"3"} and all(e == "meta" for e, _, _ in wind)
+    # VariBAD decodes the state on Wind (the wind shows only in the transitions), not on SemiCircle
+    varibad = {ov[0].split("/")[1]: ov for _, _, ov in lines if ov[0].endswith("/varibad")}
+    assert "algo.decode_state=true" in varibad["Wind"] and "algo.decode_state=true" not in varibad["SemiCircle"]
     assert [ov[0] for _, _, ov in run_lines("meta", tmp_path, META_TASKS="HalfCheetahDir Wind")][:9] == [
         *(f"meta/Wind/{v}" for v in ("gruode", "gru", "pearl", "varibad", "oracle")),
         *(f"meta/HalfCheetahDir/{v}" for v in ("gruode", "rl2", "varibad-ppo", "oracle"))]  # fmt: skip

@@ -310,7 +310,11 @@ meta() {  # SEEDS_META (default 0-4), META_TASKS (default all three: SemiCircle 
       SEEDS=$seed run meta "$task/gruode" env="$task" encoder=gruode $budget
       SEEDS=$seed run meta "$task/gru" env="$task" encoder=gru loss.kl_weight=0 $budget
       SEEDS=$seed run meta "$task/pearl" env="$task" algo=pearl $budget
-      SEEDS=$seed run meta "$task/varibad" env="$task" algo=varibad encoder=gru $BOREL $budget
+      # Wind's reward reads only the position (a fixed goal): the wind, the task, shows in the
+      # transitions alone, so VariBAD's belief learns it from a state decoder (a reward
+      # decoder alone carries nothing of the task there)
+      SEEDS=$seed run meta "$task/varibad" env="$task" algo=varibad encoder=gru $BOREL \
+        $([ "$task" = Wind ] && echo algo.decode_state=true) $budget
       SEEDS=$seed run meta "$task/oracle" env="$task" encoder=oracle loss.kl_weight=0 $budget
     done
     [[ $tasks == *" HalfCheetahDir "* ]] || continue
