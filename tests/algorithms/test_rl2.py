@@ -305,6 +305,24 @@ def test_rl2_trains_through_the_recipe(tmp_path, encoder, dist):
     assert info["config"]["algo"]["action_distribution"] == dist
 
 
+def test_parallel_trial_envs_give_the_serial_ones_trials():
+    """algo.parallel_envs=true (TorchRL's ParallelEnv, one process per env) plays the same
+    seeded trials as the SerialEnv default: the same tasks, observations and dones."""
+    def trials(parallel: bool):
+        env = make_trial_env("Wind", seed=3, episodes_per_trial=2, num_envs=2, parallel=parallel)
+        assert type(env.base_env).__name__ == ("ParallelEnv" if parallel else "SerialEnv")
+        policy = lambda td: td.set("action", torch.full((*td.batch_size, 2), 0.3))  # noqa: E731
+        try:
+            return env.rollout(150, policy, break_when_any_done=False)
+        finally:
+            env.close()
+
+    serial, parallel = trials(False), trials(True)
+    for key in ("observation", ("next", "observation"), ("next", "reward"), ("next", "done")):
+        torch.testing.assert_close(parallel[key], serial[key])
+    assert parallel["next", "done"].sum() == 2
+
+
 def test_rl2_trials_of_two_episodes_in_two_envs(tmp_path):
     cfg = _config("encoder=gru", "algo.episodes_per_trial=2", "algo.num_envs=2", "frames.per_batch=480",
                   "frames.total=480", "algo.ppo_epochs=1", "algo.num_minibatches=1")  # fmt: skip

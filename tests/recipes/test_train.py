@@ -57,6 +57,16 @@ PAIRS = [(encoder, algo, ("Pendulum-V", "CartPole-V")[(i + j) % 2])
          for i, encoder in enumerate(ENCODERS) for j, algo in enumerate(("sac", "td3"))]  # fmt: skip
 
 
+@pytest.mark.parametrize("env", ["SemiCircle", "Wind"])
+def test_the_oracle_of_a_meta_task_trains_on_its_full_observation_twin(tmp_path, env):
+    """The meta-RL issue's Oracle: encoder=oracle on a meta task trains on the -F task, whose
+    observation holds the task's parameters (the goal, the wind), and evaluates on it."""
+    summary, _ = run(tmp_path, f"env={env}", "encoder=oracle")
+    assert summary["frames"] == 300 and summary["updates"] > 0
+    info = json.loads((tmp_path / "run_info.json").read_text())
+    assert info["env_ids"] == {"train": f"{env}-F", "eval": f"{env}-F"}
+
+
 @pytest.mark.parametrize("encoder,algo,env", PAIRS)
 def test_every_algo_and_encoder_trains(tmp_path, env, algo, encoder):
     summary, _ = run(tmp_path, f"env={env}", f"algo={algo}", f"encoder={encoder}")
