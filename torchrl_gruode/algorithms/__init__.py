@@ -1,7 +1,9 @@
 """RL algorithms: one file per algorithm, registered by name.
 
-``sac`` (:class:`SAC`), ``td3`` (:class:`TD3`) and ``varibad`` (:class:`VariBAD`, off-policy
-VariBAD) are built in. Add an algorithm from
+Built in, in ``list_algorithms()``'s order: ``sac`` (:class:`SAC`), ``td3`` (:class:`TD3`),
+``varibad`` (:class:`VariBAD`, off-policy VariBAD / BOReL), ``pearl`` (:class:`PEARL`),
+``slac`` (:class:`SLAC`), ``rl2`` (:class:`RL2`), ``vrm`` (:class:`VRM`) and ``varibad_ppo``
+(:class:`VariBADPPO`, on-policy VariBAD). Add an algorithm from
 any package with one :class:`Algorithm` subclass and :func:`register_algorithm`;
 ``make_agent(algo=name)`` then builds it (see :mod:`torchrl_gruode.algorithms.base`).
 
