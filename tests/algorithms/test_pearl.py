@@ -169,6 +169,172 @@ def test_the_critic_trains_the_encoder_and_the_actor_does_not():
     assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in agent.loss.actor_network_params.values(True, True))
 
 
+# ------------------------------------------------------- SAC given z, by hand
+GAMMA, ALPHA = 0.9, 0.7
+
+
+def _layers(params, index=None) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """The ``(weight, bias)`` of each Linear of a functional parameter tensordict, in order,
+    as float64 (``index``: one of the stacked Q heads)."""
+    leaves = dict(params.items(True, True))
+    out = []
+    for key, weight in leaves.items():
+        if key[-1] == "weight":
+            bias = leaves[(*key[:-1], "bias")]
+            if index is not None:
+                weight, bias = weight[index], bias[index]
+            out.append((weight.double(), bias.double()))
+    return out
+
+
+def _mlp(x: torch.Tensor, layers) -> torch.Tensor:
+    """A ReLU MLP written out: ``x W^T + b`` per layer, ReLU between."""
+    for i, (weight, bias) in enumerate(layers):
+        x = x @ weight.T + bias
+        if i < len(layers) - 1:
+            x = torch.relu(x)
+    return x
+
+
+def _tanh_gaussian(layers, obs, z, eps):
+    """The actor by hand: ``(loc, raw) = MLP([o, z])``, scale = softplus(raw + softplus^-1(0.99)) + 0.01
+    (TensorDict's ``biased_softplus_1.0``, floored at 1e-4), ``u = loc + scale eps``, ``a = tanh(u)``,
+    ``log pi(a) = log N(u; loc, scale) - log(1 - tanh(u)^2)``, summed over the action's dims."""
+    loc, raw = _mlp(torch.cat([obs, z], -1), layers).chunk(2, -1)
+    scale = (torch.nn.functional.softplus(raw + math.log(math.expm1(0.99))) + 0.01).clamp_min(1e-4)
+    u = loc + scale * eps
+    log_normal = -((u - loc) ** 2) / (2 * scale**2) - scale.log() - 0.5 * math.log(2 * math.pi)
+    log_prob = (log_normal - torch.log1p(-torch.tanh(u) ** 2)).sum(-1)
+    return torch.tanh(u), log_prob
+
+
+def _hand_batch() -> TensorDict:
+    """:func:`window` with a terminal step: row 0 terminates at step 3, a new episode starts at 4."""
+    batch = window(4)
+    batch[keys.IS_INIT][0, 4] = True
+    batch["next", keys.TERMINATED][0, 3] = True
+    batch["next", keys.DONE][0, 3] = True
+    return batch
+
+
+def test_the_sac_terms_given_z_match_a_hand_computation(monkeypatch):
+    """PEARL's critic, actor and alpha losses recomputed with plain torch ops (float64) on the
+    agent's own parameters, the noise of z and of the actions fixed by patching the samplers;
+    then which parameters each term's gradient reaches, against the hand graph's."""
+    torch.manual_seed(0)
+    agent = small_agent(context_transitions=None, kl_lambda=0.3, gamma=GAMMA, alpha_init=ALPHA)
+    loss = agent.loss
+    with torch.no_grad():  # a target unlike the online heads, so that reading the wrong one shows
+        for p in loss.target_qvalue_network_params.values(True, True):
+            p.add_(0.2 * torch.randn_like(p))
+    batch = _hand_batch()
+    g = torch.Generator().manual_seed(5)
+    eps_z = torch.randn(B, LATENT, generator=g)
+    eps_next, eps_actor = torch.randn(2, B, T, ACT, generator=g)
+    calls, queue = [], [eps_next, eps_actor]
+
+    def fixed_randn_like(x, *args, **kwargs):  # z = mean + std * eps_z
+        calls.append(("z", tuple(x.shape)))
+        return eps_z.to(x.dtype)
+
+    def fixed_standard_normal(shape, dtype, device):  # Normal.rsample's noise: a' then the actor's a~
+        calls.append(("action", tuple(shape)))
+        return queue.pop(0).to(dtype)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(torch, "randn_like", fixed_randn_like)
+        patch.setattr(torch.distributions.normal, "_standard_normal", fixed_standard_normal)
+        out = loss.losses(batch)
+    # one z per slice, then the target's next actions and the actor loss's actions
+    assert calls == [("z", (B, LATENT)), ("action", (B, T, ACT)), ("action", (B, T, ACT))]
+
+    # ---- the hand computation
+    enc_params = list(agent.actor_encoder.parameters())
+    assert all(a is b for a, b in zip(loss.critic_encoder_params.values(True, True), enc_params))
+    enc_layers = _layers(loss.critic_encoder_params)
+    actor_layers = _layers(loss.actor_network_params)
+    q_layers = [_layers(loss.qvalue_network_params, j) for j in range(2)]
+    target_layers = [_layers(loss.target_qvalue_network_params, j) for j in range(2)]
+    obs, act = batch[keys.OBSERVATION].double(), batch[keys.ACTION].double()
+    rew = batch["next", keys.REWARD].double().squeeze(-1)
+    terminated = batch["next", keys.TERMINATED].squeeze(-1)
+    is_init, mask = batch[keys.IS_INIT].squeeze(-1), batch[keys.MASK]
+    nxt = torch.cat([obs[:, 1:], torch.zeros_like(obs[:, :1])], 1)  # o_{t+1}
+    # step t has a next step in the slice: o_{t+1} is real and of the same episode
+    has_next = torch.zeros(B, T, dtype=torch.bool)
+    has_next[:, :-1] = mask[:, 1:] & ~is_init[:, 1:]
+    has_next &= mask
+    # q(z | c): all of a slice's transitions (context_transitions=None), a product of Gaussians
+    factor_mean, raw = _mlp(torch.cat([obs, act, rew[..., None], nxt], -1), enc_layers).chunk(2, -1)
+    factor_var = torch.nn.functional.softplus(raw).clamp_min(1e-7)
+    precision = (has_next[..., None] / factor_var).sum(1)
+    assert (has_next.sum(1) > 0).all()  # no empty context: no prior row
+    q_var = 1 / precision
+    q_mean = q_var * (has_next[..., None] * factor_mean / factor_var).sum(1)
+    z = q_mean + q_var.sqrt() * eps_z.double()  # reparameterised: the critic's gradient reaches q
+    z_t = z[:, None].expand(B, T, LATENT)
+    z_detached = z_t.detach()
+
+    def q_values(layers, o, a, zz):  # [2, B, T]
+        return torch.stack([_mlp(torch.cat([o, a, zz], -1), lay).squeeze(-1) for lay in layers])
+
+    # critic: twin Q on (s, a, z) regressed to r + gamma (1 - terminated) (min Q'(s', a', z) - alpha log pi)
+    with torch.no_grad():
+        a_next, logp_next = _tanh_gaussian(actor_layers, nxt, z_detached, eps_next.double())
+        v_next = q_values(target_layers, nxt, a_next, z_detached).min(0).values - ALPHA * logp_next
+        y = rew + GAMMA * (~terminated).double() * v_next
+    value_steps = mask & (has_next | terminated)  # the terminal step stays, unbootstrapped
+    assert value_steps[0, 3] and not has_next[0, 3] and not value_steps[2, 4] and not value_steps[1, 3]
+    critic = ((q_values(q_layers, obs, act, z_t) - y) ** 2).sum(0)[value_steps].mean()
+    # actor: alpha log pi(a~ | s, z) - min Q(s, a~, z), z and the Q heads detached, over the real steps
+    a_new, logp = _tanh_gaussian(actor_layers, obs, z_detached, eps_actor.double())
+    frozen = [[(w.detach(), b.detach()) for w, b in lay] for lay in q_layers]
+    min_q = q_values(frozen, obs, a_new, z_detached).min(0).values
+    actor = (ALPHA * logp - min_q)[mask].mean()
+    log_alpha = loss.log_alpha.double()
+    alpha_loss = -log_alpha * (logp.detach()[mask].mean() - ACT)  # target entropy -|A|
+    kl = 0.3 * 16 * (0.5 * (q_var + q_mean**2 - 1 - q_var.log()).sum(-1)).mean()
+
+    tight = {"rtol": 1e-6, "atol": 1e-7}
+    for term, want in (("loss_qvalue", critic), ("loss_actor", actor), ("loss_alpha", alpha_loss),
+                       ("loss_kl_posterior", kl), ("entropy", -logp[mask].mean()),
+                       ("q_value", min_q[mask].mean())):  # fmt: skip
+        torch.testing.assert_close(out[term].double(), want.detach(), **tight, msg=term)
+    assert out["alpha"].item() == pytest.approx(ALPHA)
+
+    # ---- gradient routing: each term's gradient, against the hand graph's
+    groups = {
+        "encoder": enc_params,
+        "critic": list(loss.qvalue_network_params.values(True, True)),
+        "actor": list(loss.actor_network_params.values(True, True)),
+        "alpha": [loss.log_alpha],
+    }
+    flat = [p for params in groups.values() for p in params]
+
+    def grads(value):
+        got = torch.autograd.grad(value, flat, retain_graph=True, allow_unused=True)
+        got = [torch.zeros_like(p) if x is None else x for p, x in zip(flat, got)]
+        out, i = {}, 0
+        for name, params in groups.items():
+            out[name] = got[i : i + len(params)]
+            i += len(params)
+        return out
+
+    def norm(gs):
+        return sum(x.abs().sum().item() for x in gs)
+
+    for term, want in (("loss_qvalue", critic), ("loss_actor", actor), ("loss_alpha", alpha_loss),
+                       ("loss_kl_posterior", kl)):  # fmt: skip
+        got, hand = grads(out[term]), grads(want)
+        for name in groups:
+            for x, w in zip(got[name], hand[name]):
+                torch.testing.assert_close(x.double(), w.double(), rtol=1e-5, atol=1e-7, msg=lambda m, term=term, name=name: f"{term} -> {name}: {m}")
+        reached = {name for name in groups if norm(got[name]) > 0}
+        expected = {"loss_qvalue": {"encoder", "critic"}, "loss_actor": {"actor"},
+                    "loss_alpha": {"alpha"}, "loss_kl_posterior": {"encoder"}}[term]  # fmt: skip
+        assert reached == expected, term
+
+
 def test_a_sequential_update_draws_one_context_and_one_z_for_both_passes(monkeypatch):
     from torchrl_gruode.training import Updater
 

@@ -193,6 +193,19 @@ def variant_color(variant: str, taken: Sequence[str] = ()) -> str:
     return _SPARE[start]
 
 
+def _drawn(keys, tasks: Sequence[str] | None, variants: Sequence[str] | None) -> tuple[list[str], list[str]]:
+    """The tasks and variants a figure draws of ``keys`` (``(task, variant)`` pairs): all of them
+    in the figures' order, or those asked for that some key has (a campaign's config names
+    every arm while its runs are still coming in: no empty panel or legend entry)."""
+    tasks = order_tasks({t for t, _ in keys}, tasks) if tasks is None else [
+        t for t in tasks if any(k[0] == t for k in keys)
+    ]  # fmt: skip
+    variants = order_variants({v for _, v in keys}, variants) if variants is None else [
+        v for v in variants if any(k[1] == v for k in keys)
+    ]  # fmt: skip
+    return tasks, variants
+
+
 def _colors(variants: Sequence[str]) -> dict[str, str]:
     """Each variant's colour in one figure: its own (:data:`PALETTE`); a variant with config
     keys (``gruode loss.target_encoders=False``) takes its encoder's colour when no other
@@ -268,12 +281,7 @@ def curves_figure(
         [500.0, 500.0]
     """
     groups = group_runs(runs)
-    tasks = order_tasks({t for t, _ in groups}, tasks) if tasks is None else [
-        t for t in tasks if any(k[0] == t for k in groups)
-    ]  # fmt: skip
-    variants = order_variants({v for _, v in groups}, variants) if variants is None else [
-        v for v in variants if any(k[1] == v for k in groups)
-    ]  # fmt: skip
+    tasks, variants = _drawn(groups, tasks, variants)
     if not tasks:
         raise ValueError("no runs to draw")
     for ref in reference:
@@ -381,14 +389,7 @@ def bars_figure(
 
     if metric not in METRICS:
         raise ValueError(f"metric must be one of {list(METRICS)}, got metric={metric!r}")
-    # as curves_figure: a task or variant no run has gets no panel or bar (a campaign's
-    # config names every arm while its runs are still coming in)
-    tasks = order_tasks({t for t, _ in summary}, tasks) if tasks is None else [
-        t for t in tasks if any(k[0] == t for k in summary)
-    ]  # fmt: skip
-    variants = order_variants({v for _, v in summary}, variants) if variants is None else [
-        v for v in variants if any(k[1] == v for k in summary)
-    ]  # fmt: skip
+    tasks, variants = _drawn(summary, tasks, variants)
     if not tasks:
         raise ValueError("no run of the tasks asked for: nothing to draw")
     colors = _colors(variants)

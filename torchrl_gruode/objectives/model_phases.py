@@ -37,10 +37,10 @@ class ModelPhases:
         ...     def pretrain_terms(self, batch):
         ...         return {"loss_model": torch.ones(())}
         >>> toy = Toy()
-        >>> toy.pretraining, sorted(toy.losses(TensorDict({}, [])).keys())
-        (True, ['loss_model', 'model_updates'])
-        >>> toy.pretraining, int(toy.model_updates)
-        (False, 1)
+        >>> toy.pretraining, toy.block_updates_left(4), sorted(toy.losses(TensorDict({}, [])).keys())
+        (True, 1, ['loss_model', 'model_updates'])
+        >>> toy.pretraining, int(toy.model_updates), toy.block_updates_left(4)
+        (False, 1, 0)
     """
 
     def init_model_phases(self, pretrain_updates: int) -> None:
@@ -67,21 +67,8 @@ class ModelPhases:
         :meth:`model_losses`; the count is the ``model_updates`` buffer, so a run resumed
         inside the block finishes it.
 
-        Examples:
-            >>> import torch
-            >>> from torch import nn
-            >>> class Toy(ModelPhases, nn.Module):
-            ...     def __init__(self):
-            ...         super().__init__()
-            ...         self.init_model_phases(pretrain_updates=5)
-            ...     def pretrain_terms(self, batch):
-            ...         return {"loss_model": torch.ones(())}
-            >>> toy = Toy()
-            >>> toy.block_updates_left(2), toy.block_updates_left(0)
-            (5, 0)
-            >>> _ = [toy.model_losses(TensorDict({}, [])) for _ in range(2)]
-            >>> toy.block_updates_left(2)
-            3
+        (The class's example shows it; :meth:`VRM.model_updates
+        <torchrl_gruode.algorithms.VRM.model_updates>` uses it.)
         """
         return 0 if rl_updates == 0 else max(0, self.pretrain_updates - int(self.model_updates))
 
