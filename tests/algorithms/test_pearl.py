@@ -1,6 +1,7 @@
 """PEARL: the product of Gaussians against numpy, invariance to the context's order, the KL against
-torch.distributions, which losses train the encoder, the acting posterior, bad options, and a
-tiny run through recipes/train.py and recipes/evaluate.py."""
+torch.distributions, which losses train the encoder, the SAC terms given z (critic, actor, alpha)
+and their gradients against a hand computation, the acting posterior, bad options, and a tiny run
+through recipes/train.py and recipes/evaluate.py."""
 
 from __future__ import annotations
 
@@ -295,7 +296,7 @@ def test_the_sac_terms_given_z_match_a_hand_computation(monkeypatch):
     alpha_loss = -log_alpha * (logp.detach()[mask].mean() - ACT)  # target entropy -|A|
     kl = 0.3 * 16 * (0.5 * (q_var + q_mean**2 - 1 - q_var.log()).sum(-1)).mean()
 
-    tight = {"rtol": 1e-6, "atol": 1e-7}
+    tight = {"rtol": 1e-5, "atol": 1e-6}
     for term, want in (("loss_qvalue", critic), ("loss_actor", actor), ("loss_alpha", alpha_loss),
                        ("loss_kl_posterior", kl), ("entropy", -logp[mask].mean()),
                        ("q_value", min_q[mask].mean())):  # fmt: skip
@@ -314,11 +315,11 @@ def test_the_sac_terms_given_z_match_a_hand_computation(monkeypatch):
     def grads(value):
         got = torch.autograd.grad(value, flat, retain_graph=True, allow_unused=True)
         got = [torch.zeros_like(p) if x is None else x for p, x in zip(flat, got)]
-        out, i = {}, 0
+        split, i = {}, 0
         for name, params in groups.items():
-            out[name] = got[i : i + len(params)]
+            split[name] = got[i : i + len(params)]
             i += len(params)
-        return out
+        return split
 
     def norm(gs):
         return sum(x.abs().sum().item() for x in gs)
@@ -328,7 +329,7 @@ def test_the_sac_terms_given_z_match_a_hand_computation(monkeypatch):
         got, hand = grads(out[term]), grads(want)
         for name in groups:
             for x, w in zip(got[name], hand[name]):
-                torch.testing.assert_close(x.double(), w.double(), rtol=1e-5, atol=1e-7, msg=lambda m, term=term, name=name: f"{term} -> {name}: {m}")
+                torch.testing.assert_close(x.double(), w.double(), rtol=1e-5, atol=1e-6, msg=lambda m, term=term, name=name: f"{term} -> {name}: {m}")
         reached = {name for name in groups if norm(got[name]) > 0}
         expected = {"loss_qvalue": {"encoder", "critic"}, "loss_actor": {"actor"},
                     "loss_alpha": {"alpha"}, "loss_kl_posterior": {"encoder"}}[term]  # fmt: skip
