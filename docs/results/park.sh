@@ -88,8 +88,11 @@ keep() {  # $@: worktrees; commit the final weights of the finished runs under K
         dest="docs/results/$family/runs/${rel#*/}"
         [ -f "$dest/summary.json" ] || continue  # its results are not committed (yet)
         [ -f "$dest/checkpoint/state.pt" ] && continue
-        "${PYTHON:-python}" -c 'import sys; from torchrl_gruode.training.restore import export_weights
-export_weights(sys.argv[1], sys.argv[2])' "$run" "$dest/checkpoint"
+        if ! "${PYTHON:-python}" -c 'import sys; from torchrl_gruode.training.restore import export_weights
+export_weights(sys.argv[1], sys.argv[2])' "$run" "$dest/checkpoint"; then
+          echo "keep: could not export the weights of $run (is the project's venv active?)" >&2
+          continue
+        fi
         echo "kept the weights of $rel in $dest/checkpoint"
         kept+=("$dest/checkpoint")
         n=$((n + 1))
@@ -102,7 +105,7 @@ export_weights(sys.argv[1], sys.argv[2])' "$run" "$dest/checkpoint"
 park() {  # $@: worktrees
   local staging wt run rel commit n=0
   [ $# -gt 0 ] || set -- $(git worktree list --porcelain | sed -n 's/^worktree //p')
-  keep "$@"
+  keep "$@" || echo "park: keeping the finished runs' weights failed; parking the unfinished runs goes on" >&2
   staging=$(mktemp -d)
   for wt in "$@"; do
     [ -d "$wt/runs/repro" ] || continue
