@@ -200,3 +200,20 @@ def test_keep_commits_the_final_weights_of_finished_runs_the_figures_need(repo, 
     again = subprocess.run(["bash", "docs/results/park.sh", "keep"], cwd=main, capture_output=True,
                            text=True, env=env)  # fmt: skip
     assert again.returncode == 0 and "kept" not in again.stdout
+
+
+def test_park_goes_on_when_the_weights_cannot_be_exported(repo, tmp_path):
+    main, commit = repo
+    wt = tmp_path / "frozen"
+    sh("git", "worktree", "add", "-q", "--detach", str(wt), commit, cwd=main)
+    fake_run(wt, "runs/repro/comparison/Pendulum-P/gruode/seed0", commit, 15000, finished=True)
+    fake_run(wt, "runs/repro/comparison/Pendulum-P/gru/seed0", commit, 3000)
+    results = main / "docs/results/comparison/runs/Pendulum-P/gruode/seed0"
+    results.mkdir(parents=True)
+    (results / "summary.json").write_text("{}")
+    out = subprocess.run(["bash", "docs/results/park.sh", "park"], cwd=main, capture_output=True, text=True,
+                         env={**os.environ, **GIT_ENV, "PYTHON": "false"})  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "keep: could not export the weights of" in out.stderr
+    assert "at 3000 frames" in out.stdout
+    assert (main / "parked" / commit / "runs/repro/comparison/Pendulum-P/gru/seed0").is_dir()
