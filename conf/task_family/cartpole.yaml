@@ -26,5 +26,6 @@ frames:
   init_random: 5000      # 5 random rollouts x 1000 steps
   per_batch: 1000        # 1 rollout per iteration
   init_updates: true     # init_random x updates_per_frame updates in one block first (learner.py)
-  total: 1000000         # 1000 iterations x 1 rollout x 1000 steps
+  total: 1005000         # (5 random + 1000 iterations x 1) rollouts x 1000 steps (learner.py's
+                         # n_env_steps_total counts the random pool)
 updates_per_frame: 1.0   # 1.0 update per collected frame

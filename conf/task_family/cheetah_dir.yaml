@@ -19,5 +19,7 @@ encoder:
 frames:
   init_random: 200000    # 500 random rollouts x 400 steps
   per_batch: 10000       # 25 rollouts per iteration x 400 steps
-  total: 50000000        # 5000 iterations x 25 rollouts x 400 steps
+  total: 50200000        # (500 random + 5000 iterations x 25) rollouts x 400 steps (learner.py's
+                         # n_env_steps_total counts the random pool)
+  random_batch_updates: false  # no update after the random pool: a count of updates per iteration
 updates_per_frame: 0.02  # 200 updates per iteration / 10000 frames

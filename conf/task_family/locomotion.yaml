@@ -21,5 +21,6 @@ frames:
   init_random: 10000     # 10 random rollouts x 1000 steps
   per_batch: 1000        # 1 rollout per iteration
   init_updates: true     # init_random x updates_per_frame updates in one block first (learner.py)
-  total: 1500000         # 1500 iterations x 1 rollout x 1000 steps (the paper's 1.5M)
+  total: 1510000         # (10 random + 1500 iterations x 1) rollouts x 1000 steps (learner.py's
+                         # n_env_steps_total counts the random pool; the paper's 1.5M)
 updates_per_frame: 1.0   # 1.0 update per collected frame

@@ -20,5 +20,6 @@ frames:
   init_random: 1000      # 5 random rollouts x 200 steps
   per_batch: 200         # 1 rollout per iteration
   init_updates: true     # init_random x updates_per_frame updates in one block first (learner.py)
-  total: 50000           # 250 iterations x 1 rollout x 200 steps
+  total: 51000           # (5 random + 250 iterations x 1) rollouts x 200 steps: learner.py's
+                         # n_env_steps_total counts the random pool (the paper's plots end at 50k)
 updates_per_frame: 1.0   # 1.0 update per collected frame

@@ -19,5 +19,7 @@ encoder:
 frames:
   init_random: 48000     # 400 random rollouts x 120 steps
   per_batch: 3000        # 25 rollouts per iteration x 120 steps
-  total: 1500000         # 500 iterations x 25 rollouts x 120 steps
+  total: 1548000         # (400 random + 500 iterations x 25) rollouts x 120 steps (learner.py's
+                         # n_env_steps_total counts the random pool)
+  random_batch_updates: false  # no update after the random pool: a count of updates per iteration
 updates_per_frame: 0.3333333333333333   # 1000 updates per iteration / 3000 frames

@@ -19,5 +19,7 @@ encoder:
 frames:
   init_random: 7500      # 100 random rollouts x 75 steps
   per_batch: 750         # 10 rollouts per iteration x 75 steps
-  total: 750000          # 1000 iterations x 10 rollouts x 75 steps
+  total: 757500          # (100 random + 1000 iterations x 10) rollouts x 75 steps (learner.py's
+                         # n_env_steps_total counts the random pool)
+  random_batch_updates: false  # no update after the random pool: a count of updates per iteration
 updates_per_frame: 0.6666666666666666   # 500 updates per iteration / 750 frames

@@ -107,11 +107,12 @@ irregular() {  # $1: task
 
 # The comparisons issue (15): the paper's classic and irregular comparisons at the settings of
 # the code the paper runs (the task families' defaults, experiment=classic / irregular), 5
-# seeds, all from one commit. Budgets (frames): the authors' are 50k on Pendulum and 1M on
-# CartPole. Neither fits a 2-core CPU at one update per frame (below), so the defaults are
+# seeds, all from one commit. Budgets (frames): the authors' are 51k on Pendulum and 1.005M on
+# CartPole (their random pool counted in; the paper's curves end at 50k and 1M). Neither fits
+# a 2-core CPU at one update per frame (below), so the defaults are
 # PENDULUM_FRAMES=15000 (the peer check's 15k, where the recurrent TD3 arms there are near
-# -200) and CARTPOLE_FRAMES=30000, stated with the results; PENDULUM_FRAMES=50000
-# CARTPOLE_FRAMES=1000000 give the authors'. The updates per frame, batches and sizes stay
+# -200) and CARTPOLE_FRAMES=30000, stated with the results; PENDULUM_FRAMES=51000
+# CARTPOLE_FRAMES=1005000 give the authors'. The updates per frame, batches and sizes stay
 # the authors'. The irregular arms all feed the encoders the
 # per-step reward before the surrogate scaling (+env.options.prev_reward=unscaled), so that
 # only the arms with dt see it: gruode reading the env's dt, gruode with a constant dt (the

@@ -75,7 +75,8 @@ def test_env_config_composes_the_settings_of_the_code_the_paper_runs(env_file):
     assert enc.hidden_size == hidden
     assert cfg.frames.init_random == init * length
     assert cfg.frames.per_batch == rollouts * length
-    assert cfg.frames.total == iters * rollouts * length
+    # learner.py's n_env_steps_total: the random pool, then the iterations' rollouts
+    assert cfg.frames.total == (init + iters * rollouts) * length
     if isinstance(updates, float):  # per collected frame
         assert cfg.updates_per_frame == updates
     else:  # per iteration, as the training loop counts them
@@ -88,6 +89,8 @@ def test_env_config_composes_the_settings_of_the_code_the_paper_runs(env_file):
     assert cfg.optim.sequential and cfg.optim.head_shortcut
     assert cfg.buffer.inside_episodes and cfg.buffer.zero_first_inputs
     assert cfg.frames.init_updates == isinstance(updates, float)
+    # a count of updates per iteration: none after the random pool (learner.py)
+    assert cfg.frames.random_batch_updates == isinstance(updates, float)
     assert cfg.frames.random_actions == "native"  # learner.py samples the native action space
 
 
@@ -107,7 +110,7 @@ def test_the_examples_of_the_task_table():
     assert (cfg.encoder.observation_embedding, cfg.encoder.action_embedding) == (32, 8)
     cfg = config("env=WalkerBLT-P")  # the paper's locomotion values
     assert (cfg.optim.gamma, cfg.buffer.num_slices, cfg.buffer.slice_len) == (0.99, 64, 64)
-    assert cfg.frames.total == 1_500_000 and list(cfg.optim.num_cells) == [256, 256]
+    assert cfg.frames.total == 1_510_000 and list(cfg.optim.num_cells) == [256, 256]
 
 
 def test_the_authors_cartpole_batch_is_one_override_away():
@@ -153,3 +156,28 @@ def test_an_embedding_of_size_zero_drops_that_input(env_file, dropped):
     for enc in agent.encoders:
         assert dropped not in enc.in_keys and "observation" in enc.in_keys
         assert enc.embed.out_features == 32 + 8  # obs 32 + the one fed input, 8
+
+
+@pytest.mark.parametrize("env,iterations", [("Pendulum-V", 250), ("SemiCircle", 500), ("Wind", 1000)])
+def test_the_loop_makes_the_authors_update_phases(env, iterations):
+    """The recipe's loop (updates_due after each collected batch once the random phase is full)
+    on the composed settings makes the update phases and updates of learner.py: a block after
+    the random pool where updates are a rate (Pendulum), none where they are a count per
+    iteration (the meta tasks), then one phase per iteration."""
+    from types import SimpleNamespace
+
+    from torchrl_gruode.training.loop import TrainingRun, updates_due
+
+    cfg = config(f"env={env}")
+    run = TrainingRun(cfg=cfg, run_dir=Path("."))
+    run.updater = SimpleNamespace(num_updates=0)
+    phases = []
+    while run.frames < cfg.frames.total:
+        run.frames += cfg.frames.per_batch
+        if run.frames >= cfg.frames.init_random:
+            n = updates_due(run, cfg.frames.per_batch)
+            run.updater.num_updates += n
+            phases.append(n)
+    per_iteration = round(cfg.frames.per_batch * cfg.updates_per_frame)
+    block = cfg.frames.init_random * cfg.updates_per_frame if cfg.frames.init_updates else 0
+    assert [n for n in phases if n] == ([block] if block else []) + [per_iteration] * iterations

@@ -134,6 +134,9 @@ def test_bad_values_stop_train_before_any_env_is_built(tmp_path):
         (["frames.total=200", "frames.per_batch=100", "frames.init_random=1000"],
          r"frames.init_random=1000 is larger than frames.total=200: the run would end before its first update"),
         (["buffer.size=10", "buffer.slice_len=16"], r"buffer.size=10 cannot hold one slice of buffer.slice_len=16"),
+        (["env=SemiCircle", "frames.init_updates=true"],
+         r"frames.init_updates=true makes the random frames' updates after the random phase and "
+         r"frames.random_batch_updates=false makes none: set one of them"),
         (["device=cuda:7"], r"device='cuda:7' is not available"),
         (["device=foo"], r"device='foo' is not a device torch knows"),
         (["loss.kl_prior=foo"], r"loss.kl_prior='foo' is out of range: expected one of \['previous', 'standard'\]"),

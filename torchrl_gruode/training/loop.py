@@ -149,11 +149,14 @@ def collect(run: TrainingRun, data: TensorDictBase) -> None:
 def updates_due(run: TrainingRun, new_frames: int) -> int:
     """The updates owed for a batch of ``new_frames`` collected frames: ``updates_per_frame``
     each; with ``frames.init_updates``, the first update phase also counts the frames
-    collected before it (pomdp-baselines' first iteration after its random pool).
+    collected before it (pomdp-baselines' first iteration after its random pool); with
+    ``frames.random_batch_updates=false``, none for the batch that completes the random
+    phase (pomdp-baselines' learner with a count of updates per iteration, the meta tasks:
+    its first updates follow the first rollouts of the policy).
 
     Examples:
         >>> from types import SimpleNamespace as NS
-        >>> cfg = NS(updates_per_frame=1.0, frames=NS(init_updates=True))
+        >>> cfg = NS(updates_per_frame=1.0, frames=NS(init_updates=True, init_random=1000))
         >>> run = TrainingRun(cfg=cfg, run_dir=Path("."))
         >>> run.frames, run.updater = 1000, NS(num_updates=0)
         >>> updates_due(run, 200)
@@ -161,10 +164,21 @@ def updates_due(run: TrainingRun, new_frames: int) -> int:
         >>> run.updater.num_updates = 1000
         >>> updates_due(run, 200)
         200
+        >>> meta = NS(updates_per_frame=0.5, frames=NS(init_updates=False, init_random=1000,
+        ...                                             random_batch_updates=False))
+        >>> run = TrainingRun(cfg=meta, run_dir=Path("."))
+        >>> run.frames, run.updater = 1000, NS(num_updates=0)
+        >>> updates_due(run, 200)  # the last random batch
+        0
+        >>> run.frames = 1200
+        >>> updates_due(run, 200)  # the policy's first batch
+        100
     """
     cfg = run.cfg
     if cfg.frames.init_updates and run.updater.num_updates == 0:
         new_frames = run.frames
+    elif not getattr(cfg.frames, "random_batch_updates", True) and run.frames - new_frames < cfg.frames.init_random:
+        return 0  # the batch holds random frames (the older configs have no such key)
     return round(new_frames * cfg.updates_per_frame)
 
 

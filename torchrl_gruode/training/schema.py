@@ -94,6 +94,10 @@ class FramesConfig:
     # the first update phase also makes the random frames' updates (init_random x
     # updates_per_frame at once, pomdp-baselines' first iteration); False: only its batch's
     init_updates: bool = False
+    # the batch that completes the random phase is followed by its updates; False: no update
+    # phase until a batch the policy collected (pomdp-baselines' learner with a count of updates
+    # per iteration: the meta tasks make none after their random pool)
+    random_batch_updates: bool = True
     # what the random frames draw: "spec" (uniform in [-1, 1]) or "native" (uniform in the
     # task's native action bounds read as [-1, 1] units, clipped at the step, stored as drawn:
     # pomdp-baselines' and the paper's code; make_env's random_actions)

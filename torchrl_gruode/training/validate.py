@@ -225,6 +225,13 @@ def _updates_after_random_frames(cfg) -> str | None:
     return None
 
 
+def _random_phase_updates_agree(cfg) -> str | None:
+    if _get(cfg, "frames.init_updates", False) and _get(cfg, "frames.random_batch_updates", True) is False:
+        return ("frames.init_updates=true makes the random frames' updates after the random phase and "
+                "frames.random_batch_updates=false makes none: set one of them")  # fmt: skip
+    return None
+
+
 def _buffer_holds_a_slice(cfg) -> str | None:
     size, slice_len = _get(cfg, "buffer.size"), _get(cfg, "buffer.slice_len")
     if size is not None and slice_len is not None and slice_len >= 1 and size < slice_len + 1:
@@ -253,8 +260,8 @@ def _logger_installed(cfg) -> str | None:
 #: Rules between the keys of ``conf/train.yaml`` (and the device): each returns the error's
 #: message, or None where the config is fine. :func:`validate_config` runs them after the rules.
 TRAIN_RELATIONS: tuple[Callable[[Any], str | None], ...] = (
-    _budget_holds_a_batch, _updates_after_random_frames, _buffer_holds_a_slice, _device_available,
-    _logger_installed,
+    _budget_holds_a_batch, _updates_after_random_frames, _random_phase_updates_agree, _buffer_holds_a_slice,
+    _device_available, _logger_installed,
 )
 
 
