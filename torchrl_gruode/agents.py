@@ -230,7 +230,10 @@ def make_agent(
             previous reward; see :func:`~torchrl_gruode.modules.encoders.check_inputs`).
         hidden_size, context_size, features: encoder sizes and how the context is read.
         method, steps, dt, dt_key: the GRU-ODE solver and interval (``dt_key="dt"``
-            reads the env's interval per step).
+            reads the env's interval per step). ``steps`` defaults to 1 here, as the training
+            schema's ``encoder.steps`` (so that the configs recorded by earlier runs rebuild
+            the same agents); ``encoder=gruode`` in the recipes sets 3, the code the paper
+            runs (``conf/encoder/gruode.yaml``), as ``GRUODEModule`` and ``GRUODECell`` default to.
         initial_state, burn_in: the encoder state at a slice start.
         observation_embedding, action_embedding, reward_embedding: embedding sizes;
             0 for the action or the reward drops that input (see :func:`fed_inputs`).
