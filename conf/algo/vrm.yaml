@@ -8,6 +8,9 @@
 # warms each window on up to 64 steps before it: encoder.burn_in=64, and reads the true
 # previous action and reward at a window's start (buffer.zero_first_inputs has no effect
 # here). separate_scale_nets=true: VRM's code's separate mean and scale MLPs.
+# heads_read_reward=true (default, VRM's code's include_obs): the actor and critic read
+# (o_t, r_t) beside both states, r_t the reward received on arriving at o_t (prev_reward;
+# the target's: that of step t + 1); false: o_t and the states only.
 # The keys and defaults: VRMConfig in torchrl_gruode/algorithms/vrm.py.
 defaults:
   - base_vrm

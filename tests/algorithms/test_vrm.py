@@ -1,7 +1,8 @@
 """VRM: the ELBO's terms against torch.distributions and closed forms, the model's filtering (resets,
 dt, acting = training pass, separate scale nets), the ELBO learning a fixed batch, the first-impression
 model frozen after pre-training, the pre-training block before SAC's first update, true window-start
-inputs, where gradients go, bad options, and tiny runs through recipes/train.py."""
+inputs, where gradients go, the heads' inputs (the states and, with heads_read_reward, r_t: acting and
+training), bad options, and tiny runs through recipes/train.py."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 from torch.distributions import Normal, kl_divergence
+from torchrl.envs import ExplorationType, set_exploration_type
 
 from torchrl_gruode.agents import make_agent
 from torchrl_gruode.algorithms import VRM
@@ -24,7 +26,13 @@ from torchrl_gruode.algorithms.heads import bounded_spec
 from torchrl_gruode.modules.vrm_model import VariationalRNN, VRMEncoder
 from torchrl_gruode.objectives.vrm import MODEL_TERMS, VRMLoss, vrnn_elbo
 from torchrl_gruode.training import loop
-from torchrl_gruode.training.builders import TRAJ_KEY, Updater, make_optimizer, make_replay_buffer
+from torchrl_gruode.training.builders import (
+    TRAJ_KEY,
+    Updater,
+    make_optimizer,
+    make_replay_buffer,
+    make_task_env,
+)
 from torchrl_gruode.training.config import agent_kwargs
 from torchrl_gruode.training.guard import NonFiniteGuard
 from torchrl_gruode.training.window_start import ZeroWindowStart
@@ -231,11 +239,14 @@ def test_vrm_codes_options_decode_the_prior_and_keep_the_action_out_of_the_cell(
     assert all(m.decode_from == "prior" and not m.cell_reads_action for m in agent.actor_encoder.models)
 
 
-def test_acting_steps_reproduce_the_training_pass():
+@pytest.mark.parametrize("heads_read_reward", [False, True])
+def test_acting_steps_reproduce_the_training_pass(heads_read_reward):
     """The encoder's TensorDict step, carried through ("next", state), gives the states of the window
-    pass (with no exploration type set both feed the posterior's mean)."""
+    pass (with no exploration type set both feed the posterior's mean), and with heads_read_reward
+    the step's prev_reward after them."""
     torch.manual_seed(3)
-    enc = VRMEncoder(OBS, ACT, latent_size=2, rnn_size=4, layers=(8,), decoder_layers=(8,), dt_key="dt")
+    enc = VRMEncoder(OBS, ACT, latent_size=2, rnn_size=4, layers=(8,), decoder_layers=(8,), dt_key="dt",
+                     heads_read_reward=heads_read_reward)  # fmt: skip
     batch = window(b=2, t=6, seed=3, dt=True)  # with a reset at step 3 of sequence 0
     states = {k: torch.zeros(2, 4) for k in enc.state_keys}
     contexts = []
@@ -247,7 +258,9 @@ def test_acting_steps_reproduce_the_training_pass():
         states = {k: out["next", k] for k in enc.state_keys}
     acting = torch.stack(contexts, 1)
     passes = [enc.models[i].scan(*enc.model_inputs(batch), sample=False).state for i in range(2)]
-    torch.testing.assert_close(acting, torch.cat(passes, -1), rtol=1e-5, atol=1e-6)
+    expected = torch.cat(passes + ([batch["prev_reward"]] if heads_read_reward else []), -1)
+    assert enc.out_features == acting.shape[-1] == 8 + heads_read_reward
+    torch.testing.assert_close(acting, expected, rtol=1e-5, atol=1e-6)
 
 
 # ------------------------------------------------------------------ learning and freezing
@@ -397,9 +410,10 @@ def _some(grads, params):
     return any(grads.get(id(p)) is not None and grads[id(p)].abs().sum() > 0 for p in params)
 
 
-def test_no_rl_gradient_reaches_the_models_and_no_elbo_gradient_the_heads():
+@pytest.mark.parametrize("heads_read_reward", [False, True])
+def test_no_rl_gradient_reaches_the_models_and_no_elbo_gradient_the_heads(heads_read_reward):
     torch.manual_seed(6)
-    agent = tiny_agent(pretrain_updates=0)
+    agent = tiny_agent(pretrain_updates=0, heads_read_reward=heads_read_reward)
     loss, groups, enc = agent.loss, agent.parameter_groups(), agent.actor_encoder
     fim, klm = (list(m.parameters()) for m in enc.models)
     heads = groups["actor"] + groups["critic"] + groups["alpha"]
@@ -415,8 +429,10 @@ def test_no_rl_gradient_reaches_the_models_and_no_elbo_gradient_the_heads():
 
 
 def test_the_heads_read_both_models_states_at_t_and_the_targets_at_t_plus_1():
+    """heads_read_reward=False: the heads' context is the two states, the target's the states at t + 1
+    (the previous behaviour; the reward variant: the test after this one)."""
     torch.manual_seed(9)
-    agent = tiny_agent(pretrain_updates=0)
+    agent = tiny_agent(pretrain_updates=0, heads_read_reward=False)
     loss, enc = agent.loss, agent.actor_encoder
     batch = window(seed=9)
     torch.manual_seed(10)
@@ -432,6 +448,95 @@ def test_the_heads_read_both_models_states_at_t_and_the_targets_at_t_plus_1():
     # the value loss leaves out the steps whose next step is another episode's or padding
     assert td_value["collector", "mask"][0].tolist() == [True, True, False, True, True, False]
     assert td_value["collector", "mask"][1].tolist() == [True, True, True, False, False, False]
+
+
+def _first_linear(module):
+    return next(m for m in module.modules() if isinstance(m, torch.nn.Linear))
+
+
+def _recorded_inputs(module, inputs):
+    """Record the inputs of ``module``'s first linear layer (what the head's MLP reads) in ``inputs``."""
+    return _first_linear(module).register_forward_pre_hook(lambda _, args: inputs.append(args[0].detach().clone()))
+
+
+def test_with_heads_read_reward_the_heads_read_r_t_and_the_target_the_steps_reward():
+    """heads_read_reward=True (VRM's code's include_obs): the heads' input is one wider, its last
+    feature prev_reward[t] (the reward received on arriving at o_t) beside both states at t; the
+    target's is the states and the prev_reward of step t + 1 (the reward as the policy reads it:
+    with prev_reward="unscaled" not the TD target's surrogate, which this random window tells
+    apart). Checked on the contexts and on what the actor's MLP reads."""
+    torch.manual_seed(9)
+    agent = tiny_agent(pretrain_updates=0, heads_read_reward=True)
+    loss, enc, n = agent.loss, agent.actor_encoder, 2 * TINY["rnn_size"]
+    assert enc.out_features == n + 1 and agent.algorithm.heads_read_reward
+    assert _first_linear(agent.actor_head).in_features == OBS + n + 1
+    assert _first_linear(agent.critic_head).in_features == OBS + ACT + n + 1
+    assert _first_linear(tiny_agent(heads_read_reward=False).actor_head).in_features == OBS + n
+    batch = window(seed=9)
+    torch.manual_seed(10)
+    td_value, td_actor, _ = loss.prepare(batch)
+    torch.manual_seed(10)
+    states = torch.cat([enc.encode_model(m, batch).state for m in ("first_impression", "keep_learning")], -1)
+    prev_reward, next_reward = batch["prev_reward"], batch["next", "reward"]
+    assert not torch.allclose(prev_reward[:, 1:], next_reward[:, :-1])  # random: the two are told apart
+    next_input = torch.cat([prev_reward[:, 1:], torch.zeros_like(prev_reward[:, :1])], 1)
+    for td in (td_value, td_actor):
+        torch.testing.assert_close(td["critic_context"], torch.cat([states, prev_reward], -1))
+        torch.testing.assert_close(td["next", "critic_context"][:, :-1, :n], states[:, 1:])
+        torch.testing.assert_close(td["next", "critic_context"][..., n:], next_input)
+        torch.testing.assert_close(td["next", "actor_context"], td["next", "critic_context"])
+        assert not td["critic_context"].requires_grad
+    torch.testing.assert_close(td_actor["actor_context"], td_actor["critic_context"])
+    # what the actor's MLP reads in the losses: (o_t, states, prev_reward[t]) and, for the
+    # target's next action, (o_{t+1}, states at t + 1, prev_reward[t + 1])
+    seen = []
+    hook = _recorded_inputs(agent.actor_head, seen)
+    try:
+        loss.losses(batch)
+    finally:
+        hook.remove()
+    last = [x[..., -1:] for x in seen if x.shape[:2] == batch.shape]
+    assert any(torch.equal(x, prev_reward) for x in last) and any(torch.equal(x, next_input) for x in last)
+    current = next(x for x in seen if x.shape[:2] == batch.shape and torch.equal(x[..., -1:], prev_reward))
+    torch.testing.assert_close(current[..., :OBS], batch["observation"])
+
+
+def test_with_heads_read_reward_acting_reads_the_reward_received_as_training_does():
+    """A Pendulum-V rollout of make_agent's exploration policy: at each step the actor's MLP reads
+    (o_t, both states, r_t), r_t the reward received on arriving at o_t (0 after the reset, then the
+    previous step's ("next", "reward")), and training reads the same context from the rollout."""
+    torch.manual_seed(14)
+    agent = make_agent(1, 1, algo="vrm", pretrain_updates=0, **TINY)
+    assert agent.exploration_policy is agent.policy and agent.actor_encoder.heads_read_reward
+    env = make_task_env("Pendulum-V", seed=0, agent=agent)
+    seen = []
+    hook = _recorded_inputs(agent.actor_head, seen)
+    try:
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            traj = env.rollout(6, agent.exploration_policy)
+    finally:
+        hook.remove()
+    assert len(seen) == traj.shape[0] == 6
+    inputs = torch.stack([x.reshape(-1) for x in seen])  # [T, 1 + 2 * rnn_size + 1]
+    received = torch.cat([torch.zeros(1, 1), traj["next", "reward"][:-1]])
+    assert (received[1:] != 0).all()  # Pendulum's rewards: the check is not on zeros
+    torch.testing.assert_close(inputs[:, -1:], received)
+    torch.testing.assert_close(inputs[:, -1:], traj["prev_reward"])
+    torch.testing.assert_close(inputs[:, :1], traj["observation"])
+    torch.testing.assert_close(inputs[:, 1:], traj["actor_context"])
+    # the loss's training pass reads the rollout's own r_t beside the states
+    td_value, _, _ = agent.loss.prepare(traj.unsqueeze(0))
+    torch.testing.assert_close(td_value["critic_context"][0, :, -1:], traj["actor_context"][:, -1:])
+    torch.testing.assert_close(td_value["next", "critic_context"][0, :-1, -1:], traj["actor_context"][1:, -1:])
+
+
+def test_heads_read_reward_reaches_the_agent_from_the_config():
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        default = compose("train", overrides=["algo=vrm"])
+        off = compose("train", overrides=["algo=vrm", "algo.heads_read_reward=false"])
+    assert default.algo.heads_read_reward is True and agent_kwargs(default)["heads_read_reward"] is True
+    assert off.algo.heads_read_reward is False and agent_kwargs(off)["heads_read_reward"] is False
+    assert tiny_agent(heads_read_reward=False).actor_encoder.out_features == 2 * TINY["rnn_size"]
 
 
 def test_burn_in_warms_the_models_without_gradient():

@@ -3,8 +3,9 @@
 Two variational RNNs of the observation-reward-action sequence
 (:class:`~torchrl_gruode.modules.vrm_model.VRMEncoder`: latents ``z_t`` with learned
 priors and posteriors, an LSTM state ``d_t``, a Gaussian decoder of ``(o_t, r_t)``), each
-trained by its ELBO only; SAC's actor and critic read the observation and the two
-models' states ``concat(d^fim_t, d^klm_t)``, detached
+trained by its ELBO only; SAC's actor and critic read the observation, the two
+models' states ``concat(d^fim_t, d^klm_t)``, detached, and (``heads_read_reward``, the
+default) the reward ``r_t`` received on arriving at ``o_t``
 (:class:`~torchrl_gruode.objectives.vrm.VRMLoss`).
 
 **The pre-training block.** VRM's code (``run_experiment.py``) takes 1000 random-action
@@ -31,17 +32,27 @@ sampled steps, the states warmed on up to 64 steps before), so a window that sta
 its episode reads its true previous action and reward. ``buffer.zero_first_inputs=true``
 (the ``authors_update`` preset, pomdp-baselines' windows:
 :class:`~torchrl_gruode.training.window_start.ZeroWindowStart`) would zero them at every
-window's first step, and the ELBO would then reconstruct ``r = 0`` there and the prior and
-posterior read ``a = 0``. :meth:`VRM.bind_replay_buffer` therefore takes that transform off
-the run's buffer: with ``algo=vrm`` the option has no effect. Nothing else of VRM reads the
-previous action and reward (the heads read the observation and the states). With whole
-episodes (Pendulum's recipe) every window starts at its episode's start anyway.
+window's first step, and the ELBO would then reconstruct ``r = 0`` there, the prior and
+posterior read ``a = 0`` and the heads (``heads_read_reward``) ``r = 0``.
+:meth:`VRM.bind_replay_buffer` therefore takes that transform off the run's buffer: with
+``algo=vrm`` the option has no effect. With whole episodes (Pendulum's recipe) every window
+starts at its episode's start anyway.
 
-**Known differences from VRM's code** (``vrdm.py``). Its actor, value and Q networks read
-``concat(d^fim_t, d^klm_t, x_t)`` with ``x_t = (o_t, r_t)`` (``include_obs``); the heads here
-read ``o_t`` and the two states, as every head of the library, so ``r_t`` reaches them
-through the states only. Its Gaussians (prior, posterior, decoder) have a mean MLP and a
-scale MLP each; the models here share one MLP for both unless ``separate_scale_nets=True``.
+**The heads' inputs.** VRM's code's actor, value and Q networks read
+``concat(d^fim_t, d^klm_t, x_t)`` with ``x_t = (o_t, r_t)`` (``vrdm.py``'s ``include_obs``;
+``r_t`` the reward received on arriving at ``o_t``, 0 at an episode's first step: its
+``init_episode`` reads ``x_0 = (o_0, 0)``), and its targets ``(d_{t+1}, o_{t+1}, r_{t+1})``,
+``r_{t+1}`` the step's own reward (``preprocess_sac``'s ``SP``). With ``heads_read_reward=True``
+(the default) the heads here read the same: ``o_t`` and ``concat(d^fim_t, d^klm_t, r_t)``,
+``r_t`` the step's ``prev_reward`` (zero after a reset) when acting and training, and the
+target the ``prev_reward`` of step ``t + 1`` (:meth:`~torchrl_gruode.modules.vrm_model.VRMEncoder.head_context`);
+``heads_read_reward=False`` leaves ``r_t`` out, as every other head of the library, so it
+reaches them through the states only.
+
+**Known differences from VRM's code** (``vrdm.py``). Its Gaussians (prior, posterior,
+decoder) have a mean MLP and a scale MLP each; the models here share one MLP for both unless
+``separate_scale_nets=True``. Its heads read ``(d, o, r)`` in that order, here ``(o, d, r)``
+(a permutation of the first layer's columns).
 
 **dt** (irregular tasks): with ``experiment=irregular`` (``encoder.use_env_dt=true``) both
 models read the step's interval as an extra input of the recurrence (the prior and the
@@ -101,7 +112,7 @@ def _layers(layers, name: str, *, allow_empty: bool) -> tuple[int, ...]:
 
 @register_algorithm("vrm")
 class VRM(SAC):
-    """VRM: SAC on ``(observation, d^fim, d^klm)``, the two models trained by their ELBOs.
+    """VRM: SAC on ``(observation, d^fim, d^klm, reward)``, the two models trained by their ELBOs.
 
     The agent's one encoder (:attr:`single_encoder`) is the
     :class:`~torchrl_gruode.modules.vrm_model.VRMEncoder` of both models, built by
@@ -114,7 +125,8 @@ class VRM(SAC):
     Keyword Args:
         alpha_init: SAC's initial entropy coefficient (VRM's ``beta_h="auto_1.0"``: 1.0, tuned).
         latent_size: dimensions of each model's ``z``.
-        rnn_size: units of each model's recurrent cell (the heads read ``2 * rnn_size``).
+        rnn_size: units of each model's recurrent cell (the heads read ``2 * rnn_size`` state
+            features, and ``r_t`` with ``heads_read_reward``).
         cell: ``"lstm"`` (VRM) or ``"gru"``.
         model_layers: hidden sizes of the models' feature net, prior and posterior (not empty).
         decoder_layers: hidden sizes of the models' decoder.
@@ -134,6 +146,10 @@ class VRM(SAC):
             reads ``[phi(x_t), z_t]``).
         separate_scale_nets: the models' prior, posterior and decoder predict their scales by
             MLPs of their own (VRM's code); False: one MLP gives a Gaussian's mean and scale.
+        heads_read_reward: the actor and critic heads read ``r_t`` (the reward received on
+            arriving at ``o_t``: ``prev_reward``; the target's: step ``t + 1``'s) beside
+            ``o_t`` and the states, as VRM's code's ``include_obs``; False: ``o_t`` and the
+            states only.
 
     Examples:
         >>> from torchrl_gruode.agents import make_agent
@@ -145,6 +161,8 @@ class VRM(SAC):
         ['actor', 'alpha', 'critic', 'model']
         >>> agent.loss.model_kl_weight == (3 + 1) / 2  # VRM's code: (observation_size + 1) / latent_size
         True
+        >>> agent.actor_encoder.out_features  # both states (2 * 4) and r_t: heads_read_reward
+        9
         >>> VRM(rnn_size=0)
         Traceback (most recent call last):
         ...
@@ -170,6 +188,7 @@ class VRM(SAC):
         decode_from: str = "posterior",
         cell_reads_action: bool = True,
         separate_scale_nets: bool = False,
+        heads_read_reward: bool = True,
     ):
         super().__init__(alpha_init=alpha_init)
         self.latent_size = _int_at_least(latent_size, 1, "latent_size")
@@ -189,18 +208,28 @@ class VRM(SAC):
         self.decode_from = decode_from
         self.cell_reads_action = bool(cell_reads_action)
         self.separate_scale_nets = bool(separate_scale_nets)
+        self.heads_read_reward = bool(heads_read_reward)
 
     def make_encoder(
         self, observation_size: int, action_size: int, *, name: str = "actor", dt_key=None, **encoder_options
     ) -> VRMEncoder:
         """The two models (``make_agent`` calls this in place of building a ``ContextEncoder``;
         of the recurrent encoders' options only ``dt_key`` applies: the models read ``dt``
-        when it is set)."""
+        when it is set). Its ``out_features``, the heads' context width, counts ``r_t`` with
+        ``heads_read_reward``.
+
+        Examples:
+            >>> VRM(rnn_size=4).make_encoder(3, 1).out_features
+            9
+            >>> VRM(rnn_size=4, heads_read_reward=False).make_encoder(3, 1).out_features
+            8
+        """
         return VRMEncoder(
             observation_size, action_size, latent_size=self.latent_size, rnn_size=self.rnn_size,
             cell=self.cell, layers=self.model_layers, decoder_layers=self.decoder_layers,
             decode_from=self.decode_from, cell_reads_action=self.cell_reads_action,
-            separate_scale_nets=self.separate_scale_nets, dt_key=dt_key, name=name,
+            separate_scale_nets=self.separate_scale_nets, heads_read_reward=self.heads_read_reward,
+            dt_key=dt_key, name=name,
         )  # fmt: skip
 
     def make_loss(
@@ -314,8 +343,8 @@ class VRMConfig(SACConfig):
     Examples:
         >>> from omegaconf import OmegaConf
         >>> cfg = OmegaConf.structured(VRMConfig)
-        >>> cfg.name, cfg.rnn_size, cfg.model_layers, cfg.pretrain_updates
-        ('vrm', 256, [128], 5000)
+        >>> cfg.name, cfg.rnn_size, cfg.model_layers, cfg.pretrain_updates, cfg.heads_read_reward
+        ('vrm', 256, [128], 5000, True)
     """
 
     name: str = _option("name", algo=True)
@@ -331,6 +360,7 @@ class VRMConfig(SACConfig):
     decode_from: str = _option("decode_from")  # posterior (the paper's ELBO) | prior (VRM's code)
     cell_reads_action: bool = _option("cell_reads_action")  # false: VRM's code's cell [phi(x), z]
     separate_scale_nets: bool = _option("separate_scale_nets")  # true: VRM's code's mean and scale MLPs
+    heads_read_reward: bool = _option("heads_read_reward")  # true: VRM's code's heads read (o_t, r_t)
 
 
 register_algo_config(VRMConfig)

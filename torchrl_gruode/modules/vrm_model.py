@@ -36,8 +36,10 @@ the posterior of ``z_t`` (the transition from ``d_{t-1}``) and of the cell's ste
 
 :class:`VRMEncoder` holds VRM's two models, the *first-impression* model and the
 *keep-learning* model (same architecture, separate parameters), and is the agent's one
-encoder: acting, it steps both on each transition and writes ``concat(d^fim_t, d^klm_t)``,
-what SAC's actor and critic read next to the observation. Which model trains when is the
+encoder: acting, it steps both on each transition and writes ``concat(d^fim_t, d^klm_t, r_t)``
+(``heads_read_reward=True``, VRM's code's ``include_obs``, ``r_t`` the step's
+``prev_reward``) or ``concat(d^fim_t, d^klm_t)``, what SAC's actor and critic read next to the
+observation (:meth:`VRMEncoder.head_context`, which the loss's training pass uses too). Which model trains when is the
 loss's business (:class:`~torchrl_gruode.objectives.vrm.VRMLoss`).
 
 Tensors in, tensors out (:class:`VariationalRNN`); the TensorDict plumbing is the
@@ -417,8 +419,8 @@ class VRMEncoder(TensorDictModuleBase):
     :class:`VariationalRNN` of the same sizes over ``x_t = concat(o_t, r_t)`` and
     ``a_{t-1}``. The TensorDict ``forward`` is the acting step: both models read the
     transition (resetting at ``is_init``), their states go to ``("next", ...)`` and
-    ``concat(d^fim_t, d^klm_t)`` to :attr:`context_key`, what the actor reads (no
-    gradient: acting never trains). Training passes are :meth:`encode_model`'s.
+    :meth:`head_context` of ``concat(d^fim_t, d^klm_t)`` to :attr:`context_key`, what the
+    actor reads (no gradient: acting never trains). Training passes are :meth:`encode_model`'s.
 
     ``z`` is sampled from the posterior while acting (as VRM), in evaluation too; with no
     exploration type set (a collector's probe of the policy) the posterior's mean is fed
@@ -431,6 +433,9 @@ class VRMEncoder(TensorDictModuleBase):
     Keyword Args:
         latent_size, rnn_size, cell, layers, decoder_layers, decode_from, cell_reads_action,
             separate_scale_nets: each model's sizes and options (:class:`VariationalRNN`).
+        heads_read_reward: the heads' context also holds ``r_t`` (the step's ``prev_reward``,
+            the reward received on arriving at ``o_t``), as VRM's code's heads read
+            ``concat(d^fim_t, d^klm_t, o_t, r_t)``; False: the two states only.
         dt_key: where the interval is read (irregular tasks), or None: the models ignore it.
         name: prefix of the keys it writes (``"<name>_context"``, ``"<name>_vrm_*"``).
         observation_key, prev_action_key, prev_reward_key: what it reads.
@@ -444,7 +449,9 @@ class VRMEncoder(TensorDictModuleBase):
         ...     _ = step.set(key, spec.zero())
         >>> out = enc(step)
         >>> out["actor_context"].shape, enc.out_features, len(enc.state_keys)
-        (torch.Size([6]), 6, 4)
+        (torch.Size([7]), 7, 4)
+        >>> VRMEncoder(2, 1, rnn_size=3, heads_read_reward=False).out_features  # the states only
+        6
     """
 
     def __init__(
@@ -460,6 +467,7 @@ class VRMEncoder(TensorDictModuleBase):
         decode_from: str = "posterior",
         cell_reads_action: bool = True,
         separate_scale_nets: bool = False,
+        heads_read_reward: bool = True,
         dt_key: NestedKey | None = None,
         name: str = "actor",
         observation_key: NestedKey = keys.OBSERVATION,
@@ -475,6 +483,7 @@ class VRMEncoder(TensorDictModuleBase):
         self.first_impression = VariationalRNN(observation_size + 1, action_size, **sizes)
         self.keep_learning = VariationalRNN(observation_size + 1, action_size, **sizes)
         self.rnn_size = rnn_size
+        self.heads_read_reward = bool(heads_read_reward)
         self.dt_key = dt_key
         self.name = name
         self.initial_state = "zero"  # what the replay buffer and the losses ask of an encoder
@@ -502,13 +511,35 @@ class VRMEncoder(TensorDictModuleBase):
 
     @property
     def context_key(self) -> str:
-        """Where ``concat(d^fim_t, d^klm_t)`` (what the heads read) is written: ``"<name>_context"``."""
+        """Where :meth:`head_context` (what the heads read besides the observation) is written:
+        ``"<name>_context"``."""
         return f"{self.name}_{keys.CONTEXT}"
 
     @property
     def out_features(self) -> int:
-        """Width of what the heads read besides the observation: ``2 * rnn_size``."""
-        return 2 * self.rnn_size
+        """Width of what the heads read besides the observation: ``2 * rnn_size``, ``+ 1`` for
+        ``r_t`` with :attr:`heads_read_reward`."""
+        return 2 * self.rnn_size + int(self.heads_read_reward)
+
+    def head_context(self, states: Tensor, reward: Tensor) -> Tensor:
+        """What the heads read besides the observation: ``concat(states, reward)`` with
+        :attr:`heads_read_reward` (VRM's code: ``r_t``, the reward received on arriving at
+        ``o_t``), else ``states``. ``states``: ``concat(d^fim_t, d^klm_t)``; ``reward``: the
+        same leading shape, one feature. Acting (:meth:`forward`, ``prev_reward``) and the
+        loss's training pass (``prev_reward`` at ``t``, and at ``t + 1`` for the target's step)
+        both build the heads' input here.
+
+        Examples:
+            >>> enc = VRMEncoder(2, 1, rnn_size=3)
+            >>> enc.head_context(torch.zeros(4, 6), torch.ones(4, 1))[:, -1].tolist()
+            [1.0, 1.0, 1.0, 1.0]
+            >>> VRMEncoder(2, 1, rnn_size=3, heads_read_reward=False).head_context(
+            ...     torch.zeros(4, 6), torch.ones(4, 1)).shape
+            torch.Size([4, 6])
+        """
+        if not self.heads_read_reward:
+            return states
+        return torch.cat([states, reward.to(states.dtype)], -1)
 
     @property
     def is_recurrent(self) -> bool:
@@ -577,5 +608,7 @@ class VRMEncoder(TensorDictModuleBase):
                 for key, value in zip(self._model_state_keys(model), new):
                     tensordict.set(("next", key), value.reshape(*lead, -1))
                 outs.append(new[0])
-        tensordict.set(self.context_key, torch.cat(outs, -1).reshape(*lead, -1))
+        states = torch.cat(outs, -1).reshape(*lead, -1)
+        reward = x[..., self.observation_size :]  # prev_reward: r_t, received on arriving at o_t
+        tensordict.set(self.context_key, self.head_context(states, reward))
         return tensordict

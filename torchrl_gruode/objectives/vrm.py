@@ -23,10 +23,18 @@ no gradient, so the optimiser leaves them as they are. The count is a buffer of 
 
 **SAC** (TorchRL's ``SACLoss`` terms through
 :class:`~torchrl_gruode.objectives.RecurrentSACLoss`): actor and critic read the
-observation and ``concat(d^fim_t, d^klm_t)``, the two models' recurrent states after
-reading step ``t``, **detached**, so the RL losses give the models no gradient and the
-ELBO reaches neither head (it does not read them). The target of step ``t`` reads the
-states of step ``t + 1`` of the same pass (the models have no target copies).
+observation ``o_t`` and ``concat(d^fim_t, d^klm_t, r_t)``: the two models' recurrent states
+after reading step ``t``, **detached**, so the RL losses give the models no gradient and the
+ELBO reaches neither head (it does not read them), and ``r_t``, the reward received on
+arriving at ``o_t`` (the step's ``prev_reward``), as VRM's code's heads (``vrdm.py``,
+``include_obs``: ``x_t = (o_t, r_t)`` beside the states); without the encoder's
+``heads_read_reward``, the two states only. The target of step ``t`` reads the states of step
+``t + 1`` of the same pass (the models have no target copies), the next observation and, with
+``heads_read_reward``, the ``prev_reward`` of step ``t + 1`` (the ``r_{t+1}`` of VRM's code's
+``SP``: the step's own reward as the policy reads it, also where ``make_env(prev_reward=
+"unscaled")`` feeds the per-step reward while the TD target learns the surrogate); a window's
+last step has no next one and stays out of the critic loss
+(:meth:`~torchrl_gruode.modules.vrm_model.VRMEncoder.head_context` builds both).
 """
 
 from __future__ import annotations
@@ -105,8 +113,9 @@ class VRMLoss(ModelPhases, RecurrentSACLoss):
     """SAC on VRM's two models' states, plus the trained model's ELBO (see the module's docstring).
 
     Args:
-        actor_network: the SAC actor head on ``(observation, concat(d^fim, d^klm))``.
-        qvalue_network: the Q head on ``(observation, action, concat(d^fim, d^klm))``.
+        actor_network: the SAC actor head on ``(observation, concat(d^fim, d^klm[, r]))``.
+        qvalue_network: the Q head on ``(observation, action, concat(d^fim, d^klm[, r]))``
+            (``r``: with the encoder's ``heads_read_reward``).
         encoder: the :class:`~torchrl_gruode.modules.vrm_model.VRMEncoder` (the loss's one encoder).
 
     Keyword Args:
@@ -202,8 +211,29 @@ class VRMLoss(ModelPhases, RecurrentSACLoss):
     # ----------------------------------------------------------------- SAC
     def prepare(self, batch: TensorDictBase, *, actor: bool = True):
         """Both models' passes (the first-impression one without gradients) and the tensordicts
-        of TorchRL's value and actor losses, on the detached states; ``outputs["model"]`` holds
-        the keep-learning model's ELBO terms."""
+        of TorchRL's value and actor losses, on the detached states and, with the encoder's
+        ``heads_read_reward``, ``r_t`` (``prev_reward``; the target's step: the next step's);
+        ``outputs["model"]`` holds the keep-learning model's ELBO terms.
+
+        Examples:
+            >>> from tensordict import TensorDict
+            >>> from torchrl_gruode.agents import make_agent
+            >>> agent = make_agent(2, 1, algo="vrm", latent_size=2, rnn_size=3, model_layers=(4,),
+            ...                    decoder_layers=(4,), num_cells=(4,))
+            >>> b, t = 2, 4
+            >>> batch = TensorDict({
+            ...     "observation": torch.zeros(b, t, 2), "prev_action": torch.zeros(b, t, 1),
+            ...     "prev_reward": torch.arange(t * 1.0).expand(b, t).unsqueeze(-1),
+            ...     "is_init": torch.zeros(b, t, 1, dtype=torch.bool),
+            ...     "action": torch.zeros(b, t, 1), ("next", "reward"): torch.full((b, t, 1), -1.0),
+            ...     ("next", "done"): torch.zeros(b, t, 1, dtype=torch.bool),
+            ...     ("next", "terminated"): torch.zeros(b, t, 1, dtype=torch.bool)}, [b, t])
+            >>> td_value, td_actor, _ = agent.loss.prepare(batch)
+            >>> td_value["critic_context"].shape[-1], td_value["critic_context"][0, 1, -1].item()
+            (7, 1.0)
+            >>> td_value["next", "critic_context"][0, 1, -1].item()  # the target's r_{t+1}: step 2's prev_reward
+            2.0
+        """
         k = self.tensor_keys
         mask = slice_mask(batch, k.mask)
         missing = [key for key in self.in_keys if key != k.mask and batch.get(key, None) is None]
@@ -219,15 +249,21 @@ class VRMLoss(ModelPhases, RecurrentSACLoss):
             self.remember_states(batch, states, actor=actor)
         batch_t = batch[:, self.burn_in :]
         mask = mask[:, self.burn_in :]
-        encoded = EncoderOutput(states, torch.ones_like(states), states, ())
-        td = self._loss_td(batch_t, encoded, shift_left(states), shift_left(states))
+        enc = self.encoder  # the heads' input: the states and, with heads_read_reward, r_t
+        context = enc.head_context(states, batch_t.get(enc.prev_reward_key))
+        # the next step's r is its prev_reward, as the acting policy reads it (with
+        # prev_reward="unscaled" on the irregular tasks not the TD target's surrogate reward);
+        # a window's last step has no next one: next_step_mask leaves it out (or it is terminal)
+        next_context = enc.head_context(shift_left(states), shift_left(batch_t.get(enc.prev_reward_key)))
+        encoded = EncoderOutput(context, torch.ones_like(context), context, ())
+        td = self._loss_td(batch_t, encoded, next_context, next_context)
         is_init = batch_t.get(k.is_init)
         td_value = td.copy().set(keys.MASK, next_step_mask(mask, is_init, value_terminated(batch_t, ("next", k.terminated))))
         td_actor = None
         if actor:
             td_actor = td.copy()
-            td_actor.set(self.actor_context_key, states)
-            td_actor.set(self.critic_context_key, states)
+            td_actor.set(self.actor_context_key, context)
+            td_actor.set(self.critic_context_key, context)
             td_actor.set(keys.MASK, mask)
         outputs = {"mask": mask, "is_init": is_init, "model": model}
         return td_value, td_actor, outputs
