@@ -448,11 +448,13 @@ def test_a_resumed_run_replays_the_uninterrupted_one(tmp_path, monkeypatch):
     overrides = [*TINY, "eval.every_frames=240", "checkpoint.every_frames=240"]
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         whole = train(compose("train", overrides=overrides), tmp_path / "whole")
-        assert whole["updates"] == 9 and len(draws) == 9  # one per update: the actor's pass reuses it
+        # batches at 360 and 480 frames (SemiCircle makes no update phase after its random
+        # pool), 3 updates each; one draw per update: the actor's pass reuses it
+        assert whole["updates"] == 6 and len(draws) == 6
         train(compose("train", overrides=[*overrides, "frames.total=240"]), tmp_path / "cut")
         resumed = train(compose("train", overrides=[*overrides, "resume=true"]), tmp_path / "cut")
     losses = [[row["loss_qvalue"] for row in run["history"]["losses"]] for run in (whole, resumed)]
-    assert len(losses[0]) == 9 and losses[0] == losses[1]
+    assert len(losses[0]) == 6 and losses[0] == losses[1]
 
 
 def test_the_agent_acts_through_the_env_with_its_primers():

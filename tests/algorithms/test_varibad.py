@@ -302,11 +302,12 @@ def test_a_tiny_semicircle_run_through_the_recipe(tmp_path):
 
 def test_borels_schedule_through_the_recipe_steps_the_elbo_after_each_batchs_updates(tmp_path):
     summary = _tiny_run(tmp_path, "algo.vae_updates_per_batch=2")
-    # batches at 240, 360, 480 frames: 3 updates each, then 2 ELBO steps (not counted as updates)
-    assert summary["updates"] == 9 and len(summary["history"]["losses"]) == 9
+    # batches at 360 and 480 frames (SemiCircle makes no update phase after its random pool at
+    # 240): 3 updates each, then 2 ELBO steps (not counted as updates)
+    assert summary["updates"] == 6 and len(summary["history"]["losses"]) == 6
     assert not any("loss_kl_belief" in row for row in summary["history"]["losses"])
     model = summary["history"]["model"]
-    assert len(model) == 3 and all(math.isfinite(r["loss_reward_reconstruction"] + r["loss_kl_belief"]) for r in model)
+    assert len(model) == 2 and all(math.isfinite(r["loss_reward_reconstruction"] + r["loss_kl_belief"]) for r in model)
     assert (tmp_path / "logs" / "scalars" / "train" / "model" / "loss_kl_belief.csv").read_text().strip()
 
 
@@ -319,7 +320,7 @@ def test_a_resumed_run_with_borels_schedule_replays_the_uninterrupted_one(tmp_pa
     resumed = _tiny_run(tmp_path / "cut", *every, "resume=true")
     for part, key in (("losses", "loss_qvalue"), ("model", "loss_reward_reconstruction"), ("model", "kl_belief")):
         a, b = ([row[key] for row in run["history"][part]] for run in (whole, resumed))
-        assert len(a) == (9 if part == "losses" else 3) and a == b, (part, key)
+        assert len(a) == (6 if part == "losses" else 2) and a == b, (part, key)
 
 
 def test_the_decoder_learns_at_its_own_rate():
