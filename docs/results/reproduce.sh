@@ -181,8 +181,8 @@ irregular_arm() {  # $1: an arm of comparison_irregular; its encoder overrides
 # 64-step slices (VRM's code warms each window's states on up to 64 steps before it), decoding
 # x_t from a prior sample, its cells reading [phi(x), z] without a_{t-1} and a scale MLP of its own
 # per Gaussian, as its vrdm.py. One update
-# costs about 1.7 (VRM) and 1.8 (SLAC) GRU-ODE updates (benchmarks/baseline_speed.py, measured before
-# SLAC took the port's defaults and VRM's heads read r_t: rerun it for today's ratios).
+# costs about 1.6 (VRM) and 1.8 (SLAC) GRU-ODE updates (benchmarks/baseline_speed.py at 713fd65,
+# Pendulum-V, one thread: 1167.5 and 1312.3 against 726.1 ms).
 comparison_model_based() {
   local task seed budget vrm unscaled=+env.options.prev_reward=unscaled slac="algo=slac encoder=gru loss.kl_weight=0"
   for task in Pendulum-V Pendulum-P CartPole-V CartPole-P; do
