@@ -9,7 +9,6 @@ import importlib.util
 import json
 import math
 from pathlib import Path
-from types import SimpleNamespace
 
 import pytest
 import torch
@@ -30,7 +29,6 @@ from torchrl_gruode.objectives.slac import (
 from torchrl_gruode.training import loop
 from torchrl_gruode.training.builders import Updater, make_optimizer
 from torchrl_gruode.training.config import agent_kwargs
-from torchrl_gruode.training.guard import NonFiniteGuard
 
 ROOT = Path(__file__).resolve().parents[2]
 OBS, ACT = 2, 1
@@ -458,18 +456,13 @@ def test_bad_config_values_fail_clearly(tmp_path):
 
 
 
-def test_the_pretraining_block_is_made_before_sacs_first_update():
+def test_the_pretraining_block_is_made_before_sacs_first_update(update_run):
     """loop.update (the off-policy loop's update phase): 5 pre-training updates, 2 RL updates a
     phase: the first phase makes its 2 updates and 3 model steps (SLAC.model_updates), all
     pre-training ones, as the port's one block; the next phase's updates are SAC's."""
     torch.manual_seed(3)
     agent = tiny_agent(pretrain_updates=5)
-    seeds = iter(range(100))
-    run = loop.TrainingRun(
-        cfg=SimpleNamespace(log_every_updates=1), run_dir=Path("."), agent=agent,
-        buffer=SimpleNamespace(sample=lambda: window(seed=next(seeds))),
-        updater=Updater(agent, make_optimizer(agent, lr=3e-4)), guard=NonFiniteGuard(skip=0),
-    )  # fmt: skip
+    run = update_run(agent, lambda k: window(seed=k))
     loop.update(run, 2)
     assert run.updater.num_updates == 2 and int(agent.loss.model_updates) == 5
     assert ["loss_qvalue" in row for row in run.history["losses"]] == [False, False]

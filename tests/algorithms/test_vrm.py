@@ -10,7 +10,6 @@ import importlib.util
 import json
 import math
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -34,7 +33,6 @@ from torchrl_gruode.training.builders import (
     make_task_env,
 )
 from torchrl_gruode.training.config import agent_kwargs
-from torchrl_gruode.training.guard import NonFiniteGuard
 from torchrl_gruode.training.window_start import ZeroWindowStart
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -337,18 +335,13 @@ def test_a_sequential_update_counts_once_and_keeps_the_phases():
     assert not _changed(fim1, fim) and _changed(klm0, klm) and _changed(actor0, groups["actor"])
 
 
-def test_the_pretraining_block_is_made_before_sacs_first_update():
+def test_the_pretraining_block_is_made_before_sacs_first_update(update_run):
     """loop.update (the off-policy loop's update phase): with 6 pre-training updates and 4 RL updates
     a phase, the first phase makes its 4 updates and then 2 model steps (VRM.model_updates), all
     pre-training ones; the next phase's updates are SAC's and add no model step."""
     torch.manual_seed(13)
     agent = tiny_agent(pretrain_updates=6, model_lr=1e-2)
-    seeds = iter(range(100))
-    run = loop.TrainingRun(
-        cfg=SimpleNamespace(log_every_updates=1), run_dir=Path("."), agent=agent,
-        buffer=SimpleNamespace(sample=lambda: window(seed=next(seeds))),
-        updater=Updater(agent, make_optimizer(agent, lr=3e-4)), guard=NonFiniteGuard(skip=0),
-    )  # fmt: skip
+    run = update_run(agent, lambda k: window(seed=k))
     fim, klm = (list(m.parameters()) for m in agent.actor_encoder.models)
     actor0, klm0 = _snapshot(agent.parameter_groups()["actor"]), _snapshot(klm)
     loop.update(run, 4)
