@@ -56,9 +56,10 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
     """Run one training run described by ``cfg`` in ``run_dir``; returns a summary.
 
     The summary (also written to ``summary.json``) holds the frame and update
-    counts, the final evaluation, the wall-clock seconds of the updates (``update_seconds``,
-    over all sessions of a resumed run, model steps included, and ``ms_per_update`` per RL
-    update) and the history of evaluations and logged losses.
+    counts, the final evaluation, the wall-clock seconds of the RL updates (``update_seconds``,
+    over all sessions of a resumed run; ``ms_per_update`` per update) and of the model steps
+    (``model_seconds``: SLAC's and VRM's pre-training block, BOReL's ELBO steps) and the history
+    of evaluations and logged losses.
 
     Examples:
         >>> import logging, tempfile
@@ -143,11 +144,12 @@ def train(cfg: DictConfig, run_dir: str | Path) -> dict:
         bar.close()
     if not run.history["eval"] or run.last_eval != run.frames:
         loop.evaluate_now(run)
-    update_seconds = run.history.get("seconds", {}).get("update", 0.0)
+    seconds = run.history.get("seconds", {})
     summary = {"frames": run.frames, "updates": run.updater.num_updates,
                "final_eval": run.history["eval"][-1],
-               "update_seconds": update_seconds,  # the updates' wall clock (Table 5's cost)
-               "ms_per_update": 1e3 * update_seconds / max(run.updater.num_updates, 1),
+               # the wall clock of the RL updates and of the model steps (Table 5's cost)
+               "update_seconds": seconds.get("update", 0.0), "model_seconds": seconds.get("model", 0.0),
+               "ms_per_update": 1e3 * seconds.get("update", 0.0) / max(run.updater.num_updates, 1),
                "history": run.history}  # fmt: skip
     (run.run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary

@@ -200,6 +200,13 @@ def test_keep_commits_the_final_weights_of_finished_runs_the_figures_need(repo, 
     again = subprocess.run(["bash", "docs/results/park.sh", "keep"], cwd=main, capture_output=True,
                            text=True, env=env)  # fmt: skip
     assert again.returncode == 0 and "kept" not in again.stdout
+    # an export whose commit did not happen (git busy) is made and committed at the next keep
+    sh("git", "rm", "-q", "--cached", str(kept.relative_to(main)), cwd=main)
+    sh("git", "commit", "-q", "-m", "untrack", cwd=main)
+    third = subprocess.run(["bash", "docs/results/park.sh", "keep"], cwd=main, capture_output=True,
+                           text=True, env=env)  # fmt: skip
+    assert third.returncode == 0 and third.stdout.count("kept the weights of") == 1
+    assert sh("git", "ls-files", "docs/results/comparison", cwd=main).split() == [str(kept.relative_to(main))]
 
 
 def test_park_goes_on_when_the_weights_cannot_be_exported(repo, tmp_path):

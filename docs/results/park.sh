@@ -87,7 +87,8 @@ keep() {  # $@: worktrees; commit the final weights of the finished runs under K
         family=${rel%%/*}
         dest="docs/results/$family/runs/${rel#*/}"
         [ -f "$dest/summary.json" ] || continue  # its results are not committed (yet)
-        [ -f "$dest/checkpoint/state.pt" ] && continue
+        # kept already: committed (an export whose commit failed is made and committed again)
+        git ls-files --error-unmatch "$dest/checkpoint/state.pt" > /dev/null 2>&1 && continue
         if ! "${PYTHON:-python}" -c 'import sys; from torchrl_gruode.training.restore import export_weights
 export_weights(sys.argv[1], sys.argv[2])' "$run" "$dest/checkpoint"; then
           echo "keep: could not export the weights of $run (is the project's venv active?)" >&2

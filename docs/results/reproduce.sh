@@ -484,7 +484,8 @@ case "${1:-all}" in
       for seed in ${SEEDS_COMPARISON:-0 1 2 3 4}; do
         ckpt=docs/results/comparison/runs/Pendulum-P/$enc/seed$seed/checkpoint
         [ -f "$ckpt/state.pt" ] || ckpt=runs/repro/comparison/Pendulum-P/$enc/seed$seed
-        [ -f "$ckpt/state.pt" ] || [ -d "$ckpt/checkpoints" ] || continue
+        # a run's own checkpoint only once it has finished (no partly trained agent in the table)
+        [ -f "$ckpt/state.pt" ] || [ -f "$ckpt/summary.json" ] || continue
         python recipes/latent.py ckpt_path="$ckpt" out_dir=docs/results/latent/comparison/$enc \
           name=latent_seed$seed hidden=[theta_dot,theta_from_start] color_scale=symlog
         latent+=("docs/results/latent/comparison/$enc/latent_seed$seed.json")

@@ -467,6 +467,8 @@ def test_the_pretraining_block_is_made_before_sacs_first_update(update_run):
     assert run.updater.num_updates == 2 and int(agent.loss.model_updates) == 5
     assert ["loss_qvalue" in row for row in run.history["losses"]] == [False, False]
     assert [row["model_updates"] for row in run.history["model"]] == [5]  # the block's last step
+    seconds = run.history["seconds"]  # the model steps' wall clock apart from the RL updates'
+    assert seconds["model"] > 0 and seconds["update"] > 0
     assert agent.algorithm.model_updates(2, agent.loss) == 0
     loop.update(run, 2)
     assert ["loss_qvalue" in row for row in run.history["losses"]] == [False, False, True, True]

@@ -125,6 +125,7 @@ def test_resumed_run_reproduces_the_uninterrupted_one(tmp_path):
     # the updates' wall clock adds up over the two starts (the checkpoint carries it)
     assert 0 < first["update_seconds"] < resumed["update_seconds"]
     assert resumed["ms_per_update"] == pytest.approx(1e3 * resumed["update_seconds"] / resumed["updates"])
+    assert resumed["model_seconds"] == 0.0  # SAC: no model steps
 
 
 def test_checkpoint_is_complete_and_atomic(tmp_path):

@@ -3,9 +3,11 @@ the structure routes the config to make_agent, and recorded runs still compare a
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import inspect
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -302,3 +304,29 @@ def test_the_kl_weight_defaults_to_the_algorithms(algo, expected):
     agent = make_agent(2, 1, algo=algo, encoder="gru", hidden_size=4, num_cells=(4,))  # kl_weight=None
     weights = {float(m.weight) for m in agent.loss.modules() if type(m).__name__ == "ContextKLLoss"}
     assert weights == {expected}
+
+
+def test_a_key_added_since_a_checkpoint_reads_its_value_from_before():
+    """ADDED: a resumed run whose checkpoint predates a key reads it at the behaviour it had (the
+    meta schedule's random_batch_updates=true, SLAC's ReLU and posterior decoding, VRM's heads
+    on the states only): a run whose config keeps that behaviour resumes, one that changes it is
+    refused, naming the key."""
+    from torchrl_gruode.training.resume import check_resumed_config
+    from torchrl_gruode.training.schema import upgrade_config
+
+    def current(*overrides):
+        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+            return OmegaConf.to_container(compose("train", overrides=list(overrides)), resolve=True)
+
+    now = current("env=Pendulum-V")
+    saved = copy.deepcopy(now)
+    del saved["frames"]["random_batch_updates"]
+    assert check_resumed_config(upgrade_config(saved), now) == []
+    for algo, key, before in (("slac", "activation", "relu"), ("vrm", "heads_read_reward", False)):
+        now = current(f"algo={algo}")
+        saved = copy.deepcopy(now)
+        del saved["algo"][key]
+        assert upgrade_config(saved)["algo"][key] == before
+        with pytest.raises(ValueError, match=re.escape(f"algo.{key}: {before!r} (saved) -> {now['algo'][key]!r} (now)")):
+            check_resumed_config(upgrade_config(saved), now)
+        assert check_resumed_config(upgrade_config(saved), {**now, "algo": {**now["algo"], key: before}}) == []

@@ -231,11 +231,12 @@ _MISSING = object()
 def check_label_keys(label_keys: Sequence[str]) -> None:
     """Raise on a ``label_keys`` entry that is no key of the training config.
 
-    A key is known when the training schema has it, or when it lies under a free-form node
-    of the schema (``env.options.*``), whose keys only the runs' configs know.
+    A key is known when the training schema has it (``algo.*`` in any registered algorithm's
+    schema, ``logger.*`` in any logger's), or when it lies under a free-form node of the schema
+    (``env.options.*``), whose keys only the runs' configs know.
 
     Examples:
-        >>> check_label_keys(["loss.target_encoders", "env.options.dynamics"])
+        >>> check_label_keys(["loss.target_encoders", "env.options.dynamics", "algo.name", "algo.decode_state"])
         >>> check_label_keys(["loss.target_encoder"])
         Traceback (most recent call last):
         ...
@@ -243,22 +244,48 @@ def check_label_keys(label_keys: Sequence[str]) -> None:
     """
     import difflib
 
-    from omegaconf import DictConfig, OmegaConf
-
-    schema = _schema_defaults()
+    schemas = _label_schemas()
     for key in label_keys:
         if not isinstance(key, str) or not key:
             raise ValueError(f"label_keys entries are dotted config keys, got {key!r}")
-        if OmegaConf.select(schema, key, default=_MISSING) is not _MISSING:
+        if any(_schema_has(schema, key.split(".")) for schema in schemas):
             continue
-        parts = key.split(".")
-        parents = (OmegaConf.select(schema, ".".join(parts[:i])) for i in range(1, len(parts)))
-        if any(isinstance(p, DictConfig) and OmegaConf.get_type(p) is dict for p in parents):
-            continue  # under a free-form node: the runs' configs say
-        known = _dotted_keys(schema)
+        known = sorted({k for schema in schemas for k in _dotted_keys(schema)})
         close = difflib.get_close_matches(key, known, n=3)
         hint = f"; did you mean one of {close}?" if close else ""
         raise ValueError(f"label_keys entry {key!r} is no key of the training config (conf/train.yaml){hint}")
+
+
+@functools.cache
+def _label_schemas() -> tuple:
+    """The training schema once per algorithm and logger schema (their keys differ)."""
+    from omegaconf import OmegaConf
+
+    from torchrl_gruode.training.schema import ALGO_CONFIGS, LOGGER_CONFIGS, TrainConfig
+
+    out = []
+    for algo in ALGO_CONFIGS.values():
+        for logger in LOGGER_CONFIGS.values():
+            schema = OmegaConf.structured(TrainConfig)
+            schema.algo, schema.logger = OmegaConf.structured(algo), OmegaConf.structured(logger)
+            out.append(schema)
+    return tuple(out)
+
+
+def _schema_has(node, parts: list[str]) -> bool:
+    """Whether the dotted key ``parts`` exists in ``node`` (a MISSING value counts), or lies under
+    a free-form node (a plain dict field of the schema: any key below it)."""
+    from omegaconf import DictConfig, OmegaConf
+
+    for part in parts:
+        if not isinstance(node, DictConfig):
+            return False  # a value reached before the key ends
+        if OmegaConf.get_type(node) is dict:
+            return True  # free-form (env.options): the runs' configs know its keys
+        if part not in list(node.keys()):
+            return False
+        node = node._get_node(part)
+    return True
 
 
 def _dotted_keys(node, prefix: str = "") -> list[str]:

@@ -70,6 +70,7 @@ class TrainingRun:
     last_ckpt: int = 0
     last_return: float = float("nan")  # the last finished training episode's return
     history: dict = field(default_factory=lambda: {"eval": [], "losses": []})
+    model_seconds: float = 0.0  # the model steps' share of the update phase under way
 
     @property
     def ckpt_dir(self) -> Path:
@@ -191,22 +192,26 @@ def update(run: TrainingRun, n_updates: int, stop=None) -> None:
     VariBAD's ELBO steps with ``vae_updates_per_batch``), each on a fresh sample; the
     last one's metrics are logged under ``train/model/`` and kept in ``history["model"]``.
 
-    The wall-clock seconds spent here add up in ``history["seconds"]["update"]`` (checkpoints
-    keep it, so a resumed run's total is the whole run's): the cost of a method's updates
-    in the run itself, as the paper's Table 5 compares them.
+    The wall-clock seconds spent here add up in ``history["seconds"]`` (checkpoints keep it,
+    so a resumed run's total is the whole run's): ``"update"`` for the RL updates and
+    ``"model"`` for the model steps, the cost of a method's updates in the run itself, as the
+    paper's Table 5 compares them.
 
     Examples:
         >>> run = TrainingRun(cfg=None, run_dir=Path("."))
         >>> update(run, 0)
-        >>> run.history["seconds"]["update"] >= 0
-        True
+        >>> run.history["seconds"]["update"] >= 0, run.history["seconds"]["model"]
+        (True, 0.0)
     """
+    seconds = run.history.setdefault("seconds", {})
+    seconds.setdefault("model", 0.0)
     start = time.perf_counter()
     try:
         _update(run, n_updates, stop)
     finally:
-        seconds = run.history.setdefault("seconds", {})
-        seconds["update"] = seconds.get("update", 0.0) + time.perf_counter() - start
+        seconds["update"] = seconds.get("update", 0.0) + time.perf_counter() - start - run.model_seconds
+        seconds["model"] += run.model_seconds
+        run.model_seconds = 0.0
 
 
 def _update(run: TrainingRun, n_updates: int, stop) -> None:
@@ -222,11 +227,15 @@ def _update(run: TrainingRun, n_updates: int, stop) -> None:
         return
     step = functools.partial(run.updater.step_model, losses=run.agent.loss.model_losses)
     last = None
-    for _ in range(model_steps):
-        if stop is not None and stop.requested:
-            return
-        metrics = run.guard.step(step, run.buffer.sample())  # None: skipped
-        last = metrics if metrics is not None else last
+    start = time.perf_counter()
+    try:
+        for _ in range(model_steps):
+            if stop is not None and stop.requested:
+                return
+            metrics = run.guard.step(step, run.buffer.sample())  # None: skipped
+            last = metrics if metrics is not None else last
+    finally:
+        run.model_seconds += time.perf_counter() - start
     if last is not None:
         keep_model_metrics(run, last)
 

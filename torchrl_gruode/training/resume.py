@@ -29,7 +29,6 @@ from torchrl_gruode.training.schema import upgrade_config
 
 __all__ = [
     "MAY_CHANGE",
-    "with_defaults",
     "STATE_KEYS",
     "should_resume",
     "resume_checkpoint",
@@ -106,33 +105,10 @@ def resume_checkpoint(cfg, ckpt_dir: str | Path, buffer=None) -> dict[str, Any] 
     missing = [key for key in STATE_KEYS if key not in state]
     if missing:
         raise CheckpointError(f"{path / 'state.pt'} is not a training checkpoint: it lacks {missing}")
-    saved = with_defaults(upgrade_config(state["config"]))  # keys moved or added since it was written
+    saved = upgrade_config(state["config"])  # keys moved or added since it was written
     changes = check_resumed_config(saved, OmegaConf.to_container(cfg, resolve=True))
     print(f"resuming from {path}" + "".join(f"\n  changed: {c}" for c in changes))
     return state
-
-
-def with_defaults(saved: dict) -> dict:
-    """A saved config with the keys added to the schema since it was written, at their defaults.
-
-    A key the library gained later keeps the behaviour of before at its default (that is how
-    keys are added), so an older run resumes under newer code unless the new config sets
-    such a key otherwise. A saved config the schema cannot read (a key since removed) is
-    returned as it is, and the comparison names what differs.
-
-    Examples:
-        >>> cfg = with_defaults({"frames": {"total": 10}, "algo": {"name": "sac"}})
-        >>> cfg["frames"]["total"], cfg["frames"]["random_batch_updates"]
-        (10, True)
-        >>> with_defaults({"frames": {"nonsense": 1}})
-        {'frames': {'nonsense': 1}}
-    """
-    from torchrl_gruode.training.schema import typed_config
-
-    try:
-        return OmegaConf.to_container(typed_config(saved), resolve=True)
-    except Exception:  # noqa: BLE001 - any key or type the schema rejects: compare as saved
-        return saved
 
 
 def _flatten(node: Any, prefix: str = "") -> dict[str, Any]:

@@ -330,6 +330,18 @@ RENAMED: dict[str, str] = {
     "encoder.target_encoders": "loss.target_encoders",
 }
 
+#: Keys added since earlier runs were recorded, each with the value that gives the behaviour
+#: from before it existed (an ``algo`` key: for that algorithm's runs only): ``(algorithm or
+#: None, dotted key, value)``. A saved config without such a key reads it so (a default that
+#: changed the behaviour, as SLAC's ``activation``, must not be assumed for older runs).
+ADDED: tuple[tuple[str | None, str, Any], ...] = (
+    (None, "frames.random_batch_updates", True),
+    ("slac", "algo.activation", "relu"),
+    ("slac", "algo.decode_from", "posterior"),
+    ("vrm", "algo.separate_scale_nets", False),
+    ("vrm", "algo.heads_read_reward", False),
+)
+
 
 def register_algo_config(schema: type[AlgoConfig], store: ConfigStore | None = None) -> type[AlgoConfig]:
     """Make an algorithm's config schema known: ``algo.name=<its name>`` configs are typed by it.
@@ -374,14 +386,19 @@ def register_schemas(store: ConfigStore | None = None) -> ConfigStore:
 
 
 def upgrade_config(config: dict) -> dict:
-    """A copy of a plain config dict with the keys of :data:`RENAMED` moved to their new place.
+    """A copy of a plain config dict with the keys of :data:`RENAMED` moved to their new place and
+    those of :data:`ADDED` it lacks at their values from before they existed.
 
     Configs saved by earlier runs (checkpoints, ``run_info.json``) then compare
-    and rebuild like new ones; a config already in the new layout is unchanged.
+    and rebuild like new ones (the same agent, the same loop); a config already in the new
+    layout is unchanged.
 
     Examples:
         >>> upgrade_config({"encoder": {"name": "framestack", "frame_stack": 3}, "env": {"name": "X"}})
         {'encoder': {'name': 'framestack'}, 'env': {'name': 'X', 'frame_stack': 3}}
+        >>> old = upgrade_config({"algo": {"name": "slac"}, "frames": {"total": 10}})
+        >>> old["algo"]["activation"], old["frames"]["random_batch_updates"]
+        ('relu', True)
     """
     config = copy.deepcopy(config)
     for old, new in RENAMED.items():
@@ -390,6 +407,11 @@ def upgrade_config(config: dict) -> dict:
         if isinstance(source, dict) and old_key in source:
             value = source.pop(old_key)
             config.setdefault(new_group, {}).setdefault(new_key, value)
+    algo = (config.get("algo") or {}).get("name")
+    for owner, dotted, value in ADDED:
+        group, key = dotted.split(".")
+        if isinstance(config.get(group), dict) and (owner is None or owner == algo):
+            config[group].setdefault(key, value)
     return config
 
 

@@ -1,8 +1,0 @@
-- experiment=meta
-- env=Wind
-- algo=pearl
-- frames.total=22500
-- eval.every_frames=1500
-- checkpoint.every_frames=1500
-- seed=0
-- resume=auto
