@@ -139,18 +139,18 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/wt-cmp
+    cwd: /work/wt-ec9b7d6
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/wt-cmp/conf
+    - path: /work/wt-ec9b7d6/conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/wt-cmp/runs/repro/comparison/Pendulum-V/gruode/seed1
+    output_dir: /work/wt-ec9b7d6/runs/repro/comparison/Pendulum-V/gruode/seed1
     choices:
       experiment: classic
       env: Pendulum-V
