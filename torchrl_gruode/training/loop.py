@@ -13,6 +13,7 @@ Examples:
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import sys
 import time
@@ -70,7 +71,6 @@ class TrainingRun:
     last_ckpt: int = 0
     last_return: float = float("nan")  # the last finished training episode's return
     history: dict = field(default_factory=lambda: {"eval": [], "losses": []})
-    model_seconds: float = 0.0  # the model steps' share of the update phase under way
 
     @property
     def ckpt_dir(self) -> Path:
@@ -204,40 +204,38 @@ def update(run: TrainingRun, n_updates: int, stop=None) -> None:
         (True, 0.0)
     """
     seconds = run.history.setdefault("seconds", {})
+    with _timed(seconds, "update"):
+        for _ in range(n_updates):
+            if stop is not None and stop.requested:
+                return
+            metrics = run.guard.step(run.updater.step, run.buffer.sample())  # None: skipped
+            if metrics is not None and run.updater.num_updates % run.cfg.log_every_updates == 0:
+                log_scalars(run.logger, {f"train/{k}": v for k, v in metrics.items()}, run.frames)
+                run.history["losses"].append({k: float(v) for k, v in metrics.items()})
     seconds.setdefault("model", 0.0)
-    start = time.perf_counter()
-    try:
-        _update(run, n_updates, stop)
-    finally:
-        seconds["update"] = seconds.get("update", 0.0) + time.perf_counter() - start - run.model_seconds
-        seconds["model"] += run.model_seconds
-        run.model_seconds = 0.0
-
-
-def _update(run: TrainingRun, n_updates: int, stop) -> None:
-    for _ in range(n_updates):
-        if stop is not None and stop.requested:
-            return
-        metrics = run.guard.step(run.updater.step, run.buffer.sample())  # None: skipped
-        if metrics is not None and run.updater.num_updates % run.cfg.log_every_updates == 0:
-            log_scalars(run.logger, {f"train/{k}": v for k, v in metrics.items()}, run.frames)
-            run.history["losses"].append({k: float(v) for k, v in metrics.items()})
     model_steps = run.agent.algorithm.model_updates(n_updates, loss=run.agent.loss) if n_updates else 0
     if model_steps == 0:  # most losses have no model of their own (no model_losses)
         return
     step = functools.partial(run.updater.step_model, losses=run.agent.loss.model_losses)
     last = None
-    start = time.perf_counter()
-    try:
+    with _timed(seconds, "model"):
         for _ in range(model_steps):
             if stop is not None and stop.requested:
                 return
             metrics = run.guard.step(step, run.buffer.sample())  # None: skipped
             last = metrics if metrics is not None else last
-    finally:
-        run.model_seconds += time.perf_counter() - start
     if last is not None:
         keep_model_metrics(run, last)
+
+
+@contextlib.contextmanager
+def _timed(seconds: dict, key: str):
+    """Add the wall-clock seconds of the block to ``seconds[key]`` (also when it returns early)."""
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        seconds[key] = seconds.get(key, 0.0) + time.perf_counter() - start
 
 
 def keep_model_metrics(run: TrainingRun, metrics) -> None:
