@@ -13,3 +13,10 @@ import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", os.environ["OMP_NUM_THREADS"])
+
+# The package before any of its files is collected for its doctests: pytest's importlib mode
+# runs a file collected first under its own module object, and the package's imports (which
+# import that file again, through torchrl_gruode/__init__.py) would then build a second copy
+# of its classes (`pytest torchrl_gruode/objectives/recurrent.py` alone saw two
+# RecurrentLossMixin classes).
+import torchrl_gruode  # noqa: E402, F401

@@ -313,7 +313,13 @@ from torchrl_gruode.training.schema import SACConfig, register_algo_config  # no
 
 @dataclass
 class PEARLConfig(SACConfig):
-    """PEARL's options in the recipes (``algo=pearl``); defaults: :class:`PEARL`'s."""
+    """PEARL's options in the recipes (``algo=pearl``); defaults: :class:`PEARL`'s.
+
+    Examples:
+        >>> cfg = PEARLConfig()
+        >>> cfg.name, cfg.latent_size, cfg.context_from, cfg.reward_scale, cfg.latent_size == PEARL().latent_size
+        ('pearl', 5, 'task', 5.0, True)
+    """
 
     name: str = field(default="pearl", metadata={"agent": "algo"})
     context_from: str = _agent(_default("context_from"))  # task | slice

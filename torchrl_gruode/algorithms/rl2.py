@@ -842,6 +842,13 @@ class RL2Config(AlgoConfig):
     ``frames.per_batch`` frames are collected per iteration (from ``num_envs`` envs,
     reset at each iteration), then ``ppo_epochs x num_minibatches`` updates;
     ``frames.init_random``, ``updates_per_frame`` and ``buffer.*`` are not used.
+
+    Examples:
+        >>> cfg = RL2Config(episodes_per_trial=2)
+        >>> cfg.name, cfg.episodes_per_trial, cfg.ppo_epochs, cfg.num_minibatches, cfg.advantage_cut
+        ('rl2', 2, 2, 4, 'trial')
+        >>> cfg.clip_epsilon == RL2().clip_epsilon  # the defaults are RL2's own
+        True
     """
 
     name: str = field(default="rl2", metadata={"agent": "algo"})

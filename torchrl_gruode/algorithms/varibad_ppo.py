@@ -443,7 +443,13 @@ def _option(name: str, *, factory: bool = False):
 class VariBADPPOConfig(RL2Config):
     """On-policy VariBAD (``algo=varibad_ppo``, ``conf/algo/varibad_ppo.yaml``): RL2's PPO and trial
     options and VariBAD's ELBO options, defaults ``VariBADPPO``'s (its KL weight is
-    ``loss.kl_weight``, VariBAD's 0.1 on HalfCheetahDir and 1.0 on its point robot; the decoders' rate ``optim.decoder_lr``)."""
+    ``loss.kl_weight``, VariBAD's 0.1 on HalfCheetahDir and 1.0 on its point robot; the decoders' rate ``optim.decoder_lr``).
+
+    Examples:
+        >>> cfg = VariBADPPOConfig(tbptt=50)
+        >>> cfg.name, cfg.normalize_inputs, cfg.reward_decoder_layers, cfg.tbptt, isinstance(cfg, RL2Config)
+        ('varibad_ppo', True, (64, 32), 50, True)
+    """
 
     name: str = field(default="varibad_ppo", metadata={"agent": "algo"})
     normalize_inputs: bool = _option("normalize_inputs")  # VariBAD's norm_state/latent_for_policy: on

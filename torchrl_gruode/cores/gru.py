@@ -15,7 +15,20 @@ __all__ = ["GRUCore"]
 
 
 def torch_rnn_step(core: Core, rnn, x: Tensor, state, is_init) -> tuple[Tensor, tuple[Tensor, ...]]:
-    """One step of a ``torch.nn.GRU``/``LSTM`` from states stored as ``[..., layers, H]``."""
+    """One step of a ``torch.nn.GRU``/``LSTM`` from states stored as ``[..., layers, H]``.
+
+    ``state`` None starts from zeros; where ``is_init`` is set the stored state is zeroed first.
+
+    Examples:
+        >>> core = GRUCore.build(4, 8, CoreSettings(prefix="actor"))
+        >>> x = torch.randn(3, 4)
+        >>> out, (state,) = torch_rnn_step(core, core.gru, x, (torch.zeros(3, 1, 8),), None)
+        >>> out.shape, state.shape
+        (torch.Size([3, 8]), torch.Size([3, 1, 8]))
+        >>> reset = torch.ones(3, 1, dtype=torch.bool)  # episode starts: the stored state is ignored
+        >>> torch.allclose(torch_rnn_step(core, core.gru, x, (torch.randn(3, 1, 8),), reset)[0], out)
+        True
+    """
     batch = x.shape[:-1]
     lstm = len(core.state_names) == 2
     if state is None:
@@ -36,7 +49,18 @@ def torch_rnn_step(core: Core, rnn, x: Tensor, state, is_init) -> tuple[Tensor, 
 
 def torch_rnn_scan(core: Core, rnn, x: Tensor, is_init: Tensor, h0) -> tuple[Tensor, tuple[Tensor, ...]]:
     """A ``[B, T]`` window of a TorchRL RNN module: cuDNN-style whole-sequence call when no
-    episode starts inside it, else TorchRL's module (which splits and pads at resets)."""
+    episode starts inside it, else TorchRL's module (which splits and pads at resets).
+
+    Examples:
+        >>> core = GRUCore.build(4, 8, CoreSettings(prefix="actor"))
+        >>> x, is_init = torch.randn(2, 5, 4), torch.zeros(2, 5, 1, dtype=torch.bool)
+        >>> whole, (hT,) = torch_rnn_scan(core, core.gru, x, is_init, None)
+        >>> is_init[:, 3] = True  # an episode starts at step 3: the state restarts from zeros there
+        >>> split, _ = torch_rnn_scan(core, core.gru, x, is_init, None)
+        >>> fresh = torch_rnn_step(core, core.gru, x[:, 3], None, None)[0]
+        >>> torch.allclose(split[:, :3], whole[:, :3], atol=1e-6), torch.allclose(split[:, 3], fresh, atol=1e-6)
+        (True, True)
+    """
     lstm = len(core.state_names) == 2
     if bool(is_init[:, 1:].any()):
         sub = TensorDict(

@@ -141,6 +141,12 @@ class LatentSequence:
         z1_prior: a reparameterised sample of ``p(z1_t | ...)`` (``decode_from="prior"``).
         initial: ``[B, z1 + z2]`` the latent of the step before the window (a warmed
             filter), or None (the window's first step is a first step).
+
+    Examples:
+        >>> model = SLACModel(3, 1, z1_size=2, z2_size=4, layers=(8,))
+        >>> seq = model.infer(torch.randn(2, 5, 3), torch.zeros(2, 5, 1), torch.zeros(2, 5, dtype=torch.bool))
+        >>> seq.z1.shape, seq.z2.shape, seq.latent.shape, seq.initial is None
+        (torch.Size([2, 5, 2]), torch.Size([2, 5, 4]), torch.Size([2, 5, 6]), True)
     """
 
     z1: Tensor

@@ -168,6 +168,14 @@ class VRNNOutput:
         prior_loc, prior_scale: ``p(z_t | d_{t-1}, a_{t-1})``.
         decoder_loc, decoder_scale: ``p(x_t | d_{t-1}, z_t)``, over ``x = concat(o, r)``.
         final_state: the cell's state after the last step (a tuple), to continue from.
+
+    Examples:
+        >>> model = VariationalRNN(3, 1, latent_size=2, rnn_size=4, layers=(8,), decoder_layers=(8,))
+        >>> out = model.scan(torch.randn(2, 5, 3), torch.randn(2, 5, 1), torch.zeros(2, 5, 1, dtype=torch.bool))
+        >>> out.z.shape, out.prior_loc.shape, [s.shape for s in out.final_state]  # an LSTM cell: (h, c)
+        (torch.Size([2, 5, 2]), torch.Size([2, 5, 2]), [torch.Size([2, 4]), torch.Size([2, 4])])
+        >>> torch.equal(out.prev_state[:, 1:], out.state[:, :-1])  # no reset inside the window
+        True
     """
 
     state: Tensor

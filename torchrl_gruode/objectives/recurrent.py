@@ -194,6 +194,17 @@ class RecurrentKeys:
         observation: the observation (the heads' input; its next step is the shift).
         is_init: episode (or slice) starts.
         mask: real (not padded) steps.
+
+    Examples:
+        >>> RecurrentKeys()
+        RecurrentKeys(observation='observation', is_init='is_init', mask=('collector', 'mask'))
+        >>> from torchrl_gruode.agents import make_agent
+        >>> loss = make_agent(3, 1, hidden_size=8).loss
+        >>> loss.tensor_keys.mask
+        ('collector', 'mask')
+        >>> loss.set_keys(mask="valid")  # the loss now reads the mask from "valid"
+        >>> loss.tensor_keys.mask
+        'valid'
     """
 
     observation: NestedKey = keys.OBSERVATION

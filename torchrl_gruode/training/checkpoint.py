@@ -60,7 +60,18 @@ _NUMPY_ARRAYS = [
 
 
 class CheckpointError(RuntimeError):
-    """A checkpoint (or replay-buffer dump) that is missing, truncated, corrupt or refused."""
+    """A checkpoint (or replay-buffer dump) that is missing, truncated, corrupt or refused.
+
+    Examples:
+        >>> import tempfile
+        >>> path = Path(tempfile.mkdtemp()) / "state.pt"
+        >>> _ = path.write_bytes(b"")
+        >>> try:
+        ...     safe_load(path)
+        ... except CheckpointError as err:
+        ...     print(str(err).replace(str(path), "<path>"), isinstance(err, RuntimeError))
+        file <path> is empty (0 bytes) True
+    """
 
 
 def rng_state() -> dict[str, Any]:

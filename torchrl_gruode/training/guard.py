@@ -22,7 +22,18 @@ __all__ = ["NonFiniteError", "NonFiniteGuard"]
 
 
 class NonFiniteError(FloatingPointError):
-    """A loss term, gradient or parameter that is NaN or infinite."""
+    """A loss term, gradient or parameter that is NaN or infinite.
+
+    Examples:
+        >>> import torch.nn as nn
+        >>> layer = nn.Linear(2, 1)
+        >>> _ = nn.init.constant_(layer.bias, float("inf"))
+        >>> try:
+        ...     NonFiniteGuard().check_parameters(layer)
+        ... except NonFiniteError as err:
+        ...     print(str(err).split(";")[0], isinstance(err, FloatingPointError))
+        non-finite parameter bias (inf) at frame 0 True
+    """
 
 
 class _Skip(Exception):

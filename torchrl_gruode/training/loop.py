@@ -52,6 +52,11 @@ class TrainingRun:
     ``history`` holds the evaluations (``{"frames", "mean", "std"}``) and the logged
     losses; ``frames`` counts collected frames, ``last_eval`` / ``last_ckpt`` the
     frame of the last evaluation / checkpoint.
+
+    Examples:
+        >>> run = TrainingRun(cfg=None, run_dir=Path("runs/x"))
+        >>> run.ckpt_dir.as_posix(), run.counters(), run.history
+        ('runs/x/checkpoints', {'frames': 0, 'last_eval': 0, 'last_ckpt': 0}, {'eval': [], 'losses': []})
     """
 
     cfg: Any
@@ -297,6 +302,26 @@ def checkpoint(run: TrainingRun) -> Path:
 
     The parameters are checked first: a non-finite one stops the run, so the
     last finite checkpoint is never rotated out.
+
+    Examples:
+        >>> import tempfile
+        >>> from torchrl.collectors import Collector
+        >>> from torchrl_gruode.agents import make_agent
+        >>> from torchrl_gruode.envs import make_env
+        >>> from torchrl_gruode.training import Updater, make_optimizer, make_replay_buffer
+        >>> from torchrl_gruode.training.guard import NonFiniteGuard
+        >>> env = make_env("Pendulum-V", seed=0)
+        >>> agent = make_agent(1, 1, action_spec=env.action_spec, hidden_size=8)
+        >>> optimizer = make_optimizer(agent, lr=3e-4)
+        >>> run = TrainingRun(
+        ...     cfg=OmegaConf.create({"checkpoint": {"keep": 1}}), run_dir=Path(tempfile.mkdtemp()),
+        ...     agent=agent, guard=NonFiniteGuard(), optimizer=optimizer, updater=Updater(agent, optimizer),
+        ...     buffer=make_replay_buffer(size=100, num_slices=1, slice_len=2),
+        ...     collector=Collector(env, None, frames_per_batch=10, total_frames=10))
+        >>> run.frames = 10
+        >>> path = checkpoint(run)
+        >>> path.name, run.last_ckpt, sorted(p.name for p in path.iterdir())
+        ('step_0000000010', 10, ['buffer', 'state.pt'])
     """
     run.guard.check_parameters(run.agent.loss)
     run.last_ckpt = run.frames

@@ -262,6 +262,22 @@ def ppo_update(run: loop.TrainingRun, data: TensorDictBase, stop=None) -> int:
     logged and kept in the history. Returns the number of updates done (fewer if
     ``stop`` is requested). With ``algo.skip_first_update``, the run's first batch only
     joins the trial buffer (VariBAD's iteration 0): 0 updates.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> env = make_trial_env("Wind", seed=0)
+        >>> agent = make_agent(2, 2, action_spec=env.action_spec, algo="rl2", encoder="gru",
+        ...                    hidden_size=8, num_cells=(16,))
+        >>> for primer in agent.primers:
+        ...     _ = env.append_transform(primer.clone())
+        >>> data = next(iter(Collector(env, agent.exploration_policy, frames_per_batch=150, total_frames=150)))
+        >>> run = loop.TrainingRun(cfg=OmegaConf.create({"log_every_updates": 1}), run_dir=Path("."),
+        ...                        agent=agent, guard=NonFiniteGuard())
+        >>> run.updater = Updater(agent, make_optimizer(agent, lr=3e-4))
+        >>> ppo_update(run, data), run.updater.num_updates  # 2 epochs x 2 trials of 75 steps
+        (4, 4)
+        >>> len(run.history["losses"]), "clip_fraction" in run.history["losses"][0]
+        (4, True)
     """
     agent, algo = run.agent, run.agent.algorithm
     if algo.skip_first_update and run.frames == data.numel():  # counted: the run's first batch

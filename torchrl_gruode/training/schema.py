@@ -86,7 +86,13 @@ def _agent(default: Any = MISSING, *, name: bool | str = True, factory=None) -> 
 # --------------------------------------------------------------------------- groups
 @dataclass
 class FramesConfig:
-    """Environment frames: the budget, the uniformly random start, the collection batch."""
+    """Environment frames: the budget, the uniformly random start, the collection batch.
+
+    Examples:
+        >>> frames = FramesConfig(total=15000, init_random=1000)
+        >>> frames.total, frames.init_random, frames.per_batch, frames.random_actions
+        (15000, 1000, 200, 'spec')
+    """
 
     total: int = 50000
     init_random: int = 5000
@@ -107,7 +113,14 @@ class FramesConfig:
 
 @dataclass
 class BufferConfig:
-    """The replay buffer and how it is sampled."""
+    """The replay buffer and how it is sampled.
+
+    Examples:
+        >>> BufferConfig().num_slices, BufferConfig().slice_len
+        (64, 64)
+        >>> BufferConfig(num_slices=32, slice_len=-1).slice_len  # whole stored episodes
+        -1
+    """
 
     size: int = 1_000_000  # transitions
     num_slices: int = 64  # slices per batch
@@ -120,7 +133,13 @@ class BufferConfig:
 
 @dataclass
 class OptimConfig:
-    """Optimiser, targets and head sizes."""
+    """Optimiser, targets and head sizes.
+
+    Examples:
+        >>> optim = OptimConfig()
+        >>> optim.lr, optim.tau, optim.gamma, optim.num_cells, optim.encoder_lr is None
+        (0.0003, 0.005, 0.99, [256, 256], True)
+    """
 
     lr: float = 3.0e-4
     encoder_lr: Optional[float] = None  # None: same as lr  # noqa: UP045
@@ -140,7 +159,19 @@ class OptimConfig:
 
 @dataclass
 class EvalConfig:
-    """Deterministic evaluation episodes, every ``every_frames`` frames."""
+    """Deterministic evaluation episodes, every ``every_frames`` frames.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.structured(EvalConfig)
+        >>> cfg.every_frames, cfg.episodes
+        (5000, 5)
+        >>> cfg.episodes = "many"  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        omegaconf.errors.ValidationError: Value 'many' of type 'str' could not be converted to Integer
+        ...
+    """
 
     every_frames: int = 5000
     episodes: int = 5
@@ -148,7 +179,12 @@ class EvalConfig:
 
 @dataclass
 class CheckpointConfig:
-    """Checkpoint cadence (also at the end; a multiple of the episode length cuts no episode)."""
+    """Checkpoint cadence (also at the end; a multiple of the episode length cuts no episode).
+
+    Examples:
+        >>> CheckpointConfig().every_frames, CheckpointConfig().keep
+        (10000, 1)
+    """
 
     every_frames: int = 10000
     keep: int = 1
@@ -156,14 +192,25 @@ class CheckpointConfig:
 
 @dataclass
 class GuardConfig:
-    """The non-finite guard: updates in a row with a non-finite loss/gradient dropped before stopping."""
+    """The non-finite guard: updates in a row with a non-finite loss/gradient dropped before stopping.
+
+    Examples:
+        >>> GuardConfig().skip_nonfinite  # 0: the first non-finite value stops the run
+        0
+    """
 
     skip_nonfinite: int = 0
 
 
 @dataclass
 class EnvConfig:
-    """``make_env(name, **options)``, plus the env modifiers an encoder may ask for."""
+    """``make_env(name, **options)``, plus the env modifiers an encoder may ask for.
+
+    Examples:
+        >>> env = EnvConfig(name="Pendulum-V-irregular", options={"prev_reward": "unscaled"})
+        >>> env.name, env.options, env.frame_stack, env.full_observation
+        ('Pendulum-V-irregular', {'prev_reward': 'unscaled'}, 1, False)
+    """
 
     name: str = MISSING
     options: Dict[str, Any] = field(default_factory=dict)  # noqa: UP006
@@ -173,7 +220,16 @@ class EnvConfig:
 
 @dataclass
 class EncoderConfig:
-    """The context encoders (``conf/encoder/``): every option's base; a file names its ``core``."""
+    """The context encoders (``conf/encoder/``): every option's base; a file names its ``core``.
+
+    Examples:
+        >>> enc = EncoderConfig(name="gruode", core="gruode", steps=3)
+        >>> enc.inputs, enc.method, enc.steps, enc.hidden_size, enc.context_size
+        ('oar', 'euler', 3, 128, 64)
+        >>> from dataclasses import fields
+        >>> next(f.metadata["agent"] for f in fields(EncoderConfig) if f.name == "core")  # make_agent's name
+        'encoder'
+    """
 
     name: str = MISSING  # the variant's label (run folders, plots)
     core: str = _agent(name="encoder")  # a registered core: gruode | gru | lstm | mlp | yours
@@ -195,7 +251,15 @@ class EncoderConfig:
 
 @dataclass
 class LossConfig:
-    """The context KL term added to the algorithm's loss, and the target encoders."""
+    """The context KL term added to the algorithm's loss, and the target encoders.
+
+    Examples:
+        >>> loss = LossConfig(kl_weight=0.5)
+        >>> loss.kl_weight, loss.kl_prior, loss.kl_reduction, loss.target_encoders
+        (0.5, 'previous', 'sum', True)
+        >>> LossConfig().kl_weight  # resolved from algo.name when the config is composed
+        '${algo_kl_weight:${algo.name}}'
+    """
 
     # lambda; 0: no KL term; by default the algorithm's (Algorithm.default_kl_weight: the
     # paper's 0.5 for SAC, TD3 and the others; 0 for RL2 and SLAC, whose papers have none)
@@ -207,7 +271,12 @@ class LossConfig:
 
 @dataclass
 class AlgoConfig:
-    """The algorithm (``conf/algo/``): its name and the updates between two actor updates."""
+    """The algorithm (``conf/algo/``): its name and the updates between two actor updates.
+
+    Examples:
+        >>> AlgoConfig(name="sac").policy_delay, issubclass(ALGO_CONFIGS["td3"], AlgoConfig)
+        (1, True)
+    """
 
     name: str = _agent(name="algo")
     policy_delay: int = 1
@@ -221,7 +290,14 @@ def _option(algo: str, option: str) -> Any:
 @dataclass
 class SACConfig(AlgoConfig):
     """SAC (paper Table 3): automatic entropy tuning from ``alpha_init`` (default: ``SAC``'s), or
-    the coefficient fixed at it (``fixed_alpha``)."""
+    the coefficient fixed at it (``fixed_alpha``).
+
+    Examples:
+        >>> from torchrl_gruode.algorithms import SAC
+        >>> sac = SACConfig()
+        >>> sac.name, sac.alpha_init == SAC().alpha_init, sac.fixed_alpha, sac.policy_delay
+        ('sac', True, False, 1)
+    """
 
     name: str = _agent("sac", name="algo")
     alpha_init: float = _agent(_option("sac", "alpha_init"))
@@ -230,7 +306,15 @@ class SACConfig(AlgoConfig):
 
 @dataclass
 class TD3Config(AlgoConfig):
-    """TD3 (paper Table 3): exploration noise, clipped target noise (defaults: ``TD3``'s), a delayed actor."""
+    """TD3 (paper Table 3): exploration noise, clipped target noise (defaults: ``TD3``'s), a delayed actor.
+
+    Examples:
+        >>> td3 = TD3Config()
+        >>> td3.name, td3.policy_delay, td3.actor_q
+        ('td3', 2, 'first')
+        >>> TD3Config(policy_delay=1).policy_delay  # RMF's TD3: actor and targets every update
+        1
+    """
 
     name: str = _agent("td3", name="algo")
     exploration_noise: float = _agent(_option("td3", "exploration_noise"))
@@ -243,7 +327,13 @@ class TD3Config(AlgoConfig):
 @dataclass
 class VariBADConfig(SACConfig):
     """Off-policy VariBAD (BOReL): SAC on the belief, decoders trained by the ELBO (defaults:
-    ``VariBAD``'s; its KL weight is ``loss.kl_weight``: BOReL's point robot 0.1, VariBAD's 1.0 there and 0.1 on HalfCheetahDir)."""
+    ``VariBAD``'s; its KL weight is ``loss.kl_weight``: BOReL's point robot 0.1, VariBAD's 1.0 there and 0.1 on HalfCheetahDir).
+
+    Examples:
+        >>> vb = VariBADConfig()
+        >>> vb.name, vb.rew_pred_type, vb.vae_updates_per_batch is None
+        ('varibad', 'deterministic', True)
+    """
 
     name: str = _agent("varibad", name="algo")
     reward_decoder_layers: List[int] = _agent(  # noqa: UP006
@@ -271,14 +361,25 @@ class VariBADConfig(SACConfig):
 
 @dataclass
 class LoggerConfig:
-    """A TorchRL logger (``conf/logger/``); fields other than ``backend`` go to ``make_logger``."""
+    """A TorchRL logger (``conf/logger/``); fields other than ``backend`` go to ``make_logger``.
+
+    Examples:
+        >>> sorted(LOGGER_CONFIGS), LOGGER_CONFIGS["csv"].backend
+        (['csv', 'none', 'tensorboard', 'wandb'], 'csv')
+    """
 
     backend: str = MISSING
 
 
 @dataclass
 class WandbLoggerConfig(LoggerConfig):
-    """Weights & Biases, offline by default (no network needed); needs the ``log`` extra."""
+    """Weights & Biases, offline by default (no network needed); needs the ``log`` extra.
+
+    Examples:
+        >>> wandb = WandbLoggerConfig()
+        >>> wandb.backend, wandb.offline, wandb.project
+        ('wandb', True, 'torchrl_gruode')
+    """
 
     backend: str = "wandb"
     offline: bool = True
@@ -287,7 +388,14 @@ class WandbLoggerConfig(LoggerConfig):
 
 @dataclass
 class TrainConfig:
-    """The root of ``conf/train.yaml``: run options and one node per group."""
+    """The root of ``conf/train.yaml``: run options and one node per group.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.structured(TrainConfig(seed=3))
+        >>> cfg.seed, cfg.precision, cfg.updates_per_frame, cfg.buffer.slice_len
+        (3, 'fp32', 1.0, 64)
+    """
 
     seed: int = 0
     device: str = _agent("cpu")
