@@ -60,6 +60,7 @@ def child(arm: str, allocator: str, args) -> dict:
 
 
 def main() -> None:
+    """Time each arm's updates under each allocator setting, in child processes, and print them."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="Pendulum-V")
     parser.add_argument("--arms", default="gruode,gru,mlp")

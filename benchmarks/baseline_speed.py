@@ -122,6 +122,7 @@ def parse_arms(text: str) -> list[str]:
 
 
 def main() -> None:
+    """Time one update of each arm, round-robin, and print the medians and the ratios to GRU-ODE."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="Pendulum-V")
     parser.add_argument("--arms", default="gruode,gru,vrm,vrm-pretrain,slac")

@@ -25,24 +25,13 @@ import time
 import torch
 from tensordict import TensorDict
 from torchrl.modules import set_recurrent_mode
+from update_speed import timed  # benchmarks/: seconds of fn(), the device synchronised
 
 from torchrl_gruode.modules import GRUODEModule
 
 
-def sync(device):
-    if device.type == "cuda":
-        torch.cuda.synchronize()
-
-
-def timed(fn, device) -> float:
-    sync(device)
-    start = time.perf_counter()
-    fn()
-    sync(device)
-    return time.perf_counter() - start
-
-
 def main() -> None:
+    """Time the encoders as the module docstring says and print the ratios and latencies."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, default=64)
     parser.add_argument("--steps", type=int, default=64)

@@ -68,6 +68,7 @@ def torchrl_fps(env, steps: int, policy=None) -> float:
 
 
 def main() -> None:
+    """Print each task's raw and TorchRL-wrapped frames per second (medians of the repeats)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=5)

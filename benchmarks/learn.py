@@ -27,6 +27,7 @@ DEFAULTS = ["env=Pendulum-V", "encoder=gruode", "algo=sac", "experiment=cpu_clas
 
 
 def load_train():
+    """``recipes/train.py``'s ``train`` function (the recipe is a script, not a module)."""
     spec = importlib.util.spec_from_file_location("train_recipe", ROOT / "recipes" / "train.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -34,6 +35,7 @@ def load_train():
 
 
 def main() -> None:
+    """Train with the benchmark's defaults and the given overrides; print the evaluations."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--run-dir", default="runs/learn_pendulum_v")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of conf/train.yaml")

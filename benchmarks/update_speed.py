@@ -94,6 +94,7 @@ TINY_SLICES, TINY_SLICE_LEN = 4, 8
 
 # ---------------------------------------------------------------- timing
 def sync(device: torch.device) -> None:
+    """Wait for the device's queued work (CUDA); nothing on the CPU."""
     if device.type == "cuda":
         torch.cuda.synchronize(device)
 
@@ -167,6 +168,7 @@ def build_updater(
     algo: str, encoder: str, device: torch.device, seed: int, target_encoders: bool = True,
     precision: str = "fp32", sizes: dict = PAPER,
 ) -> Updater:  # fmt: skip
+    """The ``Updater`` of a WalkerBLT-P-sized ``algo`` agent with ``encoder``, at ``sizes``."""
     torch.manual_seed(seed)
     agent = make_agent(
         *WALKER_SIZES, algo=algo, encoder=encoder, device=device,
@@ -229,6 +231,7 @@ def print_updates(
     algo: str, times: dict[tuple[str, str], list[float]], flops: dict[tuple[str, str], int],
     peaks: dict[str, float],
 ) -> dict[tuple[str, str], float]:
+    """Print each (encoder, precision)'s update times, GFLOP/s and share of the peak; the medians."""
     print(f"{algo.upper()} update (ms)        median      min      max   GFLOP  GFLOP/s  of peak")
     medians = {}
     for (enc, prec), ts in times.items():
@@ -317,6 +320,7 @@ def collection_rate(device: torch.device, seed: int, batches: int = 4, per_batch
 
 # ---------------------------------------------------------------- main
 def parse_args() -> argparse.Namespace:
+    """The command line (the module docstring lists the options)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     parser.add_argument("--repeats", type=int, default=30)
@@ -354,6 +358,7 @@ def parse_args() -> argparse.Namespace:
 
 
 def main() -> None:
+    """Time the updates, the acting latency and the collection rate; print the ratios last."""
     args = parse_args()
     configure_allocator(args.allocator)  # as recipes/train.py does
     device = torch.device(args.device)
