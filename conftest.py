@@ -14,9 +14,14 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", os.environ["OMP_NUM_THREADS"])
 
-# The package before any of its files is collected for its doctests: pytest's importlib mode
-# runs a file collected first under its own module object, and the package's imports (which
-# import that file again, through torchrl_gruode/__init__.py) would then build a second copy
-# of its classes (`pytest torchrl_gruode/objectives/recurrent.py` alone saw two
-# RecurrentLossMixin classes).
-import torchrl_gruode  # noqa: E402, F401
+
+def pytest_collect_file(file_path, parent):
+    """Import the package before any of its files is collected (its first call comes first).
+
+    pytest's importlib mode runs a file collected first under its own module object, and that
+    file's imports (through ``torchrl_gruode/__init__.py``) then import it again, building a
+    second copy of its classes (``pytest torchrl_gruode/objectives/recurrent.py`` alone saw two
+    ``RecurrentLossMixin`` classes). A hook of collection, not a top-level import: pytest-xdist's
+    controller collects nothing, and a top-level import there cost each run about 5 s.
+    """
+    import torchrl_gruode  # noqa: F401
