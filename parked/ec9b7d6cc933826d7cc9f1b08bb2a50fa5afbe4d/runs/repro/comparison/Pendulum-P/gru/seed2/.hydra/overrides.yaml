@@ -1,9 +1,0 @@
-- experiment=classic
-- env=Pendulum-P
-- encoder=gru
-- frames.total=15000
-- eval.every_frames=1000
-- eval.episodes=10
-- checkpoint.every_frames=1000
-- seed=2
-- resume=auto

@@ -1,0 +1,9 @@
+- experiment=classic
+- env=Pendulum-P
+- encoder=gruode
+- frames.total=15000
+- eval.every_frames=1000
+- eval.episodes=10
+- checkpoint.every_frames=1000
+- seed=3
+- resume=auto
